@@ -14,10 +14,13 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from mimicam.datasets.geometry import rotation_exp, rotation_log
+from mimicam.datasets.labels import REST_EPS, camera_motion_labels, shot_features, velocity_direction
+from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 
 
 class SfMError(Exception):
@@ -33,15 +36,18 @@ class SfMResult:
     reproj_error: float      # mean reprojection error (px) of the kept model
     n_models: int
     seconds: dict            # extract / match / map / total
+    median_depth: float = float("nan")  # median depth of the model's points over registered frames
 
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
-            overlap: int = 8, max_image_size: int = 1024, max_num_features: int = 4096,
-            num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
-            work_dir: Path | None = None) -> SfMResult:
+            overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 2048,
+            first_octave: int = 0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
+            quiet: bool = True, work_dir: Path | None = None) -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K."""
     import pycolmap
 
+    if quiet:
+        pycolmap.logging.minloglevel = 2  # colmap logs every image at INFO level
     image_dir = Path(image_dir)
     missing = [n for n in image_names if not (image_dir / n).exists()]
     if missing:
@@ -59,6 +65,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         extraction.max_image_size = max_image_size
         extraction.num_threads = num_threads
         extraction.sift.max_num_features = max_num_features
+        extraction.sift.first_octave = first_octave  # -1 (default) upsamples 2x: slow, little gain here
         pycolmap.extract_features(db, image_dir, image_names=list(image_names),
                                   camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                                   extraction_options=extraction, device=pycolmap.Device.cpu)
@@ -103,8 +110,14 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         R[i] = R_cw.T
         t[i] = -R_cw.T @ t_cw
         reg[i] = True
+    depth = float("nan")
+    pts = np.array([p.xyz for p in best.points3D.values()]) if best.num_points3D() else np.zeros((0, 3))
+    if len(pts) and reg.any():
+        sub = pts[:: max(1, len(pts) // 2000)]  # (N, 3) a few thousand points are plenty
+        z = np.einsum("tnk,tk->tn", sub[None] - t[reg][:, None], R[reg][:, :, 2])  # (n_reg, N) depths
+        depth = float(np.median(z[z > 0])) if (z > 0).any() else float("nan")
     return SfMResult(R, t, reg, int(best.num_points3D()), float(best.compute_mean_reprojection_error()),
-                     len(models), secs)
+                     len(models), secs, depth)
 
 
 def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -172,6 +185,158 @@ def umeyama(src: np.ndarray, dst: np.ndarray):
     return s, Rs, mu_d - s * Rs @ mu_s
 
 
+def align_to_reference(R_src: np.ndarray, t_src: np.ndarray, R_ref: np.ndarray, t_ref: np.ndarray):
+    """Similarity (s, Rs, ts) taking SfM poses (N poses) onto reference poses.
+
+    The rotation comes from the camera orientations (R_ref ≈ Rs R_src), which stays defined when the
+    camera centres are collinear (a follow or fly-by shot, where Umeyama on centres alone cannot fix
+    the roll about the path); scale and translation then follow from the centres by least squares.
+    """
+    M = np.einsum("nij,nkj->ik", np.asarray(R_ref, float), np.asarray(R_src, float))  # sum R_ref R_src^T
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    Rs = U @ D @ Vt
+    src = (Rs @ np.asarray(t_src, float).T).T
+    ref = np.asarray(t_ref, float)
+    xs, xr = src - src.mean(0), ref - ref.mean(0)
+    s = float((xs * xr).sum() / max((xs ** 2).sum(), 1e-12))
+    return s, Rs, ref.mean(0) - s * src.mean(0)
+
+
 def apply_similarity(s: float, Rs: np.ndarray, ts: np.ndarray, R_c2w: np.ndarray, t_c2w: np.ndarray):
     """Move camera-to-world poses into the frame x' = s Rs x + ts."""
     return Rs @ R_c2w, (s * (Rs @ np.asarray(t_c2w).T)).T + ts
+
+
+def gravity_align(R_c2w: np.ndarray, t_c2w: np.ndarray, mask: np.ndarray):
+    """Rotate an SfM frame (no gravity known) so that the mean camera "up" (-y axis) is world +z.
+
+    Aerial cameras rarely roll, so their average up vector is a fair estimate of gravity for real
+    clips. Returns the rotated (R_c2w, t_c2w) and the rotation applied.
+    """
+    up = -np.asarray(R_c2w)[np.asarray(mask, bool)][:, :, 1].mean(0)
+    up = up / max(np.linalg.norm(up), 1e-12)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(up, z)
+    s, c = np.linalg.norm(axis), float(up @ z)
+    if s < 1e-9:
+        Rg = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        Rg = rotation_exp(axis / s * np.arctan2(s, c))
+    return Rg @ R_c2w, (Rg @ np.asarray(t_c2w).T).T, Rg
+
+
+class CameraStage(Stage):
+    """Stage 4: camera poses (pycolmap SfM, or GT for quick synthetic builds), labels and shot.
+
+    Output `stages/camera/<clip_id>.npz` (docs/interface.md §3). Frames SfM cannot register are
+    interpolated when the gap is ≤ `max_gap` frames; a longer gap cuts the clip to its longest valid
+    run, and a run shorter than `min_frames` rejects the clip with the registered count.
+    """
+
+    name = "camera"
+
+    def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
+                 overlap: int = 6, max_num_features: int = 2048, max_image_size: int = 1024,
+                 first_octave: int = 0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
+                 height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
+        if pose_source not in ("sfm", "gt"):
+            raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")
+        self.pose_source, self.max_gap, self.min_frames = pose_source, int(max_gap), int(min_frames)
+        self.sfm_options = dict(overlap=int(overlap), max_num_features=int(max_num_features),
+                                max_image_size=int(max_image_size), first_octave=int(first_octave),
+                                num_threads=int(num_threads), refine_focal=bool(refine_focal), seed=int(seed))
+        self.height_prior, self.rest_eps = float(height_prior), float(rest_eps)
+        self.real_scene_depth = float(real_scene_depth)
+
+    def _reject(self, clip: ClipRef, reason: str):
+        return ClipRejected(clip.clip_id, self.name, reason)
+
+    def run(self, clip: ClipRef, build_root: Path) -> dict[str, Any]:
+        build_root = Path(build_root)
+        ing_path = build_root / "stages" / "ingest" / f"{clip.clip_id}.npz"
+        per_path = build_root / "stages" / "perception" / f"{clip.clip_id}.npz"
+        for p, stage in ((ing_path, "ingest"), (per_path, "perception")):
+            if not p.is_file():
+                raise self._reject(clip, f"{stage} cache {p} missing: run {stage} first")
+        ing, per = load_npz(ing_path), load_npz(per_path)
+        ts, K = ing["timestamps"].astype(float), ing["K"].astype(float)
+        W, H = (int(v) for v in ing["image_size"])
+        T = len(ts)
+        gt = None
+        gi = ing["gt_index"]
+        if clip.gt_path and (gi >= 0).all():
+            if not Path(clip.gt_path).is_file():
+                raise self._reject(clip, f"ground truth {clip.gt_path} not found")
+            gt = load_npz(Path(clip.gt_path))
+            R_gt, t_gt = gt["R_c2w"][gi].astype(float), gt["t_c2w"][gi].astype(float)  # (T, 3, 3), (T, 3)
+        stats = {"n_registered": T, "n_points": 0, "reproj_error": float("nan"), "seconds": 0.0, "n_models": 0}
+
+        if self.pose_source == "gt":
+            if gt is None:
+                raise self._reject(clip, "pose_source 'gt' needs a synthetic clip with gt.npz "
+                                         f"(got kind {clip.kind!r}); use pose_source 'sfm'")
+            R, t, reg = R_gt.copy(), t_gt.copy(), np.ones(T, bool)
+        else:
+            frame_dir = build_root / "stages" / "ingest" / clip.clip_id
+            names = [f"{k:06d}.jpg" for k in range(T)]
+            work = build_root / "stages" / self.name / ".work"
+            work.mkdir(parents=True, exist_ok=True)
+            try:
+                res = run_sfm(frame_dir, names, K, (W, H), work_dir=work, **self.sfm_options)
+            except SfMError as e:
+                raise self._reject(clip, str(e)) from None
+            R, t, reg = res.R_c2w, res.t_c2w, res.registered
+            stats = {"n_registered": int(reg.sum()), "n_points": res.n_points, "reproj_error": res.reproj_error,
+                     "seconds": res.seconds["total"], "n_models": res.n_models}
+        valid, keep, reason = fill_gaps(reg, self.max_gap, self.min_frames)
+        if keep is None:
+            where = f" (frames {frame_dir})" if self.pose_source == "sfm" else ""
+            raise self._reject(clip, reason + where)
+        a, b = keep
+        R, t = interpolate_poses(R, t, reg, valid & (np.arange(T) >= a) & (np.arange(T) < b))
+        use = reg.copy()
+        use[:a] = use[b:] = False
+        if gt is not None and self.pose_source == "sfm":
+            s, Rs, tsim = align_to_reference(R[use], t[use], R_gt[use], t_gt[use])
+            R, t = apply_similarity(s, Rs, tsim, R, t)
+        elif gt is None:
+            R, t, _ = gravity_align(R, t, use)
+            if self.pose_source == "sfm" and np.isfinite(res.median_depth) and res.median_depth > 0:
+                t = t * (self.real_scene_depth / res.median_depth)  # nominal metres, see docs
+        R[~valid], t[~valid] = np.eye(3), 0.0
+        sl = slice(a, b)
+        height_px = per["bbox_xywh"][:, 3].astype(float)  # (T,)
+        motion = np.full((T, 7), np.nan)
+        motion[sl] = camera_motion_labels(R[sl], t[sl], ts[sl], height_px[sl], H, self.rest_eps)
+        motion_gt = np.full((T, 7), np.nan)
+        shot = np.full((T, 5), np.nan)
+        shot_gt = np.full((T, 5), np.nan)
+        gt_speed = np.full(T, np.nan)
+        frame3d = str(per["keypoints3d_frame"])
+        shot[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R[sl], t[sl], K,
+                                 (W, H), self.height_prior)
+        if gt is not None:
+            motion_gt[sl] = camera_motion_labels(R_gt[sl], t_gt[sl], ts[sl], height_px[sl], H, self.rest_eps)
+            _, gt_speed[sl] = velocity_direction(R_gt[sl], t_gt[sl], ts[sl], self.rest_eps)
+            shot_gt[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R_gt[sl],
+                                        t_gt[sl], K, (W, H), self.height_prior)
+        atomic_save_npz(
+            self.output_path(build_root, clip.clip_id),
+            R_c2w=R.astype(np.float64),               # (T, 3, 3) identity where not valid
+            t_c2w=t.astype(np.float64),               # (T, 3)
+            registered=reg,                           # (T,) bool
+            valid=valid,                              # (T,) bool, registered or interpolated
+            keep=np.array([a, b], np.int64),          # frames [a, b) are written
+            camera_motion=motion.astype(np.float32),  # (T, 7) NaN outside keep
+            camera_motion_gt=motion_gt.astype(np.float32),
+            shot=shot.astype(np.float32),             # (T, 5)
+            shot_gt=shot_gt.astype(np.float32),
+            gt_speed=gt_speed.astype(np.float32),     # (T,) GT camera speed (m/s), NaN for real clips
+            pose_source=np.array(self.pose_source),
+            sfm_n_registered=np.int64(stats["n_registered"]), sfm_n_points=np.int64(stats["n_points"]),
+            sfm_reproj_error=np.float64(stats["reproj_error"]), sfm_seconds=np.float64(stats["seconds"]),
+            sfm_n_models=np.int64(stats["n_models"]),
+        )
+        return {"frames": b - a, "registered": f"{int(reg.sum())}/{T}", "interpolated": int((valid & ~reg).sum()),
+                "sfm_s": round(float(stats["seconds"]), 2)}

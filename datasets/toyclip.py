@@ -20,8 +20,8 @@ from mimicam.datasets.pipeline import atomic_save_npz
 
 HALF_SIZE = 30.0   # the box world spans [-30, 30]^2 metres
 WALL_HEIGHT = 15.0
-TEX_PX = 512       # texels per surface texture
-TEX_METRES = 12.0  # one texture tile spans this many metres
+TEX_PX = 2048      # texels per surface texture
+TEX_METRES = 2 * HALF_SIZE  # one tile covers a whole surface: repeated texture would fool matching
 
 # a standing skeleton (13 keypoints, docs/interface.md §1) facing +x, left shoulder at +y, 1.8 m tall
 SKELETON = np.array([
@@ -38,7 +38,7 @@ def make_textures(seed: int = 0, n: int = 5) -> np.ndarray:
     out = np.zeros((n, TEX_PX, TEX_PX, 3), np.float32)
     for i in range(n):
         acc = np.zeros((TEX_PX, TEX_PX, 3), np.float32)
-        for cells, w in ((4, 0.6), (16, 0.8), (64, 1.0), (256, 0.5)):
+        for cells, w in ((8, 0.6), (32, 0.8), (128, 1.0), (512, 0.8), (1024, 0.4)):
             noise = rng.random((cells, cells, 3)).astype(np.float32)
             acc += w * cv2.resize(noise, (TEX_PX, TEX_PX), interpolation=cv2.INTER_CUBIC)
         acc = (acc - acc.min()) / (acc.max() - acc.min())
@@ -75,7 +75,7 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             best_t[sel], surf[sel] = t[sel], k
             tex_uv[sel] = np.stack([p[sel][:, other], p[sel][:, 2]], -1)
     img = np.full((H, W, 3), 135, np.uint8)  # sky
-    tx = (tex_uv / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
+    tx = ((tex_uv + HALF_SIZE) / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
     for k in range(textures.shape[0]):
         m = surf == k
         if not m.any():

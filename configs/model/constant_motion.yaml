@@ -1,0 +1,2 @@
+# Constant-motion baseline: predicts a_{t+1} = a_t (no parameters), for eval.
+_target_: mimicam.models.motion_predictor.ConstantMotionBaseline

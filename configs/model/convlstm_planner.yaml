@@ -1,0 +1,8 @@
+# Seq2Seq ConvLSTM planner (thesis §4.3, Tables 4.4 / 4.5): M inputs -> N future keypoint + flow maps.
+_target_: mimicam.models.convlstm_planner.ConvLSTMPlanner
+n_input: 5               # M
+n_output: 5              # N
+hidden_channels: 4       # ConvLSTM cell (Table 4.5: 10x5x4)
+background_channels: [32, 64]   # Table 4.4 F-conv1 / F-conv2
+alpha: 1.0               # flow MSE weight (Eq. 4.9)
+beta: 0.3                # keypoint MSE weight

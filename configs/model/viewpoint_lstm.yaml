@@ -1,0 +1,7 @@
+# Viewpoint predictor (thesis §4.2): K = 5 past shots, 512-unit LSTMs, Luong general attention.
+# The optimiser (Adamax, lr 1e-4) belongs to the train config.
+_target_: mimicam.models.viewpoint_lstm.ViewpointLSTM
+hidden_size: 512
+history: 5
+num_layers: 1
+min_window: 20   # shortest sliding window (frames); shot_desired offset >= min_window - history

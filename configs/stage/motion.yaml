@@ -1,0 +1,17 @@
+# @package _global_
+# Camera-motion predictor (thesis §4.4, Eq. 4.15) on DTW-matched pairs from a frozen style extractor.
+defaults:
+  - override /model: motion_predictor
+stage:
+  name: motion
+  data:
+    _target_: mimicam.train.data.motion
+    root: ${dataset.root}
+    repo_id: ${dataset.repo_id}
+    style_ckpt: checkpoints/style   # a trained stage=style checkpoint (folder or its root)
+    pairs_per_clip: 3
+    flip: true
+    seed: ${seed}
+train:
+  optimizer:
+    lr: 1.0e-3

@@ -1,0 +1,19 @@
+# @package _global_
+# Filming-style feature extractor (thesis §4.4), FG+BG+Att by default; ablations: model=style_fg_only ...
+defaults:
+  - override /model: style
+stage:
+  name: style
+  data:
+    _target_: mimicam.train.data.style
+    root: ${dataset.root}
+    repo_id: ${dataset.repo_id}
+    flip: true
+    crops_per_clip: 4
+    min_snippets: 4
+    seed: ${seed}
+train:
+  optimizer:
+    lr: 1.0e-3
+  monitor: val/accuracy
+  monitor_mode: max

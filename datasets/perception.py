@@ -1,0 +1,395 @@
+"""Perception stage (stage 2 of `mimicam-build`, docs/interface.md §3 "Stage caches").
+
+Per sampled frame: is the subject found, its 13 keypoints (pixels of the stored frame), a
+confidence per keypoint, the subject box, the 3D pose and the upper-body orientation.
+
+Backends:
+- `gt` (synthetic clips): reads gt.npz at the ingest `gt_index`, maps the pixels through the ingest
+  fit (scale + crop), and optionally mimics a detector: Gaussian pixel noise, per-keypoint dropout,
+  whole-frame misses, all seeded per clip. Keypoints that are not visible in the render (occluded,
+  behind the camera, outside the stored frame) count as not detected when `use_visibility`.
+- `mediapipe` (real clips): detector + crop + pose, as the thesis did (YOLOv3 then OpenPose on the
+  crop) because pose on a whole aerial frame misses small people: OpenCV's HOG people detector on a
+  2x upscaled frame (searched near the previous box first), a square crop around the box with a
+  margin, upscaled, mediapipe pose on it, landmarks mapped back. Without a HOG box the crop of the
+  previous box is tried, then (optionally) pose on the full frame.
+
+A frame counts as detected when the subject box is found (HOG, or pose landmarks). Missing data is
+filled from the previous frame (thesis §4.3.2): a missed frame copies the whole previous result; a
+keypoint not found in a detected frame copies its previous position. Filled values get confidence 0.
+Before the first detection, values are copied back from the first detection (still confidence 0).
+"""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
+from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
+from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
+
+# camera axes (x right, y down, z forward) → a z-up frame (x, z_c, -y_c), so that the world-frame
+# helpers (subject_frame, upper_body_orientation) apply to camera-frame skeletons of a level camera
+CAM_TO_ZUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def camera_frame_orientation(keypoints3d_cam: np.ndarray) -> np.ndarray:
+    """Upper-body yaw θ (docs/interface.md §1) of skeletons (..., 13, 3) given in camera axes,
+    taking camera -y as up (the shoulder line decides; a level camera is assumed)."""
+    kp = np.asarray(keypoints3d_cam, float) @ CAM_TO_ZUP.T
+    return upper_body_orientation(kp, CAM_TO_ZUP)
+
+
+def ffill_index(mask: np.ndarray) -> np.ndarray:
+    """Index (T,) of the last t' <= t with mask[t'] (before the first: the first one). mask must be non-empty."""
+    T = len(mask)
+    idx = np.maximum.accumulate(np.where(mask, np.arange(T), -1))
+    idx[idx < 0] = int(np.argmax(mask))
+    return idx
+
+
+def fill_from_previous(detected: np.ndarray, keypoints2d: np.ndarray, confidence: np.ndarray,
+                       bbox_xywh: np.ndarray, keypoints3d: np.ndarray, orientation: np.ndarray):
+    """Fill missed frames and missing keypoints from the previous frame (see module doc).
+
+    detected (T,), keypoints2d (T, 13, 2), confidence (T, 13), bbox_xywh (T, 4), keypoints3d (T, 13, 3),
+    orientation (T,). Returns filled copies (keypoints2d, confidence, bbox, keypoints3d, orientation);
+    confidence is 0 on every filled value."""
+    det = np.asarray(detected, bool)
+    kp2, kp3 = np.array(keypoints2d, np.float32), np.array(keypoints3d, np.float32)
+    conf = np.where(det[:, None], confidence, 0.0).astype(np.float32)
+    box, ori = np.array(bbox_xywh, np.float32), np.array(orientation, np.float32)
+    T = len(det)
+    if T == 0 or not det.any():
+        return kp2, conf, box, kp3, ori
+    # frame level: copy the last detected frame forward, the first detected frame backward
+    idx = ffill_index(det)
+    kp2, kp3, box, ori = kp2[idx], kp3[idx], box[idx], ori[idx]
+    # keypoint level, inside detected frames: same rule per keypoint on the confidence
+    have = conf > 0  # (T, 13)
+    for j in range(kp2.shape[1]):
+        if not have[:, j].any():
+            continue
+        kp2[:, j] = kp2[ffill_index(have[:, j]), j]
+    return kp2, conf, box, kp3, ori
+
+
+def _clip_boxes(box: np.ndarray, W: int, H: int) -> np.ndarray:
+    """Clip (..., 4) xywh boxes to the frame."""
+    x0 = np.clip(box[..., 0], 0, W)
+    y0 = np.clip(box[..., 1], 0, H)
+    x1 = np.clip(box[..., 0] + box[..., 2], 0, W)
+    y1 = np.clip(box[..., 1] + box[..., 3], 0, H)
+    return np.stack([x0, y0, x1 - x0, y1 - y0], -1)
+
+
+def clip_rng(seed: int, clip_id: str) -> np.random.Generator:
+    """Per-clip generator: the same clip gets the same draws whatever else is in the build."""
+    return np.random.default_rng([int(seed), zlib.crc32(clip_id.encode())])
+
+
+# ------------------------------------------------------------------------------------------ gt backend
+
+def perceive_gt(clip: ClipRef, ingest: dict[str, np.ndarray], *, noise_px: float = 0.0,
+                dropout: float = 0.0, miss_prob: float = 0.0, use_visibility: bool = True,
+                seed: int = 0) -> dict[str, np.ndarray]:
+    """Raw (unfilled) perception of a synthetic clip from its ground truth."""
+    if not clip.gt_path or not Path(clip.gt_path).is_file():
+        raise ClipRejected(clip.clip_id, "perception", f"gt backend needs gt.npz, not found: {clip.gt_path}")
+    gt = load_npz(Path(clip.gt_path))
+    gi = ingest["gt_index"]
+    if (gi < 0).any():
+        raise ClipRejected(clip.clip_id, "perception", "gt backend on a clip without ground truth "
+                                                       "(gt_index = -1); use the mediapipe backend")
+    W, H = (int(v) for v in ingest["image_size"])
+    # source (render) pixels → stored pixels, from K_stored = M @ K_gt
+    M = ingest["K"] @ np.linalg.inv(gt["K"])
+    A = M[:2]  # (2, 3)
+    T = len(gi)
+    kp2 = gt["keypoints2d"][gi] @ A[:, :2].T + A[:, 2]  # (T, 13, 2)
+    box = gt["bbox_xywh"][gi].astype(np.float64).copy()  # (T, 4)
+    box[:, :2] = box[:, :2] @ A[:, :2].T + A[:, 2]
+    box[:, 2:] = box[:, 2:] * np.diag(A[:, :2])
+    box = _clip_boxes(box, W, H)
+    kp3 = gt["keypoints3d"][gi]  # (T, 13, 3) world
+    ori = upper_body_orientation(kp3, gt["R_c2w"][gi])  # (T,)
+
+    rng = clip_rng(seed, clip.clip_id)
+    # draw every stream whatever the options, so changing one option leaves the others' draws alone
+    noise = rng.normal(0.0, 1.0, size=(T, NUM_KEYPOINTS, 2))
+    drop = rng.random((T, NUM_KEYPOINTS)) < dropout
+    miss = rng.random(T) < miss_prob
+
+    present = np.ones((T, NUM_KEYPOINTS), bool)
+    if use_visibility:
+        inside = (kp2[..., 0] >= 0) & (kp2[..., 0] < W) & (kp2[..., 1] >= 0) & (kp2[..., 1] < H)
+        present = gt["visible"][gi].astype(bool) & inside
+    kp2 = kp2 + noise_px * noise
+    present &= ~drop
+    detected = ~miss & present.any(axis=1) & (box[:, 2] > 0) & (box[:, 3] > 0)
+    return {
+        "detected": detected,
+        "keypoints2d": kp2.astype(np.float32),
+        "confidence": present.astype(np.float32),
+        "bbox_xywh": box.astype(np.float32),
+        "keypoints3d": kp3.astype(np.float32),
+        "orientation": ori.astype(np.float32),
+        "keypoints3d_frame": "world",
+    }
+
+
+# ----------------------------------------------------------------------------------- mediapipe backend
+
+# mediapipe pose landmark indices (subject's own left/right)
+_MP = dict(nose=0, l_ear=7, r_ear=8, l_shoulder=11, r_shoulder=12, l_elbow=13, r_elbow=14, l_wrist=15,
+           r_wrist=16, l_hip=23, r_hip=24, l_knee=25, r_knee=26, l_ankle=27, r_ankle=28)
+# our keypoints 3..12 (shoulders .. feet) straight from one landmark each
+_DIRECT = [_MP[n] for n in ("l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",
+                            "l_knee", "r_knee", "l_ankle", "r_ankle")]
+
+
+def landmarks_to_keypoints(lm: np.ndarray) -> np.ndarray:
+    """33 mediapipe landmarks (33, D) → our 13 keypoints (13, D) (D = 2, 3 or more columns).
+
+    head (top of head): the mid-ear point moved up along the neck (shoulders → ears) by half the neck
+    length, a yaw-independent estimate; hip: mid-hip; hands: wrists; feet: ankles."""
+    lm = np.asarray(lm, float)
+    ear = 0.5 * (lm[_MP["l_ear"]] + lm[_MP["r_ear"]])
+    sho = 0.5 * (lm[_MP["l_shoulder"]] + lm[_MP["r_shoulder"]])
+    head = ear + 0.5 * (ear - sho)
+    hip = 0.5 * (lm[_MP["l_hip"]] + lm[_MP["r_hip"]])
+    return np.vstack([head, lm[_MP["nose"]], hip, lm[_DIRECT]])
+
+
+def landmark_confidence(vis: np.ndarray) -> np.ndarray:
+    """Per-keypoint confidence (13,) from the 33 landmark visibilities (33,)."""
+    v = np.asarray(vis, float)
+    head = min(max(v[_MP["l_ear"]], v[_MP["r_ear"]]), 0.5 * (v[_MP["l_shoulder"]] + v[_MP["r_shoulder"]]))
+    hip = min(v[_MP["l_hip"]], v[_MP["r_hip"]])
+    return np.concatenate([[head, v[_MP["nose"]], hip], v[_DIRECT]])
+
+
+class PersonPoseDetector:
+    """HOG person detector + crop + mediapipe pose for one clip (stateful: tracks the last box)."""
+
+    def __init__(self, static_image_mode: bool = True, model_complexity: int = 1,
+                 min_detection_confidence: float = 0.5, min_visibility: float = 0.5,
+                 hog_upscale: float = 2.0, hog_hit_threshold: float = 0.0, hog_min_weight: float = 0.3,
+                 hog_scale: float = 1.05, track_radius: float = 2.5, crop_margin: float = 0.35,
+                 crop_size: int = 256, pose_on_previous_box: bool = True, full_frame_pose: bool = True):
+        import mediapipe as mp  # lazy: only this backend needs it
+
+        self.pose = mp.solutions.pose.Pose(static_image_mode=static_image_mode,
+                                           model_complexity=model_complexity,
+                                           min_detection_confidence=min_detection_confidence)
+        self.hog = cv2.HOGDescriptor()
+        self.hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self.min_visibility, self.hog_upscale = float(min_visibility), float(hog_upscale)
+        self.hog_hit_threshold, self.hog_min_weight = float(hog_hit_threshold), float(hog_min_weight)
+        self.hog_scale, self.track_radius = float(hog_scale), float(track_radius)
+        self.crop_margin, self.crop_size = float(crop_margin), int(crop_size)
+        self.pose_on_previous_box, self.full_frame_pose = pose_on_previous_box, full_frame_pose
+        self.prev_box: np.ndarray | None = None
+
+    def close(self) -> None:
+        self.pose.close()
+
+    # -- detector
+    def hog_boxes(self, gray: np.ndarray, roi: tuple[int, int, int, int] | None = None):
+        """HOG people boxes (N, 4) xywh in frame pixels and weights (N,), searched in roi (x0, y0, x1, y1)."""
+        x0, y0 = 0, 0
+        if roi is not None:
+            x0, y0, x1, y1 = roi
+            gray = gray[y0:y1, x0:x1]
+        s = self.hog_upscale
+        img = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR) if s != 1 else gray
+        if img.shape[0] < 128 or img.shape[1] < 64:
+            return np.zeros((0, 4)), np.zeros(0)
+        rects, weights = self.hog.detectMultiScale(img, hitThreshold=self.hog_hit_threshold,
+                                                   winStride=(8, 8), padding=(8, 8), scale=self.hog_scale)
+        if len(rects) == 0:
+            return np.zeros((0, 4)), np.zeros(0)
+        rects = np.asarray(rects, float) / s
+        rects[:, 0] += x0
+        rects[:, 1] += y0
+        weights = np.asarray(weights, float).reshape(-1)
+        keep = weights >= self.hog_min_weight
+        return rects[keep], weights[keep]
+
+    def _pick(self, rects: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
+        if len(rects) == 0:
+            return None
+        if self.prev_box is None:
+            return rects[int(np.argmax(weights))]
+        c = rects[:, :2] + rects[:, 2:] / 2
+        pc = self.prev_box[:2] + self.prev_box[2:] / 2
+        return rects[int(np.argmin(np.linalg.norm(c - pc, axis=1)))]
+
+    def _track_roi(self, W: int, H: int) -> tuple[int, int, int, int]:
+        x, y, w, h = self.prev_box
+        r = self.track_radius * max(w, h, 40.0)
+        cx, cy = x + w / 2, y + h / 2
+        return (int(max(0, cx - r)), int(max(0, cy - r)), int(min(W, cx + r)), int(min(H, cy + r)))
+
+    # -- pose
+    def pose_in_box(self, rgb: np.ndarray, box: np.ndarray | None):
+        """Mediapipe pose on a square crop around `box` (None: the whole frame).
+
+        Returns (landmarks (33, 2) frame pixels, visibility (33,), world landmarks (33, 3)) or None."""
+        H, W = rgb.shape[:2]
+        if box is None:
+            side = float(max(W, H))
+            x0, y0 = (W - side) / 2, (H - side) / 2
+        else:
+            x, y, w, h = box
+            side = max(w, h) * (1 + 2 * self.crop_margin)
+            x0, y0 = x + w / 2 - side / 2, y + h / 2 - side / 2
+        ix0, iy0, iside = int(np.floor(x0)), int(np.floor(y0)), int(np.ceil(side))
+        pad = max(0, -ix0, -iy0, ix0 + iside - W, iy0 + iside - H)
+        src = cv2.copyMakeBorder(rgb, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=(0, 0, 0)) if pad else rgb
+        crop = src[iy0 + pad:iy0 + pad + iside, ix0 + pad:ix0 + pad + iside]
+        size = self.crop_size if box is not None else max(self.crop_size, iside)
+        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_CUBIC if iside < size else cv2.INTER_AREA)
+        res = self.pose.process(np.ascontiguousarray(crop))
+        if res.pose_landmarks is None:
+            return None
+        lm = np.array([[p.x, p.y, p.visibility] for p in res.pose_landmarks.landmark])  # (33, 3)
+        uv = lm[:, :2] * iside + np.array([ix0, iy0])  # (33, 2) frame pixels
+        world = np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark])  # (33, 3)
+        return uv, lm[:, 2], world
+
+    def __call__(self, rgb: np.ndarray) -> dict[str, Any]:
+        """Detect the subject in one RGB frame (H, W, 3)."""
+        H, W = rgb.shape[:2]
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        box = None
+        if self.prev_box is not None:
+            box = self._pick(*self.hog_boxes(gray, self._track_roi(W, H)))
+        if box is None:
+            box = self._pick(*self.hog_boxes(gray))
+        pose = self.pose_in_box(rgb, box) if box is not None else None
+        if pose is None and box is None and self.prev_box is not None and self.pose_on_previous_box:
+            pose = self._accept(self.pose_in_box(rgb, self.prev_box))
+        if pose is None and box is None and self.full_frame_pose:
+            pose = self._accept(self.pose_in_box(rgb, None))
+        out = {"detected": False, "box": np.zeros(4), "keypoints2d": np.zeros((NUM_KEYPOINTS, 2)),
+               "confidence": np.zeros(NUM_KEYPOINTS), "keypoints3d": np.zeros((NUM_KEYPOINTS, 3)),
+               "has_pose": pose is not None}
+        if pose is not None:
+            uv, vis, world = pose
+            conf = landmark_confidence(vis)
+            out["keypoints2d"] = landmarks_to_keypoints(uv)
+            out["confidence"] = np.where(conf >= self.min_visibility, conf, 0.0)
+            out["keypoints3d"] = landmarks_to_keypoints(world)  # camera axes, origin mid-hip, metres
+            if box is None:
+                box = self._landmark_box(uv, vis, W, H)
+        if box is not None:
+            out["detected"], out["box"] = True, np.asarray(box, float)
+            self.prev_box = np.asarray(box, float)
+        return out
+
+    def _accept(self, pose):
+        """A pose found without a detector box counts only if its torso is clearly visible."""
+        if pose is None:
+            return None
+        vis = pose[1]
+        torso = [_MP["l_shoulder"], _MP["r_shoulder"], _MP["l_hip"], _MP["r_hip"]]
+        return pose if float(np.min(vis[torso])) >= self.min_visibility else None
+
+    def _landmark_box(self, uv, vis, W, H) -> np.ndarray:
+        pts = uv[vis >= self.min_visibility] if (vis >= self.min_visibility).sum() >= 4 else uv
+        x0, y0 = pts.min(0)
+        x1, y1 = pts.max(0)
+        h = y1 - y0
+        y0 -= 0.12 * h  # landmarks stop at the eyes/ankles: pad for the top of the head and the feet
+        y1 += 0.05 * h
+        return _clip_boxes(np.array([x0, y0, x1 - x0, y1 - y0]), W, H)
+
+
+def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: list[Path],
+                       progress: bool = False, **options: Any) -> dict[str, np.ndarray]:
+    """Raw (unfilled) perception of a real clip with HOG + crop + mediapipe pose."""
+    det = PersonPoseDetector(**options)
+    T = len(frames)
+    detected = np.zeros(T, bool)
+    kp2, conf = np.zeros((T, NUM_KEYPOINTS, 2)), np.zeros((T, NUM_KEYPOINTS))
+    kp3, box = np.zeros((T, NUM_KEYPOINTS, 3)), np.zeros((T, 4))
+    ori = np.zeros(T)
+    has_pose = np.zeros(T, bool)
+    try:
+        for t, f in enumerate(tqdm(frames, desc=f"perception {clip.clip_id}", disable=not progress,
+                                   leave=False)):
+            r = det(read_ingest_frame(f, clip.clip_id))
+            detected[t], box[t], kp2[t], conf[t], kp3[t] = (r["detected"], r["box"], r["keypoints2d"],
+                                                            r["confidence"], r["keypoints3d"])
+            has_pose[t] = r["has_pose"]
+    finally:
+        det.close()
+    # orientation from the 3D shoulder line; frames with a box but no pose take the previous pose's 3D
+    ori = camera_frame_orientation(kp3)
+    if has_pose.any():
+        kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
+    return {"detected": detected, "keypoints2d": kp2.astype(np.float32), "confidence": conf.astype(np.float32),
+            "bbox_xywh": box.astype(np.float32), "keypoints3d": kp3.astype(np.float32),
+            "orientation": ori.astype(np.float32), "keypoints3d_frame": "camera", "has_pose": has_pose}
+
+
+# ----------------------------------------------------------------------------------------------- stage
+
+class PerceptionStage(Stage):
+    """Stage 2: subject box, 13 keypoints, 3D pose and orientation per sampled frame."""
+
+    name = "perception"
+
+    def __init__(self, backend: str = "gt", min_detect_ratio: float = 0.8, seed: int = 0,
+                 noise_px: float = 0.0, dropout: float = 0.0, miss_prob: float = 0.0,
+                 use_visibility: bool = True, mediapipe: dict[str, Any] | None = None,
+                 progress: bool = False):
+        if backend not in ("gt", "mediapipe"):
+            raise ValueError(f"PerceptionStage: unknown backend {backend!r}; expected 'gt' or 'mediapipe'")
+        self.backend, self.min_detect_ratio, self.seed = backend, float(min_detect_ratio), int(seed)
+        self.gt_options = dict(noise_px=float(noise_px), dropout=float(dropout), miss_prob=float(miss_prob),
+                               use_visibility=bool(use_visibility))
+        self.mediapipe_options = dict(mediapipe or {})
+        self.progress = progress
+
+    def run(self, clip: ClipRef, build_root: Path) -> dict[str, Any]:
+        build_root = Path(build_root)
+        ing_path = IngestStage().output_path(build_root, clip.clip_id)
+        if not ing_path.is_file():
+            raise ClipRejected(clip.clip_id, self.name, f"ingest cache {ing_path} missing: run ingest first")
+        ingest = load_npz(ing_path)
+        if self.backend == "gt":
+            raw = perceive_gt(clip, ingest, seed=self.seed, **self.gt_options)
+        else:
+            frames = ingest_frame_paths(build_root, clip.clip_id, len(ingest["timestamps"]))
+            raw = perceive_mediapipe(clip, ingest, frames, progress=self.progress, **self.mediapipe_options)
+        det = raw["detected"]
+        ratio = float(det.mean()) if len(det) else 0.0
+        if ratio < self.min_detect_ratio:
+            raise ClipRejected(clip.clip_id, self.name,
+                               f"subject found in {int(det.sum())}/{len(det)} frames of {Path(clip.path)} "
+                               f"(detect ratio {ratio:.3f} < min_detect_ratio {self.min_detect_ratio:g}, "
+                               f"{self.backend} backend)")
+        kp2, conf, box, kp3, ori = fill_from_previous(det, raw["keypoints2d"], raw["confidence"],
+                                                      raw["bbox_xywh"], raw["keypoints3d"], raw["orientation"])
+        extra = {"has_pose": raw["has_pose"]} if "has_pose" in raw else {}
+        atomic_save_npz(
+            self.output_path(build_root, clip.clip_id),
+            keypoints2d=kp2,                                   # (T, 13, 2) float32 pixels
+            confidence=conf,                                   # (T, 13) float32, 0 where filled
+            detected=det.astype(bool),                         # (T,)
+            bbox_xywh=box,                                     # (T, 4) float32 pixels
+            keypoints3d=kp3,                                   # (T, 13, 3) float32
+            keypoints3d_frame=np.array(raw["keypoints3d_frame"]),
+            orientation=ori,                                   # (T,) float32 radians
+            detect_ratio=np.float64(ratio),
+            **extra,
+        )
+        return {"frames": len(det), "detect_ratio": round(ratio, 3)}

@@ -1,0 +1,312 @@
+"""Fast numpy + OpenCV rasteriser of a synthetic aerial frame, with the frame's ground truth.
+
+Public entry point: `render_frame(world, body, look, K, R_c2w, t_c2w, size)` → (BGR image, `FrameGT`).
+It is what the dataset generator calls per frame and what a closed-loop flight simulator can call
+for any camera pose. Drawing order (painter's algorithm):
+  1. ground plane, warped from a tiling texture through the plane→image homography, faded into the
+     sky colour with distance; sky gradient above the horizon (both computed per pixel, vectorised);
+  2. scene objects that do not occlude the subject, far to near, each visible face textured through
+     its own homography inside its bounding rectangle;
+  3. the subject: shaded capsules and spheres per limb, far to near;
+  4. scene objects that occlude the subject (a face plane separates the camera from the subject).
+Keypoint visibility is a ray test against the objects' convex hulls; the subject box comes from
+the drawn silhouette (occluders erase it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from mimicam.datasets.geometry import project
+from mimicam.datasets.synthetic.bvh import L_HIPJ, NECK, R_HIPJ
+from mimicam.datasets.synthetic.world import SceneObject, World
+
+NEAR = 0.05          # metres: near clipping plane
+_SHIFT = 4           # sub-pixel bits for polygon filling
+_CIRCLE = np.stack([np.cos(np.linspace(0, 2 * np.pi, 14, endpoint=False)),
+                    np.sin(np.linspace(0, 2 * np.pi, 14, endpoint=False))], -1)   # (14, 2)
+
+
+@dataclass
+class SubjectLook:
+    """Appearance of the subject: height and clothing colours (BGR)."""
+
+    height: float
+    skin: tuple
+    hair: tuple
+    shirt: tuple
+    pants: tuple
+    left: tuple      # accent of the subject's left arm and leg
+    right: tuple     # accent of the right arm and leg
+    shoes: tuple
+
+
+def random_look(rng: np.random.Generator, height: float) -> SubjectLook:
+    """Random clothing colours; left and right accents differ clearly (opposite hues)."""
+    def hsv(h, s, v):
+        c = cv2.cvtColor(np.uint8([[[h % 180, s, v]]]), cv2.COLOR_HSV2BGR)[0, 0]
+        return tuple(int(x) for x in c)
+    h = int(rng.integers(0, 180))
+    skin_v = int(rng.integers(90, 230))
+    return SubjectLook(
+        height=float(height), skin=hsv(12, 120, skin_v), hair=hsv(15, 150, int(rng.integers(20, 90))),
+        shirt=hsv(h, int(rng.integers(120, 255)), int(rng.integers(120, 255))),
+        pants=hsv(int(rng.integers(0, 180)), int(rng.integers(40, 200)), int(rng.integers(40, 160))),
+        left=hsv(h + 60, 230, 230), right=hsv(h + 150, 230, 200), shoes=hsv(0, 0, int(rng.integers(10, 60))))
+
+
+@dataclass
+class FrameGT:
+    """Ground truth of one rendered frame."""
+
+    keypoints2d: np.ndarray   # (13, 2) pixels
+    depth: np.ndarray         # (13,) camera z
+    in_frame: np.ndarray      # (13,) bool
+    visible: np.ndarray       # (13,) bool: in front, in frame, not occluded by objects
+    bbox_xywh: np.ndarray     # (4,) from the silhouette; zeros when the subject is not visible
+    silhouette_pixels: int
+
+
+class _Canvas:
+    """Per-size constants (normalised pixel rays) reused across frames."""
+
+    _cache: dict = {}
+
+    @classmethod
+    def get(cls, K: np.ndarray, size: tuple[int, int]):
+        key = (size, tuple(np.round(K.ravel(), 9)))
+        if key not in cls._cache:
+            W, H = size
+            u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+            xn = (u - K[0, 2]) / K[0, 0]
+            yn = (v - K[1, 2]) / K[1, 1]
+            inv = (1.0 / np.sqrt(xn * xn + yn * yn + 1)).astype(np.float32)
+            cls._cache = {key: ((xn * inv).astype(np.float32), (yn * inv).astype(np.float32), inv)}
+        return cls._cache[key]
+
+
+_LUT_N = 2048
+
+
+def _background(world: World, K, R, t, size) -> np.ndarray:
+    """Ground plane + sky + distance fog (H, W, 3) uint8. Sky colour and fog depend only on the
+    sine of the pixel ray's elevation, so both come from look-up tables."""
+    W, H = size
+    xa, ya, inv = _Canvas.get(K, size)
+    r3 = R[2].astype(np.float32)                                    # world z of the camera axes
+    s = r3[0] * xa + r3[1] * ya + r3[2] * inv                       # (H, W) sine of ray elevation
+    idx = ((s + 1.0) * (0.5 * (_LUT_N - 1))).astype(np.int32)
+    np.clip(idx, 0, _LUT_N - 1, out=idx)
+    sl = np.linspace(-1.0, 1.0, _LUT_N)
+    with np.errstate(divide="ignore", over="ignore"):
+        dist = np.where(sl < -1e-6, t[2] / np.maximum(-sl, 1e-9), np.inf)
+        alpha_lut = np.exp(-dist / world.fog_distance).astype(np.float32)
+    el = np.clip(sl, 0.0, 1.0) ** 0.6
+    hor, zen = world.sky_horizon.astype(np.float32), world.sky_zenith.astype(np.float32)
+    sky_lut = np.clip(hor + (zen - hor) * el[:, None], 0, 255).astype(np.uint8)   # (N, 3)
+    S = world.ground.shape[0]
+    tex = world.ground_texel
+    # texture origin near the camera (the texture tiles), so warp coordinates stay small
+    ox = np.floor(t[0] / (tex * S)) * tex * S
+    oy = np.floor(t[1] / (tex * S)) * tex * S
+    A = np.array([[tex, 0.0, ox - t[0]], [0.0, tex, oy - t[1]], [0.0, 0.0, -t[2]]])
+    Hm = K @ R.T @ A                                                # texture (col, row, 1) → pixel
+    ground = cv2.warpPerspective(world.ground, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    alpha = alpha_lut[idx]                                          # (H, W) 1 near, 0 far / sky
+    sky = sky_lut[idx]                                              # (H, W, 3)
+    return cv2.blendLinear(ground, sky, alpha, 1.0 - alpha)
+
+
+def _clip_near(pc: np.ndarray) -> np.ndarray:
+    """Clip a convex polygon (n, 3) in camera coordinates against z >= NEAR."""
+    inside = pc[:, 2] >= NEAR
+    if inside.all():
+        return pc
+    if not inside.any():
+        return pc[:0]
+    out = []
+    n = len(pc)
+    for i in range(n):
+        a, b = pc[i], pc[(i + 1) % n]
+        ia, ib = a[2] >= NEAR, b[2] >= NEAR
+        if ia:
+            out.append(a)
+        if ia != ib:
+            s = (NEAR - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out)
+
+
+def _face_basis(n: np.ndarray):
+    e1 = np.cross(np.array([0.0, 0.0, 1.0]), n)
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.array([1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
+    W, H = img.shape[1], img.shape[0]
+    cam_side = obj.normals @ t - obj.offsets                        # > 0: face looks at the camera
+    for fi in np.nonzero(cam_side > 1e-9)[0]:
+        P = obj.vertices[obj.faces[fi]]                             # (n, 3)
+        pc = _clip_near((P - t) @ R)
+        if len(pc) < 3:
+            continue
+        uv = (pc[:, :2] / pc[:, 2:3]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+        x0, y0 = np.floor(uv.min(0)).astype(int)
+        x1, y1 = np.ceil(uv.max(0)).astype(int) + 1
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        n = obj.normals[fi]
+        e1, e2 = _face_basis(n)
+        tex = obj.texel
+        A = np.stack([tex * e1, tex * e2, P[0] - t], axis=1)
+        Hm = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ K @ R.T @ A
+        bw, bh = x1 - x0, y1 - y0
+        patch = cv2.warpPerspective(obj.texture, Hm, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        shade = world.ambient + (1 - world.ambient) * max(0.0, float(n @ world.light_dir))
+        patch = cv2.convertScaleAbs(patch, alpha=shade)
+        m = np.zeros((bh, bw), np.uint8)
+        poly = np.round((uv - [x0, y0]) * (1 << _SHIFT)).astype(np.int32)
+        cv2.fillConvexPoly(m, poly, 255, cv2.LINE_8, _SHIFT)
+        roi = img[y0:y1, x0:x1]
+        np.copyto(roi, patch, where=(m > 0)[..., None])
+        if mask is not None:
+            cv2.fillConvexPoly(mask[y0:y1, x0:x1], poly, 0, cv2.LINE_8, _SHIFT)
+
+
+def _separates(obj: SceneObject, t: np.ndarray, point: np.ndarray) -> bool:
+    """True when a face plane of the object has the camera outside and `point` inside: the object
+    lies between them (drawn after the subject)."""
+    cam = obj.normals @ t - obj.offsets
+    pt = obj.normals @ point - obj.offsets
+    return bool(np.any((cam > 0) & (pt < 0)))
+
+
+def occluded(objects: list[SceneObject], t: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the segment camera → point crosses one of the convex objects (Cyrus-Beck)."""
+    points = np.atleast_2d(points)
+    out = np.zeros(len(points), bool)
+    d = points - t                                                  # (N, 3)
+    for obj in objects:
+        num = obj.offsets[None, :] - (obj.normals @ t)[None, :]     # (1, F)
+        den = d @ obj.normals.T                                     # (N, F)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = num / den
+        enter = np.where(den < 0, s, -np.inf).max(1)
+        exit_ = np.where(den > 0, s, np.inf).min(1)
+        parallel_out = ((np.abs(den) < 1e-12) & (num < 0)).any(1)
+        hit = (enter <= exit_) & (enter < 1 - 1e-6) & (exit_ > 1e-6) & ~parallel_out
+        out |= hit
+    return out
+
+
+def _subject_primitives(body: np.ndarray, look: SubjectLook):
+    """List of (kind, a, b, radius, colour): capsules a→b and spheres at a."""
+    Hh = look.height
+    up = np.array([0.0, 0.0, 1.0])
+    sh = body[3] - body[4]
+    fwd = np.cross(sh, up)
+    fwd /= max(np.linalg.norm(fwd), 1e-9)
+    head_c = body[0] - 0.065 * Hh * up
+    hip_c = 0.5 * (body[L_HIPJ] + body[R_HIPJ])
+
+    def mix(a, b, w=0.5):
+        return tuple(int((1 - w) * x + w * y) for x, y in zip(a, b))
+    prims = [
+        ("cap", body[NECK] - 0.02 * Hh * up, hip_c + 0.04 * Hh * up, 0.075 * Hh, look.shirt),
+        ("cap", body[3], body[4], 0.035 * Hh, look.shirt),
+        ("cap", body[L_HIPJ], body[R_HIPJ], 0.055 * Hh, look.pants),
+        ("cap", body[NECK], head_c, 0.028 * Hh, look.skin),
+        ("sph", head_c - 0.012 * Hh * fwd, None, 0.066 * Hh, look.hair),
+        ("sph", head_c + 0.006 * Hh * fwd - 0.008 * Hh * up, None, 0.06 * Hh, look.skin),
+        ("sph", body[1], None, 0.014 * Hh, mix(look.skin, (40, 40, 160), 0.6)),
+    ]
+    for s, (sh_i, el, ha, hj, kn, ft) in (("l", (3, 5, 7, L_HIPJ, 9, 11)), ("r", (4, 6, 8, R_HIPJ, 10, 12))):
+        acc = look.left if s == "l" else look.right
+        prims += [
+            ("cap", body[sh_i], body[el], 0.03 * Hh, mix(look.shirt, acc, 0.7)),
+            ("cap", body[el], body[ha], 0.025 * Hh, acc),
+            ("sph", body[ha], None, 0.03 * Hh, look.skin),
+            ("cap", body[hj], body[kn], 0.045 * Hh, mix(look.pants, acc, 0.35)),
+            ("cap", body[kn], body[ft], 0.036 * Hh, mix(look.pants, acc, 0.35)),
+            ("cap", body[ft], body[ft] + 0.11 * Hh * fwd - 0.02 * Hh * up, 0.028 * Hh, mix(look.shoes, acc, 0.3)),
+        ]
+    return prims
+
+
+def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
+    f = K[0, 0]
+    light_c = R.T @ world.light_dir                                 # light direction, camera frame
+    ld = light_c[:2] / max(np.linalg.norm(light_c[:2]), 1e-9)
+    items = []
+    for kind, a, b, r, col in _subject_primitives(body, look):
+        pts = [a] if b is None else [a, b]
+        pc = (np.array(pts) - t) @ R                                # (n, 3)
+        if (pc[:, 2] < NEAR).any():
+            continue
+        items.append((float(pc[:, 2].mean()), pc, r, col))
+    items.sort(key=lambda it: -it[0])                              # far to near
+    amb = world.ambient
+    for _, pc, r, col in items:
+        uv = pc[:, :2] / pc[:, 2:3] * f + [K[0, 2], K[1, 2]]
+        rad = f * r / pc[:, 2]
+        base = tuple(float(c) * (0.45 + 0.45 * amb) for c in col)
+        hi = tuple(min(255.0, float(c) * (0.8 + 0.4 * amb)) for c in col)
+        outline = np.concatenate([uv[i] + rad[i] * _CIRCLE for i in range(len(uv))])
+        hull = cv2.convexHull(np.round(outline * (1 << _SHIFT)).astype(np.int32))
+        cv2.fillConvexPoly(img, hull, base, cv2.LINE_AA, _SHIFT)
+        cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, _SHIFT)
+        # highlight on the lit side: a thinner copy shifted towards the light
+        inner = np.concatenate([uv[i] + 0.3 * rad[i] * ld * np.array([1, -1]) * -1 + 0.55 * rad[i] * _CIRCLE
+                                for i in range(len(uv))])
+        inner = uv.mean(0) + (inner - uv.mean(0))
+        hull2 = cv2.convexHull(np.round(inner * (1 << _SHIFT)).astype(np.int32))
+        cv2.fillConvexPoly(img, hull2, hi, cv2.LINE_AA, _SHIFT)
+
+
+def render_frame(world: World, body: np.ndarray, look: SubjectLook, K: np.ndarray, R_c2w: np.ndarray,
+                 t_c2w: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, FrameGT]:
+    """Render one frame (H, W, 3) uint8 BGR of `world` with the subject at `body` (16, 3) (world, order
+    `bvh.BODY_NAMES`) seen by a pinhole camera K (3, 3), pose camera-to-world R_c2w (3, 3), t_c2w (3,),
+    image `size` = (W, H). Returns the image and the frame's `FrameGT`."""
+    W, H = size
+    R, t = np.asarray(R_c2w, float), np.asarray(t_c2w, float)
+    img = _background(world, K, R, t, size)
+    mask = np.zeros((H, W), np.uint8)
+    centre = body[:13].mean(0)
+    order = sorted(world.objects, key=lambda o: -float(np.linalg.norm(o.centre - t)))
+    front = [o for o in order if _separates(o, t, centre)]
+    for o in order:
+        if not any(o is f for f in front):
+            _draw_object(img, o, world, K, R, t)
+    _draw_subject(img, mask, body, look, world, K, R, t)
+    for o in front:
+        _draw_object(img, o, world, K, R, t, mask)
+    kp = body[:13]
+    uv, z = project(kp, K, R, t)                                    # (13, 2), (13,)
+    in_front = z > NEAR
+    in_frame = in_front & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    occ = occluded(world.objects, t, kp)
+    visible = in_frame & ~occ
+    x, y, w, h = cv2.boundingRect(mask)
+    n_sil = int(cv2.countNonZero(mask))
+    bbox = np.array([x, y, w, h], float) if n_sil else np.zeros(4)
+    return img, FrameGT(uv, z, in_frame, visible, bbox, n_sil)
+
+
+def postprocess(img: np.ndarray, rng: np.random.Generator, noise_sigma: float = 0.0,
+                prev: np.ndarray | None = None, motion_blur: float = 0.0) -> np.ndarray:
+    """Optional sensor effects: Gaussian pixel noise (sigma in grey levels) and a temporal blur
+    (blend with the previous frame, weight `motion_blur`)."""
+    if motion_blur > 0 and prev is not None:
+        img = cv2.addWeighted(img, 1.0 - motion_blur, prev, motion_blur, 0.0)
+    if noise_sigma > 0:
+        n = rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+        img = np.clip(img.astype(np.float32) + n, 0, 255).astype(np.uint8)
+    return img

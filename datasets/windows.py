@@ -1,0 +1,386 @@
+"""Training windows from the LeRobot datasets that the builders write (docs/interface.md §3–§4).
+
+The LeRobot dataset is the format on disk; reading random windows through `LeRobotDataset.__getitem__`
+is too slow to train from (~50 ms a window), so a split is loaded once into per-episode arrays
+(`load_episodes`) and each stage's `*Data` class slices its samples from them. Horizontal flips, with
+the sign changes of docs/interface.md, are in `flip_frames`, the one implementation.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from mimicam.datasets.geometry import FLIP_PERM, STYLE_NAMES
+
+SNIPPET_LEN, SNIPPET_STRIDE = 8, 4  # thesis §4.4: snippets of 8 frames, stride 4
+
+
+class DatasetError(Exception):
+    """A dataset that is missing, empty, or lacks what a stage needs."""
+
+
+@dataclass
+class Episode:
+    """One clip of a built dataset, fully in memory: feature key → (T, ...) array."""
+
+    index: int
+    clip_id: str
+    split: str
+    styles: list[str]
+    data: dict[str, np.ndarray]
+    segments: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def length(self) -> int:
+        return len(next(iter(self.data.values())))
+
+    @property
+    def single_style(self) -> int | None:
+        """Style id of a single-style clip, None for mixed or unlabelled clips."""
+        ids = np.unique(self.data["style"]) if "style" in self.data else []
+        return int(ids[0]) if len(ids) == 1 and ids[0] >= 0 else None
+
+
+# -- loading ------------------------------------------------------------------------------------
+def _read_extra(root: Path) -> dict[int, dict[str, Any]]:
+    path = root / "meta" / "episodes_extra.jsonl"
+    if not path.exists():
+        return {}
+    out = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            out[int(rec["episode_index"])] = rec
+    return out
+
+
+def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Sequence[str] | None = None,
+                  splits: Sequence[str] | None = None) -> list[Episode]:
+    """Load the episodes of the given splits from a LeRobot dataset into memory.
+
+    `keys` picks the feature columns (default: all non-image features plus `style`); the split of an
+    episode comes from `meta/episodes_extra.jsonl` (written by the builder).
+    """
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").exists():
+        raise DatasetError(f"no LeRobot dataset at {root} (missing meta/info.json): build it with mimicam-build")
+    ds = LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    extra = _read_extra(root)
+    hf = ds.hf_dataset
+    available = set(hf.column_names)
+    if keys is None:
+        keys = [k for k, f in ds.meta.features.items() if f["dtype"] not in ("image", "video")
+                and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
+    missing = [k for k in keys if k not in available]
+    if missing:
+        raise DatasetError(f"dataset {root} lacks features {missing}; it has {sorted(available)}")
+    ep_index = np.asarray(hf.with_format("numpy")["episode_index"][:])
+    wanted = [e for e in np.unique(ep_index)
+              if splits is None or extra.get(int(e), {}).get("split", "train") in splits]
+    if not wanted:
+        raise DatasetError(f"dataset {root} has no episodes in splits {list(splits or [])}")
+    rows = np.nonzero(np.isin(ep_index, wanted))[0]
+    sub = hf.select(rows.tolist()).with_format("numpy")
+    cols = {k: _stack(sub[k][:]) for k in keys}
+    eps = ep_index[rows]
+    episodes = []
+    for e in wanted:
+        sel = eps == e
+        meta = extra.get(int(e), {})
+        data = {k: v[sel] for k, v in cols.items()}
+        if "style" in data:
+            data["style"] = data["style"].reshape(-1).astype(np.int64)
+        for flag in ("frame_valid",):
+            if flag in data:
+                data[flag] = data[flag].reshape(-1).astype(bool)
+        episodes.append(Episode(int(e), str(meta.get("clip_id", f"episode_{int(e):04d}")),
+                                str(meta.get("split", "train")), list(meta.get("styles", [])), data,
+                                list(meta.get("segments", []))))
+    return episodes
+
+
+def _stack(col: Any) -> np.ndarray:
+    arr = np.asarray(col)
+    if arr.dtype == object:
+        arr = np.stack([np.asarray(x) for x in col])
+    return arr
+
+
+# -- horizontal flip ----------------------------------------------------------------------------
+def flip_frames(key: str, x: np.ndarray) -> np.ndarray:
+    """Mirror a (T, ...) feature array left↔right with the sign changes of docs/interface.md."""
+    x = np.array(x, copy=True)
+    if key == "observation.image":           # (T, H, W, 3) or (T, 3, H, W)
+        axis = 2 if x.shape[-1] == 3 else 3
+        return np.flip(x, axis=axis).copy()
+    if key == "observation.keypoint_maps":   # (T, 13, 20, 40)
+        return x[:, list(FLIP_PERM), :, ::-1].copy()
+    if key in ("observation.flow", "observation.bg_motion"):  # (T, 2, h, w): u → -u
+        x = x[..., ::-1].copy()
+        x[:, 0] *= -1.0
+        return x
+    if key == "observation.fg":              # (T, 6): cx → 1 - cx, sin θ → -sin θ
+        x[:, 0] = 1.0 - x[:, 0]
+        x[:, 5] *= -1.0
+        return x
+    if key == "observation.keypoints2d":     # (T, 13, 3): u → 1 - u, swap left/right
+        x = x[:, list(FLIP_PERM)]
+        x[..., 0] = 1.0 - x[..., 0]
+        return x
+    if key == "observation.shot":            # (T, 5): screen x and subject-frame lateral (y_s) flip
+        x[:, 0] *= -1.0
+        x[:, 3] *= -1.0
+        return x
+    if key.startswith("action.camera_motion"):  # (T, 7): ω → (ωx, -ωy, -ωz), v → (-vx, vy, vz)
+        x[:, 1] *= -1.0
+        x[:, 2] *= -1.0
+        x[:, 3] *= -1.0
+        return x
+    return x  # style, validity, poses etc. are not used flipped
+
+
+def flip_episode(ep: Episode) -> Episode:
+    return Episode(ep.index, ep.clip_id + "~flip", ep.split, ep.styles,
+                   {k: flip_frames(k, v) for k, v in ep.data.items()}, ep.segments)
+
+
+# -- offset windows (lerobot-style delta indices) ------------------------------------------------
+def window(ep: Episode, key: str, t: int, offsets: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Frames `t + offsets` of one feature, clamped at the clip ends, with an `is_pad` mask."""
+    idx = t + np.asarray(offsets)
+    pad = (idx < 0) | (idx >= ep.length)
+    return ep.data[key][np.clip(idx, 0, ep.length - 1)], pad
+
+
+def valid_starts(ep: Episode, offsets: Sequence[int]) -> np.ndarray:
+    """Sample frames t whose whole window lies inside the clip and on valid frames."""
+    lo, hi = -min(offsets), ep.length - max(offsets)
+    ts = np.arange(max(lo, 0), max(hi, 0))
+    if "frame_valid" in ep.data and len(ts):
+        ok = ep.data["frame_valid"]
+        ts = np.array([t for t in ts if ok[t + np.asarray(offsets)].all()], dtype=np.int64)
+    return ts
+
+
+# -- snippets -----------------------------------------------------------------------------------
+def snippets(x: np.ndarray, length: int = SNIPPET_LEN, stride: int = SNIPPET_STRIDE) -> np.ndarray:
+    """(T, ...) → (S, length, ...) overlapping snippets; S = 1 + (T - length) // stride."""
+    if len(x) < length:
+        raise DatasetError(f"clip of {len(x)} frames is shorter than one snippet ({length})")
+    starts = range(0, len(x) - length + 1, stride)
+    return np.stack([x[s:s + length] for s in starts])
+
+
+def fg_bg_snippets(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
+    fg = snippets(ep.data["observation.fg"].astype(np.float32))                 # (S, 8, 6)
+    bg = ep.data["observation.bg_motion"].astype(np.float32)
+    bg = snippets(bg.reshape(len(bg), -1))                                      # (S, 8, 128)
+    return fg, bg
+
+
+# -- stage data -----------------------------------------------------------------------------------
+class StageData:
+    """Samples of one training stage as tensors. Subclasses fill `self.tensors` (key → (N, ...))."""
+
+    tensors: dict[str, torch.Tensor]
+
+    def __len__(self) -> int:
+        return len(next(iter(self.tensors.values())))
+
+    def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {k: v[idx] for k, v in self.tensors.items()}
+
+
+def _splits(episodes: list[Episode], split: str) -> list[Episode]:
+    out = [e for e in episodes if e.split == split]
+    return out
+
+
+class ViewpointData(StageData):
+    """Thesis §4.2 training tuples: in a window of N frames (N from `min_window` to the clip length),
+    the first K shots are s_≤t, shot K+1 is the next shot s_e and shot N the desired shot s_d."""
+
+    def __init__(self, episodes: list[Episode], k: int = 5, min_window: int = 20, flip: bool = True,
+                 max_tuples_per_clip: int | None = None, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        past, desired, nxt = [], [], []
+        eps = list(episodes) + ([flip_episode(e) for e in episodes] if flip else [])
+        for ep in eps:
+            shot = ep.data["observation.shot"].astype(np.float32)              # (T, 5)
+            valid = ep.data.get("frame_valid", np.ones(len(shot), bool))
+            T = len(shot)
+            tuples = [(s, n) for n in range(min(min_window, T), T + 1) for s in range(0, T - n + 1)
+                      if n > k and valid[s:s + n].all()]
+            if max_tuples_per_clip and len(tuples) > max_tuples_per_clip:
+                tuples = [tuples[i] for i in rng.choice(len(tuples), max_tuples_per_clip, replace=False)]
+            for s, n in tuples:
+                past.append(shot[s:s + k])
+                nxt.append(shot[s + k])
+                desired.append(shot[s + n - 1])
+        if not past:
+            raise DatasetError(f"no viewpoint tuples: clips shorter than K+1={k + 1} frames or all invalid")
+        self.tensors = {"shot_past": torch.from_numpy(np.stack(past)),          # (N, K, 5)
+                        "shot_desired": torch.from_numpy(np.stack(desired)),    # (N, 5)
+                        "shot_next": torch.from_numpy(np.stack(nxt))}           # (N, 5)
+
+
+class PlannerData(StageData):
+    """ConvLSTM windows: M observed frames (image, keypoint maps, flow) and the next N frames' maps.
+
+    Windows are sliced from the episodes on demand (images would not fit in memory as windows)."""
+
+    KEYS = {"image": "observation.image", "keypoint_maps": "observation.keypoint_maps",
+            "flow": "observation.flow"}
+
+    def __init__(self, episodes: list[Episode], m: int, n: int, flip: bool = True):
+        self.episodes = list(episodes) + ([flip_episode(e) for e in episodes] if flip else [])
+        self.past = list(range(-m + 1, 1))
+        self.future = list(range(1, n + 1))
+        for ep in self.episodes:
+            img = ep.data["observation.image"]
+            if img.shape[-1] == 3:                                             # (T, H, W, 3) → (T, 3, H, W)
+                ep.data["observation.image"] = np.ascontiguousarray(img.transpose(0, 3, 1, 2))
+        self.index = [(i, int(t)) for i, ep in enumerate(self.episodes)
+                      for t in valid_starts(ep, self.past + self.future)]
+        if not self.index:
+            raise DatasetError(f"no planner windows of {m}+{n} frames in {len(episodes)} clips")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        cols: dict[str, list[np.ndarray]] = {}
+        for i in idx.tolist():
+            e, t = self.index[i]
+            ep = self.episodes[e]
+            for name, key in self.KEYS.items():
+                cols.setdefault(name, []).append(window(ep, key, t, self.past)[0])
+            for name in ("keypoint_maps", "flow"):
+                cols.setdefault("future_" + name, []).append(window(ep, self.KEYS[name], t, self.future)[0])
+        b = {k: torch.from_numpy(np.stack(v)) for k, v in cols.items()}
+        img = b["image"]
+        b["image"] = img.float() / 255.0 if img.dtype == torch.uint8 else img.float()  # (B, M, 3, 160, 320)
+        for k in ("keypoint_maps", "flow", "future_keypoint_maps", "future_flow"):
+            b[k] = b[k].float()                                               # (B, M|N, C, 20, 40)
+        return b
+
+
+def _pad_snippets(items: list[tuple[np.ndarray, np.ndarray]]):
+    s_max = max(len(fg) for fg, _ in items)
+    B = len(items)
+    fg_out = np.zeros((B, s_max) + items[0][0].shape[1:], np.float32)
+    bg_out = np.zeros((B, s_max) + items[0][1].shape[1:], np.float32)
+    mask = np.zeros((B, s_max), bool)
+    for i, (fg, bg) in enumerate(items):
+        fg_out[i, :len(fg)], bg_out[i, :len(bg)], mask[i, :len(fg)] = fg, bg, True
+    return torch.from_numpy(fg_out), torch.from_numpy(bg_out), torch.from_numpy(mask)
+
+
+class StyleData(StageData):
+    """Style classification samples: whole single-style clips (and, for training, random temporal
+    crops of at least `min_snippets` snippets), as padded snippet sequences with a mask."""
+
+    def __init__(self, episodes: list[Episode], flip: bool = True, crops_per_clip: int = 0,
+                 min_snippets: int = 4, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        items, labels, clip_ids = [], [], []
+        eps = [e for e in episodes if e.single_style is not None]
+        if not eps:
+            raise DatasetError("no single-style clips for style training")
+        eps = eps + ([flip_episode(e) for e in eps] if flip else [])
+        for ep in eps:
+            fg, bg = fg_bg_snippets(ep)
+            variants = [(fg, bg)]
+            for _ in range(crops_per_clip):
+                if len(fg) > min_snippets:
+                    n = int(rng.integers(min_snippets, len(fg) + 1))
+                    s = int(rng.integers(0, len(fg) - n + 1))
+                    variants.append((fg[s:s + n], bg[s:s + n]))
+            for v in variants:
+                items.append(v)
+                labels.append(ep.single_style)
+                clip_ids.append(ep.clip_id)
+        fg, bg, mask = _pad_snippets(items)
+        self.clip_ids = clip_ids
+        self.tensors = {"fg_snippets": fg, "bg_snippets": bg, "snippet_mask": mask,   # (N, S, 8, 6) ...
+                        "style": torch.tensor(labels, dtype=torch.int64)}
+
+
+class MotionData(StageData):
+    """Meta-learning pairs of thesis Eq. 4.15: a content clip and a style clip of the same style; each
+    content snippet is matched to a style snippet by DTW on the concatenated snippet embeddings of the
+    frozen style extractor. Current motion = label at the snippet's last frame, target = the next one."""
+
+    def __init__(self, episodes: list[Episode], style_model: torch.nn.Module, pairs_per_clip: int = 2,
+                 flip: bool = True, seed: int = 0, motion_key: str = "action.camera_motion"):
+        from mimicam.models.motion_predictor import match_snippets_dtw
+
+        rng = np.random.default_rng(seed)
+        eps = [e for e in episodes if e.single_style is not None]
+        eps = eps + ([flip_episode(e) for e in eps] if flip else [])
+        emb = {id(e): embed_episode(style_model, e) for e in eps}
+        by_style: dict[int, list[Episode]] = {}
+        for e in eps:
+            by_style.setdefault(e.single_style, []).append(e)
+        cols: dict[str, list[np.ndarray]] = {}
+
+        def add(**kw: np.ndarray) -> None:
+            for k, v in kw.items():
+                cols.setdefault(k, []).append(v)
+
+        for content in eps:
+            partners = [e for e in by_style[content.single_style] if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
+            if not partners:
+                continue
+            for j in rng.choice(len(partners), min(pairs_per_clip, len(partners)), replace=False):
+                style = partners[int(j)]
+                ce, se = emb[id(content)], emb[id(style)]
+                path = match_snippets_dtw(np.concatenate([ce["fg"], ce["bg"]], 1),
+                                          np.concatenate([se["fg"], se["bg"]], 1))
+                match = {}
+                for a, b in path:
+                    match.setdefault(int(a), int(b))
+                mc, ms = content.data[motion_key], style.data[motion_key]
+                for a, b in sorted(match.items()):
+                    ta, tb = a * SNIPPET_STRIDE + SNIPPET_LEN - 1, b * SNIPPET_STRIDE + SNIPPET_LEN - 1
+                    if ta + 1 >= len(mc) or tb + 1 >= len(ms):
+                        continue
+                    if not (np.isfinite(mc[ta:ta + 2]).all() and np.isfinite(ms[tb:tb + 2]).all()):
+                        continue
+                    add(style_feature=se["style"], fg_embed=ce["fg"][a], bg_embed=ce["bg"][a],
+                        motion=mc[ta], motion_next=mc[ta + 1],
+                        style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
+                        style_motion=ms[tb], style_motion_next=ms[tb + 1],
+                        style_id=np.int64(content.single_style))
+        if not cols:
+            raise DatasetError("no motion-predictor pairs: each style needs at least two clips")
+        self.tensors = {k: torch.from_numpy(np.stack(v).astype(np.int64 if k == "style_id" else np.float32))
+                        for k, v in cols.items()}
+
+
+@torch.no_grad()
+def embed_episode(style_model: torch.nn.Module, ep: Episode) -> dict[str, np.ndarray]:
+    """Snippet embeddings (S, 64), (S, 128) and the style feature (160,) of one clip."""
+    fg, bg = fg_bg_snippets(ep)
+    fg_t, bg_t = torch.from_numpy(fg)[None], torch.from_numpy(bg)[None]         # (1, S, 8, 6), (1, S, 8, 128)
+    mask = torch.ones(1, fg.shape[0], dtype=torch.bool)
+    style_model.eval()
+    fg_e, bg_e = style_model.embed_snippets(fg_t, bg_t)
+    feat = style_model.style_feature(fg_t, bg_t, mask)
+    if isinstance(feat, tuple):
+        feat = feat[0]
+    return {"fg": fg_e[0].numpy(), "bg": bg_e[0].numpy(), "style": feat[0].numpy()}
+
+
+def style_name(i: int) -> str:
+    return STYLE_NAMES[i] if 0 <= i < len(STYLE_NAMES) else "random"

@@ -1,0 +1,45 @@
+"""`mimicam-export ckpt=<checkpoint dir> [out=<dir>]`: checkpoint → TorchScript file for the drone."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+class ExportInputError(Exception):
+    """The checkpoint lacks what the exporter needs (e.g. example inputs for the parity check)."""
+
+
+def export_checkpoint(ckpt: str | Path, exporter, out: str | Path | None = None, name: str | None = None,
+                      which: str = "last") -> Path:
+    """Export the model of a checkpoint folder; parity is checked on its saved example inputs."""
+    from mimicam.train.checkpoint import load_example_inputs, load_model, resolve_checkpoint
+
+    folder = resolve_checkpoint(ckpt, which)
+    meta = json.loads((folder / "config.json").read_text())
+    model = load_model(folder)
+    inputs = load_example_inputs(folder)
+    if inputs is None:
+        raise ExportInputError(f"{folder}: no example_inputs.safetensors (input_0..input_k, forward-arg order); "
+                               "the parity check needs a real batch: re-save the checkpoint with example_inputs")
+    stem = name or meta.get("stage") or type(model).__name__
+    out_dir = Path(out) if out is not None else folder / "export"
+    extra = {"config": meta, "checkpoint": str(folder), "stage": meta.get("stage"), "step": meta.get("step")}
+    return exporter(model, inputs, out_dir / f"{stem}.pt", extra)
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="export")
+def main(cfg: DictConfig) -> None:
+    exporter = instantiate(cfg.export)
+    path = export_checkpoint(cfg.ckpt, exporter, cfg.out, cfg.name, cfg.which)
+    print(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""Camera-motion estimation (thesis §4.4, Fig. 4.15): network output (ω, v, s) → next waypoint.
+
+Conventions follow docs/interface.md §1 (world z up; camera OpenCV x right, y down, z forward; poses
+camera-to-world). The runtime ships alone on the drone, so the two tiny formulas it needs (Rodrigues,
+yaw/pitch of the optical axis) are duplicated here instead of importing mimicam.datasets.geometry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def rodrigues(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of an axis-angle vector (3,) (duplicate of geometry.rotation_exp)."""
+    w = np.asarray(w, float)
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+
+def yaw_pitch(R_c2w: np.ndarray) -> tuple[float, float]:
+    """Heading (rad, from world +x towards +y) and pitch (rad, positive up) of the optical axis."""
+    d = np.asarray(R_c2w, float)[:, 2]
+    return float(np.arctan2(d[1], d[0])), float(np.arcsin(np.clip(d[2], -1.0, 1.0)))
+
+
+def level_rotation(yaw: float, pitch: float) -> np.ndarray:
+    """Camera-to-world rotation with no roll for a heading and pitch (same as geometry.yaw_pitch_to_R)."""
+    z = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+    x = np.array([np.sin(yaw), -np.cos(yaw), 0.0])  # z × up, normalised: horizontal, screen-right
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1)
+
+
+def localize_subject(bbox_xywh: np.ndarray, K: np.ndarray, R_c2w: np.ndarray, t_c2w: np.ndarray,
+                     subject_height: float = 1.8) -> np.ndarray:
+    """Subject centre in world (3,) from its box (pixels) and known height (Lim et al.).
+
+    Depth along the optical axis from the box height (pinhole: h_px = f_y H / depth), then the ray
+    through the box centre. A degenerate box gives NaNs (the Kalman filter skips them).
+    """
+    x, y, w, h = np.asarray(bbox_xywh, float)
+    if not (np.isfinite(h) and h > 1.0):
+        return np.full(3, np.nan)
+    depth = K[1, 1] * subject_height / h
+    ray = np.linalg.solve(K, np.array([x + w / 2, y + h / 2, 1.0]))  # (3,) with z = 1
+    return np.asarray(R_c2w, float) @ (depth * ray) + np.asarray(t_c2w, float)
+
+
+def screen_height(distance: np.ndarray, focal_y: float, image_h: float, subject_height: float = 1.8):
+    """Subject on-screen height / image height at a camera-subject distance (subject centred)."""
+    return focal_y * subject_height / (np.maximum(distance, 1e-6) * image_h)
+
+
+@dataclass
+class Waypoint:
+    position: np.ndarray  # (3,) world
+    R_c2w: np.ndarray  # (3, 3) camera orientation after ω Δt
+    yaw: float
+    pitch: float
+    step: float  # metres moved along the ray
+    predicted_scale: float  # on-screen height / H the subject will have at `position`
+    status: str = "ok"  # ok | hold:<reason>
+
+
+def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np.ndarray, s: float,
+                  subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
+                  subject_height: float = 1.8, v_max: float = 1.5) -> Waypoint:
+    """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
+    chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
+
+    ω (3, rad/s) and v (3, unit) are in the current camera frame (interface §3 `action.camera_motion`).
+    The on-screen height uses the camera-subject distance (the gimbal keeps the subject near the
+    centre, so depth ≈ distance); |p(λ) - p_s| is convex in λ, so the best λ is one of: the roots of
+    |p(λ) - p_s| = D*, the closest approach, or an end of the interval — checked in closed form.
+    """
+    p_t = np.asarray(p_t, float)
+    R_t = np.asarray(R_t, float)
+    R_next = R_t @ rodrigues(np.asarray(omega, float) * dt)
+    yaw, pitch = yaw_pitch(R_next)
+    p_s = np.asarray(subject_next, float)
+    fy = float(K[1, 1])
+
+    def hold(reason: str) -> Waypoint:
+        dist = np.linalg.norm(p_t - p_s)
+        return Waypoint(p_t.copy(), R_next, yaw, pitch, 0.0,
+                        float(screen_height(dist, fy, image_h, subject_height)), f"hold:{reason}")
+
+    if not (np.all(np.isfinite(omega)) and np.all(np.isfinite(v_dir)) and np.isfinite(s)):
+        return hold("nan")
+    if not np.all(np.isfinite(p_s)):
+        return hold("no-subject")
+    if s <= 1e-6:
+        return hold("scale")
+    n = np.linalg.norm(v_dir)
+    if n < 1e-6:
+        return hold("no-direction")
+    d = R_t @ (np.asarray(v_dir, float) / n)  # (3,) world direction of travel
+    lam_max = v_max * dt
+    D = fy * subject_height / (s * image_h)  # distance at which the subject has height s
+    a = p_t - p_s
+    ad = float(a @ d)
+    cands = [0.0, lam_max, float(np.clip(-ad, 0.0, lam_max))]
+    disc = ad * ad - (a @ a - D * D)
+    if disc >= 0:
+        for lam in (-ad - np.sqrt(disc), -ad + np.sqrt(disc)):
+            if 0.0 <= lam <= lam_max:
+                cands.append(float(lam))
+    cands = np.array(cands)
+    dist = np.linalg.norm(a[None] + cands[:, None] * d[None], axis=1)
+    err = np.abs(screen_height(dist, fy, image_h, subject_height) - s)
+    best = int(np.argmin(err))
+    lam = float(cands[best])
+    return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
+                    float(screen_height(dist[best], fy, image_h, subject_height)))

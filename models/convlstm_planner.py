@@ -1,0 +1,174 @@
+"""Seq2Seq ConvLSTM planner (thesis §4.3): future keypoint and flow maps from M observed frames.
+
+Per frame the learned background encoder (Table 4.4: three 3x3 stride-2 convolutions, RGB 3x160x320 ->
+3x20x40) is stacked with the 13 keypoint maps and the 2 flow maps into 18 channels (order: 13
+keypoints, 3 background, 2 flow). The encoder (4 convolutions, Table 4.5) feeds one ConvLSTM cell
+recurrently over the M inputs; the decoder runs the same cell (shared weights) for N steps and 4
+transposed convolutions give 15 maps per step, split into 13 keypoint maps and 2 flow maps.
+
+Choices where the thesis is silent or inconsistent:
+- Table 4.5 lists strides (2, 1, 2, 1) for P-conv1..4 but output sizes 40x20, 20x10, 20x10, 10x5 from a
+  40x20 input; the sizes only fit strides (1, 2, 1, 2), so we follow the sizes. The decoder uses
+  strides (1, 2, 1, 2) as listed (10x5 -> 10x5 -> 20x10 -> 20x10 -> 40x20), but P-tconv1 gets a 2x2
+  kernel instead of 1x1: a 1x1 stride-2 transposed convolution leaves 3 of 4 output pixels at the bias.
+- ReLU after every (transposed) convolution except the last layer of each stack (background maps and
+  the 15 output maps are linear).
+- Decoder input: step 1 re-uses the encoding of the last observed frame; step k > 1 encodes the
+  previous prediction (13 keypoint + 2 flow maps) stacked with the last observed background maps, with
+  the same encoder convolutions (autoregressive, weights shared across steps).
+- M = N = 5 by default (1.25 s at 4 fps): the thesis evaluates M and N but its numbers are not in the
+  text we have.
+- Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
+  ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
+  symmetric). Flow is divided by ``flow_scale`` on input and the predicted flow is multiplied back,
+  so ``forward`` speaks cells per frame interval (docs/interface.md §3). The flow loss is computed in
+  normalised units so α = 1, β = 0.3 balance comparable magnitudes.
+
+Batch (§4): ``image`` (B, M, 3, 160, 320), ``keypoint_maps`` (B, M, 13, 20, 40), ``flow`` (B, M, 2, 20, 40),
+targets ``future_keypoint_maps`` (B, N, 13, 20, 40), ``future_flow`` (B, N, 2, 20, 40).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
+
+N_KEYPOINTS, N_BACKGROUND, N_FLOW = 13, 3, 2
+
+
+class BackgroundEncoder(nn.Module):
+    """Table 4.4: RGB (B, 3, 160, 320) -> 3 background maps (B, 3, 20, 40)."""
+
+    def __init__(self, channels: tuple[int, int] = (32, 64)):
+        super().__init__()
+        c1, c2 = channels
+        self.conv1 = nn.Conv2d(3, c1, 3, stride=2, padding=1)  # 80x160
+        self.conv2 = nn.Conv2d(c1, c2, 3, stride=2, padding=1)  # 40x80
+        self.conv3 = nn.Conv2d(c2, N_BACKGROUND, 3, stride=2, padding=1)  # 20x40
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv3(F.relu(self.conv2(F.relu(self.conv1(x)))))
+
+
+class ConvLSTMPlanner(nn.Module):
+    """Seq2Seq ConvLSTM of Fig. 4.7 / Table 4.5; sizes and loss weights from the thesis."""
+
+    __jit_unused_properties__ = ["temporal_context"]
+
+    def __init__(self, n_input: int = 5, n_output: int = 5, hidden_channels: int = 4,
+                 background_channels: list[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3):
+        super().__init__()
+        self.n_input = n_input
+        self.n_output = n_output
+        self.alpha = alpha
+        self.n_keypoints, self.n_background, self.n_flow = N_KEYPOINTS, N_BACKGROUND, N_FLOW
+        self.beta = beta
+        self.background = BackgroundEncoder(tuple(background_channels))
+        in_ch = N_KEYPOINTS + N_BACKGROUND + N_FLOW  # 18
+        self.pconv1 = nn.Conv2d(in_ch, 8, 3, stride=1, padding=1)  # 8 x 20 x 40
+        self.pconv2 = nn.Conv2d(8, 8, 3, stride=2, padding=1)  # 8 x 10 x 20
+        self.pconv3 = nn.Conv2d(8, 8, 3, stride=1, padding=1)  # 8 x 10 x 20
+        self.pconv4 = nn.Conv2d(8, 4, 1, stride=2)  # 4 x 5 x 10
+        self.cell = ConvLSTMCell(4, hidden_channels, 3)  # shared by encoder and decoder
+        self.ptconv4 = nn.ConvTranspose2d(hidden_channels, 4, 1, stride=1)  # 4 x 5 x 10
+        self.ptconv3 = nn.ConvTranspose2d(4, 8, 3, stride=2, padding=1, output_padding=1)  # 8 x 10 x 20
+        self.ptconv2 = nn.ConvTranspose2d(8, 8, 3, stride=1, padding=1)  # 8 x 10 x 20
+        # 2x2 instead of the table's 1x1: a 1x1 stride-2 transposed conv only reaches 1 pixel in 4
+        self.ptconv1 = nn.ConvTranspose2d(8, N_KEYPOINTS + N_FLOW, 2, stride=2)  # 15 x 20 x 40
+        self.register_buffer("image_mean", torch.zeros(3))
+        self.register_buffer("image_std", torch.ones(3))
+        self.register_buffer("flow_scale", torch.ones(N_FLOW))
+
+    @property
+    def temporal_context(self) -> dict[str, list[int]]:
+        """Offsets <= 0 are the M inputs, offsets > 0 the N future targets."""
+        past = list(range(-self.n_input + 1, 1))
+        future = list(range(1, self.n_output + 1))
+        return {"observation.image": past, "observation.keypoint_maps": past + future,
+                "observation.flow": past + future}
+
+    # -- normalisation ---------------------------------------------------------------------------
+    @staticmethod
+    def normalization_keys() -> list[str]:
+        return ["image_mean", "image_std", "flow_scale"]
+
+    @staticmethod
+    def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
+        """Per-channel RGB mean/std and flow RMS (u, v) over the training batches."""
+        img, flow = Moments(3), Moments(N_FLOW)
+        for b in batches:
+            img.update(b["image"].movedim(-3, -1))  # (..., 3)
+            flow.update(b["flow"].movedim(-3, -1))  # (..., 2)
+            if "future_flow" in b:
+                flow.update(b["future_flow"].movedim(-3, -1))
+        return {"image_mean": img.mean(), "image_std": img.std(), "flow_scale": flow.rms()}
+
+    def set_normalization(self, stats: dict[str, Tensor]) -> None:
+        set_buffers(self, stats, self.normalization_keys())
+
+    # -- network ---------------------------------------------------------------------------------
+    def _encode(self, x: Tensor) -> Tensor:
+        """(B, 18, 20, 40) -> (B, 4, 5, 10)."""
+        x = F.relu(self.pconv1(x))
+        x = F.relu(self.pconv2(x))
+        x = F.relu(self.pconv3(x))
+        return F.relu(self.pconv4(x))
+
+    def _decode(self, h: Tensor) -> Tensor:
+        """(B, hidden, 5, 10) -> (B, 15, 20, 40)."""
+        y = F.relu(self.ptconv4(h))
+        y = F.relu(self.ptconv3(y))
+        y = F.relu(self.ptconv2(y))
+        return self.ptconv1(y)
+
+    def forward(self, image: Tensor, keypoint_maps: Tensor, flow: Tensor) -> tuple[Tensor, Tensor]:
+        """image (B, M, 3, 160, 320), keypoint_maps (B, M, 13, 20, 40), flow (B, M, 2, 20, 40) ->
+        future keypoint maps (B, N, 13, 20, 40), future flow (B, N, 2, 20, 40) in cells per interval."""
+        B, M = image.shape[0], image.shape[1]
+        mean = self.image_mean.view(1, 3, 1, 1)
+        std = self.image_std.view(1, 3, 1, 1)
+        bg = self.background((image.flatten(0, 1) - mean) / std)  # (B*M, 3, 20, 40)
+        bg = bg.view(B, M, self.n_background, bg.shape[-2], bg.shape[-1])
+        fscale = self.flow_scale.view(1, 1, self.n_flow, 1, 1)
+        maps = torch.cat([keypoint_maps, bg, flow / fscale], dim=2)  # (B, M, 18, 20, 40)
+        z = self._encode(maps[:, 0])
+        state = self.cell.init_state(z)
+        for t in range(M):
+            if t > 0:
+                z = self._encode(maps[:, t])
+            state = self.cell(z, state)
+        outs: list[Tensor] = []
+        for k in range(self.n_output):
+            if k > 0:
+                prev = outs[-1]  # (B, 15, 20, 40)
+                z = self._encode(torch.cat([prev[:, :self.n_keypoints], bg[:, -1], prev[:, self.n_keypoints:]], dim=1))
+            state = self.cell(z, state)
+            outs.append(self._decode(state[0]))
+        y = torch.stack(outs, dim=1)  # (B, N, 15, 20, 40)
+        return y[:, :, :self.n_keypoints], y[:, :, self.n_keypoints:] * fscale
+
+    # -- training / eval -------------------------------------------------------------------------
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        return batch["image"], batch["keypoint_maps"], batch["flow"]
+
+    def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """Eq. 4.9: α · MSE(flow, normalised) + β · MSE(keypoint maps)."""
+        kp, fl = self(*self.forward_inputs(batch))
+        fscale = self.flow_scale.view(1, 1, self.n_flow, 1, 1)
+        loss_flow = F.mse_loss(fl / fscale, batch["future_flow"] / fscale)
+        loss_kp = F.mse_loss(kp, batch["future_keypoint_maps"])
+        loss = self.alpha * loss_flow + self.beta * loss_kp
+        with torch.no_grad():
+            epe = (fl - batch["future_flow"]).norm(dim=2).mean()  # cells per interval
+        return loss, {"loss": loss.detach(), "loss_flow": loss_flow.detach(),
+                      "loss_keypoints": loss_kp.detach(), "flow_epe": epe}
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        kp, fl = self(*self.forward_inputs(batch))
+        return {"future_keypoint_maps": kp, "future_flow": fl}

@@ -1,0 +1,204 @@
+"""Camera-motion predictor f_θ for one-shot imitation filming (thesis §4.4, Eq. 4.15).
+
+Context network: FC 128 -> FC 64 on [style feature v (160); fg_embed (64); bg_embed (128)] of the
+latest 8-frame snippet -> context embedding C_t (64). Action network: FC 32 -> FC 7 on [C_t; current
+camera motion a_t (7)] -> next motion a_{t+1} = (ω (3, rad/s), unit direction (3), scale s (1)).
+The inputs are embeddings of a FROZEN style extractor (trained separately, as in the thesis).
+
+Loss (``loss="proposed"``, Eq. 4.15): content term + λ · style term, λ = 0.7. Following the thesis'
+prose ("the context embedding, calculated from the style feature of the style video and the content
+snippet, should predict the next action for the content snippet and style snippet respectively"), the
+style term re-uses the content context C_t with the DTW-matched style snippet's current motion and
+target (``style_context="content"``); ``style_context="style"`` instead builds the context from the
+style snippet's own embeddings (the literal o^s of Eq. 4.15).
+Baseline ``loss="duan"`` (Duan et al. [67] as the thesis compares it): the same network and inputs
+trained only by the action-prediction error of the content video conditioned on the demo's style
+feature, i.e. the content term alone (no DTW-matched style term). The extractor stays frozen in both
+(the thesis reports end-to-end training of the extractor does not work: vanishing gradients).
+
+Per-term error (choice; Eq. 4.15 writes a plain norm): mean squared ω error in units of the
+training std + ``dir_weight`` · (1 - cos) between predicted and true directions (angle-aware) + squared
+scale error in units of its std. Metrics in physical units: ``err_omega`` mean ‖ω̂ - ω‖ (rad/s),
+``err_dir`` mean angle between directions (rad), ``err_scale`` mean |ŝ - s|.
+
+Choices: ReLU after every hidden layer (and on C_t); residual output (``residual=True``): ω and s are
+predicted as the current value + a correction scaled by the training std, the direction as
+normalise(current direction + correction); the predicted direction is always unit length.
+Normalisation buffers ``motion_mean`` / ``motion_std`` (7,) from ``motion`` of the training split.
+
+Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 128), ``motion`` (B, 7),
+``motion_next`` (B, 7); the DTW-matched style snippet: ``style_fg_embed``, ``style_bg_embed``,
+``style_motion``, ``style_motion_next`` (``style_feature`` v is shared by both terms).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from mimicam.models.layers import Moments, set_buffers
+from mimicam.models.matching import match_snippets_dtw, matched_index  # noqa: F401  (re-exported)
+
+MOTION_DIM = 7
+LOSSES = ("proposed", "duan")
+
+
+def _context_offsets() -> dict[str, list[int]]:
+    snippet = list(range(-7, 1))  # the latest 8 frames, sample frame last
+    return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [0, 1]}
+
+
+def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0
+                  ) -> tuple[Tensor, dict[str, Tensor]]:
+    """Angle-aware error of predicted vs true motions (B, 7); returns (loss, metrics in physical units)."""
+    d_omega = (pred[:, :3] - target[:, :3]) / std[:3]  # (B, 3)
+    d_scale = (pred[:, 6] - target[:, 6]) / std[6]  # (B,)
+    p_dir, t_dir = pred[:, 3:6], target[:, 3:6]
+    cos = (p_dir * t_dir).sum(1) / (p_dir.norm(dim=1) * t_dir.norm(dim=1)).clamp(min=1e-6)  # (B,)
+    loss = d_omega.pow(2).mean() + dir_weight * (1.0 - cos).mean() + d_scale.pow(2).mean()
+    with torch.no_grad():
+        metrics = {
+            "err_omega": (pred[:, :3] - target[:, :3]).norm(dim=1).mean(),
+            "err_dir": torch.acos(cos.clamp(-1.0, 1.0)).mean(),
+            "err_scale": (pred[:, 6] - target[:, 6]).abs().mean(),
+        }
+    return loss, metrics
+
+
+class MotionPredictor(nn.Module):
+    """f_θ(a_t, v, o_t) -> a_{t+1}: context network (128, 64) + action network (32, 7)."""
+
+    __constants__ = ["residual"]
+    temporal_context = _context_offsets()
+    #: windows: a content episode and a style episode of the same style; snippets matched by DTW
+    window_spec = {"unit": "pair", "snippet_length": 8, "snippet_stride": 4,
+                   "match": "mimicam.models.matching.match_snippets_dtw on [fg_embed; bg_embed]"}
+
+    def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
+                 context_sizes: list[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
+                 style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
+                 residual: bool = True):
+        super().__init__()
+        if loss not in LOSSES:
+            raise ValueError(f"MotionPredictor: loss must be one of {LOSSES}, got {loss!r}")
+        if style_context not in ("content", "style"):
+            raise ValueError(f"MotionPredictor: style_context must be 'content' or 'style', got {style_context!r}")
+        self.loss_kind, self.style_weight, self.style_context = loss, style_weight, style_context
+        self.dir_weight, self.residual = dir_weight, residual
+        layers: list[nn.Module] = []
+        width = style_dim + fg_dim + bg_dim
+        for size in context_sizes:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        self.context_net = nn.Sequential(*layers)
+        self.action_net = nn.Sequential(nn.Linear(width + MOTION_DIM, action_hidden), nn.ReLU(),
+                                        nn.Linear(action_hidden, MOTION_DIM))
+        self.register_buffer("motion_mean", torch.zeros(MOTION_DIM))
+        self.register_buffer("motion_std", torch.ones(MOTION_DIM))
+
+    # -- normalisation ---------------------------------------------------------------------------
+    @staticmethod
+    def normalization_keys() -> list[str]:
+        return ["motion_mean", "motion_std"]
+
+    @staticmethod
+    def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
+        """Mean / std of the current motion over the training batches (content and style snippets)."""
+        m = Moments(MOTION_DIM)
+        for b in batches:
+            for k in ("motion", "style_motion"):
+                if k in b:
+                    m.update(b[k])
+        return {"motion_mean": m.mean(), "motion_std": m.std()}
+
+    def set_normalization(self, stats: dict[str, Tensor]) -> None:
+        set_buffers(self, stats, self.normalization_keys())
+
+    # -- network ---------------------------------------------------------------------------------
+    @torch.jit.export
+    def context(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor) -> Tensor:
+        """Context embedding C_t (B, 64) from v (B, 160), fg (B, 64), bg (B, 128)."""
+        return self.context_net(torch.cat([style_feature, fg_embed, bg_embed], dim=1))
+
+    @torch.jit.export
+    def act(self, context: Tensor, motion: Tensor) -> Tensor:
+        """Next motion (B, 7) from C_t (B, 64) and the current motion (B, 7)."""
+        x = torch.cat([context, (motion - self.motion_mean) / self.motion_std], dim=1)
+        raw = self.action_net(x)  # (B, 7)
+        if self.residual:
+            omega = motion[:, :3] + raw[:, :3] * self.motion_std[:3]
+            direction = motion[:, 3:6] + raw[:, 3:6]
+            scale = motion[:, 6:] + raw[:, 6:] * self.motion_std[6:]
+        else:
+            omega = self.motion_mean[:3] + raw[:, :3] * self.motion_std[:3]
+            direction = raw[:, 3:6]
+            scale = self.motion_mean[6:] + raw[:, 6:] * self.motion_std[6:]
+        return torch.cat([omega, F.normalize(direction, dim=1, eps=1e-6), scale], dim=1)
+
+    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor) -> Tensor:
+        """v (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion (B, 7) -> next motion (B, 7)."""
+        return self.act(self.context(style_feature, fg_embed, bg_embed), motion)
+
+    # -- training / eval -------------------------------------------------------------------------
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"]
+
+    def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
+        ctx = self.context(batch["style_feature"], batch["fg_embed"], batch["bg_embed"])  # (B, 64)
+        pred = self.act(ctx, batch["motion"])
+        loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
+        loss = loss_c
+        metrics["loss_content"] = loss_c.detach()
+        if self.loss_kind == "proposed" and self.style_weight > 0:
+            if self.style_context == "style":
+                ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
+            pred_s = self.act(ctx, batch["style_motion"])
+            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self.motion_std, self.dir_weight)
+            loss = loss_c + self.style_weight * loss_s
+            metrics["loss_style"] = loss_s.detach()
+        metrics["loss"] = loss.detach()
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        return {"motion_next": self(*self.forward_inputs(batch))}
+
+
+class ConstantMotionBaseline(nn.Module):
+    """Predicts a_{t+1} = a_t; no parameters, same forward signature as MotionPredictor (for eval)."""
+
+    temporal_context = _context_offsets()
+    window_spec = MotionPredictor.window_spec
+
+    def __init__(self):
+        super().__init__()
+        # only so that its `loss` is in the same units as MotionPredictor's; the prediction ignores them
+        self.register_buffer("motion_mean", torch.zeros(MOTION_DIM))
+        self.register_buffer("motion_std", torch.ones(MOTION_DIM))
+
+    normalization_keys = MotionPredictor.normalization_keys
+    compute_normalization = MotionPredictor.compute_normalization
+
+    def set_normalization(self, stats: dict[str, Tensor]) -> None:
+        set_buffers(self, stats, self.normalization_keys())
+
+    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor) -> Tensor:
+        return motion.clone()
+
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"]
+
+    def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """The content-term error of the constant prediction (nothing to train)."""
+        loss, metrics = motion_errors(self(*self.forward_inputs(batch)), batch["motion_next"], self.motion_std)
+        metrics["loss"] = loss.detach()
+        metrics["loss_content"] = loss.detach()
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        return {"motion_next": self(*self.forward_inputs(batch))}

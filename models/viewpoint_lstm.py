@@ -1,0 +1,124 @@
+"""Viewpoint predictor (thesis §4.2): next shot from the last K shots and the desired shot.
+
+Encoder LSTM over the K = 5 past shot features s_<=t, decoder LSTM fed the desired shot s_d (one
+step, initial state = the encoder's final state), Luong "general" attention score
+``score(h_k, h_d) = h_d^T W h_k`` over the encoder states (Eq. 4.5-4.6), then the concatenation layer
+``s_e = tanh(W_c [C_t; h_d])`` (Eq. 4.7) gives the next shot in normalised units.
+
+Choices where the thesis is silent:
+- Eq. 4.4 is a log-likelihood; we train with the MSE of the normalised next shot, i.e. the negative
+  log-likelihood of a Gaussian with fixed unit variance (up to a constant).
+- Normalisation (Eq. 4.3) lives inside the module: buffer ``shot_scale`` (5,) = (1, 1, max|x_s|,
+  max|y_s|, max|z_s|) over the training split (the screen part of ``observation.shot`` is already
+  divided by half the width / height). ``forward`` takes and returns raw shots (metres for T_s).
+- One LSTM layer each for encoder and decoder.
+
+Batch (docs/interface.md §4): ``shot_past`` (B, K, 5), ``shot_desired`` (B, 5), ``shot_next`` (B, 5).
+Windows: ``temporal_context`` gives ``observation.shot`` at offsets -K+1..0 (shot_past) and +1
+(shot_next); ``shot_desired`` is ``observation.shot`` at a variable offset d >= ``desired_offset_min``
+(the thesis' sliding windows of length L >= 20 frames: first K frames = past, frame K+1 = next, last
+frame = desired, so d = L - K), drawn by the windows code up to the episode end.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from mimicam.models.layers import Moments, set_buffers
+
+SHOT_DIM = 5
+
+
+class ViewpointLSTM(nn.Module):
+    """Seq2seq LSTM with Luong general attention predicting the next 5-dim shot (thesis Fig. 4.3)."""
+
+    __jit_unused_properties__ = ["temporal_context", "desired_offset_min"]
+
+    def __init__(self, hidden_size: int = 512, history: int = 5, num_layers: int = 1,
+                 min_window: int = 20):
+        super().__init__()
+        self.hidden_size = hidden_size
+        self.history = history
+        self.min_window = min_window
+        self.encoder = nn.LSTM(SHOT_DIM, hidden_size, num_layers, batch_first=True)
+        self.decoder = nn.LSTM(SHOT_DIM, hidden_size, num_layers, batch_first=True)
+        self.score = nn.Linear(hidden_size, hidden_size, bias=False)  # W of h_d^T W h_k
+        self.concat = nn.Linear(2 * hidden_size, SHOT_DIM)  # W_c of Eq. 4.7
+        self.register_buffer("shot_scale", torch.ones(SHOT_DIM))
+
+    # -- windows ---------------------------------------------------------------------------------
+    @property
+    def temporal_context(self) -> dict[str, list[int]]:
+        """``observation.shot`` offsets: the first K are ``shot_past``, the last (+1) is ``shot_next``."""
+        return {"observation.shot": list(range(-self.history + 1, 2))}
+
+    @property
+    def desired_offset_min(self) -> int:
+        """Smallest offset of ``shot_desired`` (window length ``min_window`` minus K)."""
+        return self.min_window - self.history
+
+    # -- normalisation ---------------------------------------------------------------------------
+    @staticmethod
+    def normalization_keys() -> list[str]:
+        return ["shot_scale"]
+
+    @staticmethod
+    def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
+        """Eq. 4.3: per-axis max |T_s| over every shot of the training batches; screen part stays 1."""
+        m = Moments(SHOT_DIM)
+        for b in batches:
+            for k in ("shot_past", "shot_desired", "shot_next"):
+                if k in b:
+                    m.update(b[k])
+        scale = m.max_abs()
+        scale[:2] = 1.0
+        return {"shot_scale": scale}
+
+    def set_normalization(self, stats: dict[str, Tensor]) -> None:
+        set_buffers(self, stats, self.normalization_keys())
+
+    # -- network ---------------------------------------------------------------------------------
+    @torch.jit.export
+    def attend(self, shot_past: Tensor, shot_desired: Tensor) -> tuple[Tensor, Tensor]:
+        """Next shot (B, 5) in raw units and the attention weights a_k (B, K) over the past shots."""
+        x = shot_past / self.shot_scale  # (B, K, 5)
+        d = (shot_desired / self.shot_scale).unsqueeze(1)  # (B, 1, 5)
+        enc, state = self.encoder(x)  # (B, K, H)
+        dec, _ = self.decoder(d, state)  # (B, 1, H)
+        h_d = dec[:, 0]  # (B, H)
+        scores = torch.bmm(self.score(enc), h_d.unsqueeze(2)).squeeze(2)  # (B, K) = h_d^T W h_k
+        a = torch.softmax(scores, dim=1)  # (B, K)
+        context = torch.bmm(a.unsqueeze(1), enc).squeeze(1)  # (B, H), Eq. 4.5
+        s_e = torch.tanh(self.concat(torch.cat([context, h_d], dim=1)))  # (B, 5), Eq. 4.7
+        return s_e * self.shot_scale, a
+
+    def forward(self, shot_past: Tensor, shot_desired: Tensor) -> Tensor:
+        """shot_past (B, K, 5), shot_desired (B, 5) -> next shot (B, 5), raw units."""
+        return self.attend(shot_past, shot_desired)[0]
+
+    # -- training / eval -------------------------------------------------------------------------
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        return batch["shot_past"], batch["shot_desired"]
+
+    def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """MSE of the normalised next shot; metrics: screen error (normalised) and T_s error (metres)."""
+        pred = self(*self.forward_inputs(batch))  # (B, 5)
+        target = batch["shot_next"]
+        loss = F.mse_loss(pred / self.shot_scale, target / self.shot_scale)
+        with torch.no_grad():
+            err = pred - target
+            metrics = {
+                "loss": loss.detach(),
+                "err_screen": err[:, :2].norm(dim=1).mean(),
+                "err_position_m": err[:, 2:].norm(dim=1).mean(),
+            }
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        shot, att = self.attend(*self.forward_inputs(batch))
+        return {"shot_next": shot, "attention": att}

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from mimicam.datasets.geometry import intrinsics, project, rotation_exp, yaw_pitch_to_R
+from mimicam.export.runtime.camera_motion import (level_rotation, localize_subject, next_waypoint, rodrigues,
+                                                  screen_height, yaw_pitch)
+
+K = intrinsics(640, 480, 70.0)
+
+
+def test_duplicated_formulas_match_geometry():
+    rng = np.random.default_rng(0)
+    for w in rng.normal(size=(5, 3)):
+        np.testing.assert_allclose(rodrigues(w), rotation_exp(w), atol=1e-12)
+    for yaw, pitch in [(0.3, -0.2), (-2.5, 0.1), (1.0, -0.7)]:
+        R = level_rotation(yaw, pitch)
+        np.testing.assert_allclose(R, yaw_pitch_to_R(yaw, pitch), atol=1e-12)
+        assert yaw_pitch(R) == pytest.approx((yaw, pitch))
+
+
+def test_localize_subject_from_box():
+    R = yaw_pitch_to_R(0.4, -0.15)
+    t = np.array([0.0, 0.0, 2.0])
+    centre = t + 7.0 * R[:, 2] + np.array([0.3, -0.2, 0.0])
+    centre[2] = 0.9
+    head, feet = centre + [0, 0, 0.9], centre - [0, 0, 0.9]  # a 1.8 m person
+    uv, _ = project(np.stack([head, feet]), K, R, t)
+    h = abs(uv[1, 1] - uv[0, 1])
+    box = np.array([uv[:, 0].mean() - 0.2 * h, uv[:, 1].min(), 0.4 * h, h])
+    est = localize_subject(box, K, R, t, subject_height=1.8)
+    assert np.linalg.norm(est - centre) < 0.15  # small error: the box is taller than f H / depth off-axis
+    assert np.all(np.isnan(localize_subject(np.array([0, 0, 0, 0.0]), K, R, t)))
+
+
+def _setup(dist=6.0):
+    R = yaw_pitch_to_R(0.0, 0.0)  # looking along world +x
+    p = np.array([0.0, 0.0, 1.5])
+    subject = p + np.array([dist, 0, 0])
+    return p, R, subject
+
+
+def test_waypoint_reaches_requested_scale_on_the_ray():
+    p, R, subject = _setup(6.0)
+    s = screen_height(5.8, K[1, 1], 480)  # ask for the subject as seen from 5.8 m
+    wp = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), s, subject, K, 480, dt=0.25)
+    assert wp.status == "ok"
+    np.testing.assert_allclose(wp.position, p + [0.2, 0, 0], atol=1e-9)  # camera z = world +x
+    assert wp.predicted_scale == pytest.approx(s)
+
+
+def test_waypoint_step_is_clamped_and_moves_sideways():
+    p, R, subject = _setup(6.0)
+    s = screen_height(3.0, K[1, 1], 480)  # much closer: only v_max * dt reachable
+    wp = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), s, subject, K, 480, dt=0.25, v_max=1.5)
+    assert wp.step == pytest.approx(0.375)
+    # sideways motion (camera x = screen right = world -y here) keeps the distance: picks the root
+    s6 = screen_height(np.hypot(6.0, 0.3), K[1, 1], 480)
+    wp = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s6, subject, K, 480)
+    np.testing.assert_allclose(wp.position, p + [0, -0.3, 0], atol=1e-9)
+
+
+def test_orientation_integrates_omega_in_camera_frame():
+    p, R, subject = _setup()
+    omega = np.array([0.0, 0.4, 0.0])  # about camera y (down): the view turns right
+    wp = next_waypoint(p, R, omega, np.array([0, 0, 1.0]), 0.2, subject, K, 480, dt=0.25)
+    np.testing.assert_allclose(wp.R_c2w, R @ rotation_exp(omega * 0.25), atol=1e-12)
+    assert wp.yaw == pytest.approx(-0.1)
+    assert wp.pitch == pytest.approx(0.0, abs=1e-12)
+
+
+def test_nan_output_holds_position():
+    p, R, subject = _setup()
+    wp = next_waypoint(p, R, np.zeros(3), np.array([np.nan, 0, 1]), 0.2, subject, K, 480)
+    assert wp.status == "hold:nan"
+    np.testing.assert_allclose(wp.position, p)

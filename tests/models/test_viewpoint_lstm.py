@@ -1,0 +1,68 @@
+import pytest
+import torch
+
+from mimicam.models.layers import NormalizationError
+from mimicam.models.viewpoint_lstm import ViewpointLSTM
+
+
+def make_batch(B=8, K=5, scale=(1.0, 1.0, 6.0, 6.0, 3.0), seed=0):
+    g = torch.Generator().manual_seed(seed)
+    s = torch.tensor(scale)
+    shot = lambda *shape: (torch.rand(*shape, 5, generator=g) * 1.6 - 0.8) * s  # noqa: E731
+    return {"shot_past": shot(B, K), "shot_desired": shot(B), "shot_next": shot(B)}
+
+
+def test_shapes_and_attention():
+    m = ViewpointLSTM()
+    b = make_batch(B=3)
+    out = m(b["shot_past"], b["shot_desired"])
+    assert out.shape == (3, 5)
+    pred = m.predict(b)
+    assert pred["attention"].shape == (3, 5)
+    assert torch.allclose(pred["attention"].sum(1), torch.ones(3), atol=1e-6)
+    assert m.temporal_context == {"observation.shot": [-4, -3, -2, -1, 0, 1]}
+    assert m.desired_offset_min == 15
+
+
+def test_overfit_one_batch(overfit):
+    b = make_batch()
+    m = ViewpointLSTM(hidden_size=32)
+    m.set_normalization(ViewpointLSTM.compute_normalization([b]))
+    first, last = overfit(m, b, steps=300, lr=1e-2, optim="adamax")
+    assert last <= 0.1 * first, (first, last)
+
+
+def test_gradients(check_grads):
+    m = ViewpointLSTM(hidden_size=64)
+    check_grads(m, make_batch())
+
+
+def test_script_matches_eager(check_script, tmp_path):
+    b = make_batch(B=4)
+    m = ViewpointLSTM()
+    m.set_normalization(ViewpointLSTM.compute_normalization([b]))
+    loaded = check_script(m, (b["shot_past"], b["shot_desired"]), tmp_path)
+    att = loaded.attend(b["shot_past"], b["shot_desired"])[1]
+    assert att.shape == (4, 5)
+
+
+def test_normalization_statistics_and_equivariance():
+    b = make_batch(B=16)
+    stats = ViewpointLSTM.compute_normalization([b])
+    allshots = torch.cat([b["shot_past"].reshape(-1, 5), b["shot_desired"], b["shot_next"]])
+    expect = allshots.abs().amax(0)
+    assert torch.allclose(stats["shot_scale"][2:], expect[2:])
+    assert torch.equal(stats["shot_scale"][:2], torch.ones(2))
+    m = ViewpointLSTM(hidden_size=16).eval()
+    m.set_normalization(stats)
+    # T_s in other units (x10) with a x10 scale buffer: identical screen part, x10 position part
+    k = torch.tensor([1.0, 1.0, 10.0, 10.0, 10.0])
+    y1 = m(b["shot_past"], b["shot_desired"])
+    m.set_normalization({"shot_scale": stats["shot_scale"] * k})
+    y2 = m(b["shot_past"] * k, b["shot_desired"] * k)
+    assert torch.allclose(y2, y1 * k, atol=1e-5)
+    assert not torch.allclose(m(b["shot_past"], b["shot_desired"]), y1, atol=1e-3)
+    with pytest.raises(NormalizationError, match="shape"):
+        m.set_normalization({"shot_scale": torch.ones(3)})
+    with pytest.raises(NormalizationError, match="unknown"):
+        m.set_normalization({"motion_std": torch.ones(5)})

@@ -1,0 +1,226 @@
+"""One training loop for every stage: model, loss, data and optimiser are chosen by the config.
+
+The model brings `compute_loss(batch) -> (loss, metrics)`, `compute_normalization` /
+`set_normalization` and `forward_inputs(batch)`; the stage's data builder brings
+{"train": StageData, "val": StageData}. The loop adds seeding, Adamax, gradient clipping, validation
+each epoch, best/last checkpoints, exact resume, rerun logging and DistributedDataParallel.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from mimicam.train import checkpoint as ck
+from mimicam.train.run_log import RunLogger
+
+
+class TrainError(Exception):
+    """A training run that cannot start as configured."""
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class _LossModule(torch.nn.Module):
+    """Routes DDP's forward to `compute_loss`, so gradients are all-reduced as usual."""
+
+    def __init__(self, model: torch.nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: dict[str, torch.Tensor]):
+        return self.model.compute_loss(batch)
+
+
+def _dist_info() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    return rank, world
+
+
+def _epoch_order(n: int, seed: int, epoch: int, rank: int, world: int, batch_size: int) -> list[torch.Tensor]:
+    """The batches of one epoch for one rank: a seeded permutation, split evenly across ranks."""
+    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
+    perm = torch.randperm(n, generator=g)
+    per_rank = n // world if world > 1 else n
+    perm = perm[rank * per_rank:(rank + 1) * per_rank] if world > 1 else perm
+    return [perm[i:i + batch_size] for i in range(0, len(perm), batch_size)]
+
+
+def _mean_metrics(acc: dict[str, float], count: int) -> dict[str, float]:
+    return {k: v / max(count, 1) for k, v in acc.items()}
+
+
+def _as_float(v: Any) -> float:
+    return float(v.detach().item()) if isinstance(v, torch.Tensor) else float(v)
+
+
+@torch.no_grad()
+def evaluate(model: torch.nn.Module, data, batch_size: int) -> dict[str, float]:
+    """Sample-weighted mean of the loss and metrics over a StageData."""
+    model.eval()
+    acc: dict[str, float] = {}
+    n = 0
+    for start in range(0, len(data), batch_size):
+        idx = torch.arange(start, min(start + batch_size, len(data)))
+        loss, metrics = model.compute_loss(data.batch(idx))
+        b = len(idx)
+        acc["loss"] = acc.get("loss", 0.0) + _as_float(loss) * b
+        for k, v in metrics.items():
+            acc[k] = acc.get(k, 0.0) + _as_float(v) * b
+        n += b
+    model.train()
+    return _mean_metrics(acc, n)
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Train one stage as configured; returns a summary (best/last checkpoints, metrics)."""
+    from hydra.utils import instantiate
+
+    rank, world = _dist_info()
+    if world > 1 and not torch.distributed.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        torch.distributed.init_process_group(backend)
+    is_main = rank == 0
+    tcfg = cfg.train
+    seed = int(cfg.seed)
+    seed_everything(seed)
+
+    stage = str(cfg.stage.name)
+    ckpt_root = Path(str(cfg.ckpt_dir))
+    has_ckpt = (ckpt_root / ck.LAST).exists()
+    if has_ckpt and not cfg.resume and not cfg.overwrite:
+        raise TrainError(f"{ckpt_root} already holds checkpoints of a run: pass resume=true to continue it, "
+                         f"overwrite=true to start over, or ckpt_dir=<new dir>")
+    if cfg.resume and not has_ckpt:
+        raise TrainError(f"resume=true but {ckpt_root} has no 'last' checkpoint")
+
+    t0 = time.time()
+    data = instantiate(cfg.stage.data, _convert_="all")
+    train_set, val_set = data["train"], data["val"]
+    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    model = instantiate(cfg.model, _convert_="all")
+    batch_size = int(cfg.size.batch_size if tcfg.batch_size is None else tcfg.batch_size)
+
+    # Normalisation statistics of the training split, stored inside the model (and its exports).
+    norm_batches = (train_set.batch(torch.arange(s, min(s + 256, len(train_set))))
+                    for s in range(0, len(train_set), 256))
+    model.set_normalization(model.compute_normalization(norm_batches))
+
+    optimizer = instantiate(tcfg.optimizer, params=model.parameters())
+    scheduler = instantiate(tcfg.scheduler, optimizer=optimizer) if tcfg.get("scheduler") else None
+    step, epoch, start_batch = 0, 0, 0
+    best = math.inf if tcfg.monitor_mode == "min" else -math.inf
+    if cfg.resume:
+        state = ck.load_training_state(ckpt_root)
+        model_resumed = ck.load_model(ckpt_root, expect_target=model_cfg["_target_"])
+        model.load_state_dict(model_resumed.state_dict())
+        optimizer.load_state_dict(state["optimizer"])
+        if scheduler is not None and state.get("scheduler") is not None:
+            scheduler.load_state_dict(state["scheduler"])
+        step, epoch, start_batch = int(state["step"]), int(state["epoch"]), int(state["batch_in_epoch"])
+        best = float(state["best"])
+        ck.set_rng_state(state["rng"])
+
+    wrapped = _LossModule(model)
+    if world > 1:
+        wrapped = torch.nn.parallel.DistributedDataParallel(wrapped, find_unused_parameters=True)
+
+    epochs = int(cfg.size.epochs if tcfg.epochs is None else tcfg.epochs)
+    max_steps = cfg.size.max_steps if tcfg.max_steps is None else tcfg.max_steps
+    max_steps = int(max_steps) if max_steps is not None else None
+    steps_per_epoch = len(_epoch_order(len(train_set), seed, 0, rank, world, batch_size))
+    total = min(epochs * steps_per_epoch, max_steps) if max_steps else epochs * steps_per_epoch
+    log = RunLogger(run_dir, name=f"train_{stage}", enabled=is_main)
+    if is_main:
+        log.log_text("config", "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
+        print(f"[train] stage={stage} model={model_cfg['_target_']} train={len(train_set)} val={len(val_set)} "
+              f"samples, {steps_per_epoch} steps/epoch, {total} steps, data ready in {time.time() - t0:.1f}s")
+    example = tuple(t[:2] for t in model.forward_inputs(val_set.batch(torch.arange(min(2, len(val_set))))))
+    resolved_cfg = OmegaConf.to_container(cfg, resolve=True)
+
+    def save(is_best: bool, metrics: dict[str, float]) -> Path | None:
+        if not is_main:
+            return None
+        state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict() if scheduler else None,
+                 "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch, "best": best,
+                 "rng": ck.rng_state()}
+        return ck.save_checkpoint(ckpt_root, step, model, model_cfg, stage=stage, config=resolved_cfg,
+                                  training_state=state, metrics=metrics, example_inputs=example,
+                                  best=is_best, keep_last=int(tcfg.keep_last))
+
+    grad_clip = float(tcfg.grad_clip) if tcfg.grad_clip else None
+    val_metrics: dict[str, float] = {}
+    bar = tqdm(total=total, initial=step, desc=f"train {stage}", disable=not is_main or not tcfg.progress,
+               dynamic_ncols=True)
+    batch_in_epoch = start_batch
+    done = max_steps is not None and step >= max_steps
+    model.train()
+    while epoch < epochs and not done:
+        order = _epoch_order(len(train_set), seed, epoch, rank, world, batch_size)
+        for batch_in_epoch in range(start_batch, len(order)):
+            batch = train_set.batch(order[batch_in_epoch])
+            loss, metrics = wrapped(batch)
+            if not torch.isfinite(loss):
+                raise TrainError(f"non-finite loss {loss.item()} at step {step} (stage {stage})")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+            optimizer.step()
+            step += 1
+            if is_main and step % int(tcfg.log_every) == 0:
+                log.log_scalar("train/loss", _as_float(loss), step)
+                log.log_scalars({k: _as_float(v) for k, v in metrics.items()}, step, prefix="train/")
+                log.log_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
+            bar.update(1)
+            bar.set_postfix(loss=f"{_as_float(loss):.4f}")
+            if max_steps is not None and step >= max_steps:
+                done = True
+                batch_in_epoch += 1
+                break
+        else:
+            batch_in_epoch = len(order)
+        epoch_finished = batch_in_epoch >= len(order)
+        if epoch_finished:
+            epoch, start_batch, batch_in_epoch = epoch + 1, 0, 0
+            if scheduler is not None:
+                scheduler.step()
+        else:
+            start_batch = batch_in_epoch
+        val_metrics = evaluate(model, val_set, batch_size)
+        key = str(tcfg.monitor).removeprefix("val/")
+        value = val_metrics.get(key, val_metrics["loss"])
+        improved = value < best if tcfg.monitor_mode == "min" else value > best
+        if improved:
+            best = value
+        if is_main:
+            log.log_scalars(val_metrics, step, prefix="val/")
+            tqdm.write(f"[train] epoch {epoch} step {step}: " +
+                       " ".join(f"val/{k}={v:.4f}" for k, v in val_metrics.items()))
+        save(improved, {f"val/{k}": v for k, v in val_metrics.items()})
+    bar.close()
+    summary = {"stage": stage, "steps": step, "epochs": epoch, "checkpoints": str(ckpt_root),
+               "last": str(ck.resolve_checkpoint(ckpt_root)) if is_main else None,
+               "val": val_metrics, "best": best, "monitor": str(tcfg.monitor),
+               "seconds": time.time() - t0}
+    if is_main:
+        Path(run_dir, "train_summary.json").write_text(json.dumps(summary, indent=2))
+        log.close()
+    if world > 1:
+        torch.distributed.barrier()
+    return summary

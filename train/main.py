@@ -1,0 +1,39 @@
+"""`mimicam-train stage=<viewpoint|planner|style|motion>`: train one stage from its Hydra config."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
+def _main(cfg: DictConfig) -> None:
+    from mimicam.train.loop import TrainError, train
+    from mimicam.datasets.windows import DatasetError
+    from mimicam.train.checkpoint import CheckpointError
+
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        summary = train(cfg, run_dir)
+    except (TrainError, DatasetError, CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    if summary.get("last"):
+        print(json.dumps({k: summary[k] for k in ("stage", "steps", "val", "last")}, indent=2))
+        print(f"[train] checkpoints: {summary['checkpoints']}")
+        print(f"[train] run folder: {run_dir}")
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()
