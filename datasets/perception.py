@@ -295,12 +295,12 @@ class PersonPoseDetector:
         return out
 
     def _accept(self, pose):
-        """A pose found without a detector box counts only if its torso is clearly visible."""
+        """A pose found without a detector box counts only if both shoulders are clearly visible
+        (hips may be out of the picture in close shots)."""
         if pose is None:
             return None
         vis = pose[1]
-        torso = [_MP["l_shoulder"], _MP["r_shoulder"], _MP["l_hip"], _MP["r_hip"]]
-        return pose if float(np.min(vis[torso])) >= self.min_visibility else None
+        return pose if float(min(vis[_MP["l_shoulder"]], vis[_MP["r_shoulder"]])) >= self.min_visibility else None
 
     def _landmark_box(self, uv, vis, W, H) -> np.ndarray:
         pts = uv[vis >= self.min_visibility] if (vis >= self.min_visibility).sum() >= 4 else uv

@@ -46,8 +46,23 @@ def make_textures(seed: int = 0, n: int = 5) -> np.ndarray:
     return (out * 255).astype(np.uint8)
 
 
+def make_blocks(seed: int = 0, n: int = 14) -> np.ndarray:
+    """Random axis-aligned blocks (n, 2, 3) (min, max corners) standing on the ground, away from the
+    subject's path (|y| > 3 m): 3D structure so that SfM is not left with a single plane."""
+    rng = np.random.default_rng(seed + 1000)
+    out = []
+    while len(out) < n:
+        cx, cy = rng.uniform(-HALF_SIZE + 3, HALF_SIZE - 3, 2)
+        if abs(cy) < 3.5:
+            continue
+        sx, sy = rng.uniform(0.8, 3.0, 2)
+        h = rng.uniform(1.0, 6.0)
+        out.append([[cx - sx / 2, cy - sy / 2, 0.0], [cx + sx / 2, cy + sy / 2, h]])
+    return np.array(out)
+
+
 def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_c2w: np.ndarray,
-                     textures: np.ndarray) -> np.ndarray:
+                     textures: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
     """Ray-cast one RGB frame (H, W, 3) uint8 of the box world seen by the camera (R_c2w, t_c2w)."""
     W, H = size
     u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
@@ -74,13 +89,26 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             sel = ok & (t < best_t)
             best_t[sel], surf[sel] = t[sel], k
             tex_uv[sel] = np.stack([p[sel][:, other], p[sel][:, 2]], -1)
+        # blocks (slab test); faces reuse the wall textures, offset per block so none repeat nearby
+        for j, (lo, hi) in enumerate(np.zeros((0, 2, 3)) if blocks is None else blocks):
+            t1, t2 = (lo - c) / d, (hi - c) / d  # (H, W, 3)
+            tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
+            t_near, t_far = tn.max(-1), tf.min(-1)
+            sel = (t_near < t_far) & (t_near > 0) & (t_near < best_t)
+            if not sel.any():
+                continue
+            axis = tn.argmax(-1)[sel]  # (n,) which slab the ray entered through
+            p = c + t_near[sel][:, None] * d[sel]
+            uv = np.where(axis[:, None] == 2, p[:, :2], np.where(axis[:, None] == 0, p[:, [1, 2]], p[:, [0, 2]]))
+            best_t[sel], surf[sel] = t_near[sel], 1 + (j % 4)
+            tex_uv[sel] = uv + 7.3 * (j + 1)
     img = np.full((H, W, 3), 135, np.uint8)  # sky
     tx = ((tex_uv + HALF_SIZE) / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
     for k in range(textures.shape[0]):
         m = surf == k
         if not m.any():
             continue
-        sampled = cv2.remap(textures[k], tx[..., 0], tx[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        sampled = cv2.remap(textures[k], tx[..., 0], tx[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         img[m] = sampled[m]
     return img
 
@@ -133,11 +161,12 @@ def write_fixture_clip(build_root: Path, clip_id: str, style: str = "follow", n_
     K = intrinsics(W, H, hfov_deg)
     R, tc, kp3 = style_trajectory(style, n_frames, fps, seed)
     textures = make_textures(seed) if textures is None else textures
+    blocks = make_blocks(seed)
     frame_dir = build_root / "stages" / "ingest" / clip_id
     frame_dir.mkdir(parents=True, exist_ok=True)
     small = np.zeros((n_frames, 160, 320, 3), np.uint8)
     for i in range(n_frames):
-        img = render_box_world(K, size, R[i], tc[i], textures)
+        img = render_box_world(K, size, R[i], tc[i], textures, blocks)
         cv2.imwrite(str(frame_dir / f"{i:06d}.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 92])
         small[i] = cv2.resize(img, (320, 160), interpolation=cv2.INTER_AREA)
     ts = np.arange(n_frames) / fps

@@ -70,8 +70,11 @@ class FrameGT:
     silhouette_pixels: int
 
 
+_LOW = 4             # sky colour and fog are smooth: computed at 1/_LOW resolution, then upsampled
+
+
 class _Canvas:
-    """Per-size constants (normalised pixel rays) reused across frames."""
+    """Per-size constants (normalised pixel rays at low resolution) reused across frames."""
 
     _cache: dict = {}
 
@@ -80,33 +83,31 @@ class _Canvas:
         key = (size, tuple(np.round(K.ravel(), 9)))
         if key not in cls._cache:
             W, H = size
-            u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+            w, h = -(-W // _LOW), -(-H // _LOW)
+            # low-res pixel centres in full-res pixel coordinates
+            u, v = np.meshgrid((np.arange(w) + 0.5) * W / w - 0.5, (np.arange(h) + 0.5) * H / h - 0.5)
             xn = (u - K[0, 2]) / K[0, 0]
             yn = (v - K[1, 2]) / K[1, 1]
-            inv = (1.0 / np.sqrt(xn * xn + yn * yn + 1)).astype(np.float32)
-            cls._cache = {key: ((xn * inv).astype(np.float32), (yn * inv).astype(np.float32), inv)}
+            inv = 1.0 / np.sqrt(xn * xn + yn * yn + 1)
+            cls._cache = {key: (xn * inv, yn * inv, inv)}
         return cls._cache[key]
-
-
-_LUT_N = 2048
 
 
 def _background(world: World, K, R, t, size) -> np.ndarray:
     """Ground plane + sky + distance fog (H, W, 3) uint8. Sky colour and fog depend only on the
-    sine of the pixel ray's elevation, so both come from look-up tables."""
+    elevation of the pixel ray, are smooth, and are computed on a coarse grid."""
     W, H = size
     xa, ya, inv = _Canvas.get(K, size)
-    r3 = R[2].astype(np.float32)                                    # world z of the camera axes
-    s = r3[0] * xa + r3[1] * ya + r3[2] * inv                       # (H, W) sine of ray elevation
-    idx = ((s + 1.0) * (0.5 * (_LUT_N - 1))).astype(np.int32)
-    np.clip(idx, 0, _LUT_N - 1, out=idx)
-    sl = np.linspace(-1.0, 1.0, _LUT_N)
+    r3 = R[2]                                                       # world z of the camera axes
+    s = r3[0] * xa + r3[1] * ya + r3[2] * inv                       # (h, w) sine of ray elevation
     with np.errstate(divide="ignore", over="ignore"):
-        dist = np.where(sl < -1e-6, t[2] / np.maximum(-sl, 1e-9), np.inf)
-        alpha_lut = np.exp(-dist / world.fog_distance).astype(np.float32)
-    el = np.clip(sl, 0.0, 1.0) ** 0.6
+        dist = np.where(s < -1e-9, t[2] / np.maximum(-s, 1e-12), np.inf)
+        alpha = np.exp(-dist / world.fog_distance).astype(np.float32)   # 1 near, 0 far / sky
+    el = np.clip(s, 0.0, 1.0) ** 0.6
     hor, zen = world.sky_horizon.astype(np.float32), world.sky_zenith.astype(np.float32)
-    sky_lut = np.clip(hor + (zen - hor) * el[:, None], 0, 255).astype(np.uint8)   # (N, 3)
+    sky = np.clip(hor + (zen - hor) * el[..., None], 0, 255).astype(np.uint8)   # (h, w, 3)
+    alpha = cv2.resize(alpha, (W, H), interpolation=cv2.INTER_LINEAR)
+    sky = cv2.resize(sky, (W, H), interpolation=cv2.INTER_LINEAR)
     S = world.ground.shape[0]
     tex = world.ground_texel
     # texture origin near the camera (the texture tiles), so warp coordinates stay small
@@ -115,8 +116,6 @@ def _background(world: World, K, R, t, size) -> np.ndarray:
     A = np.array([[tex, 0.0, ox - t[0]], [0.0, tex, oy - t[1]], [0.0, 0.0, -t[2]]])
     Hm = K @ R.T @ A                                                # texture (col, row, 1) → pixel
     ground = cv2.warpPerspective(world.ground, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    alpha = alpha_lut[idx]                                          # (H, W) 1 near, 0 far / sky
-    sky = sky_lut[idx]                                              # (H, W, 3)
     return cv2.blendLinear(ground, sky, alpha, 1.0 - alpha)
 
 
@@ -148,34 +147,55 @@ def _face_basis(n: np.ndarray):
     return e1, np.cross(n, e1)
 
 
+def _object_cache(obj: SceneObject):
+    """Per-object constants: face texture bases and the texture's mean colour."""
+    c = getattr(obj, "_cache", None)
+    if c is None:
+        bases = [_face_basis(n) for n in obj.normals]
+        c = obj._cache = (bases, obj.texture.reshape(-1, 3).mean(0))
+    return c
+
+
+_FLAT_PX = 10        # faces smaller than this (pixels) are filled with the texture's mean colour
+
+
 def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
     W, H = img.shape[1], img.shape[0]
+    bases, mean_col = _object_cache(obj)
     cam_side = obj.normals @ t - obj.offsets                        # > 0: face looks at the camera
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    KRt = K @ R.T
     for fi in np.nonzero(cam_side > 1e-9)[0]:
         P = obj.vertices[obj.faces[fi]]                             # (n, 3)
         pc = _clip_near((P - t) @ R)
         if len(pc) < 3:
             continue
-        uv = (pc[:, :2] / pc[:, 2:3]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-        x0, y0 = np.floor(uv.min(0)).astype(int)
-        x1, y1 = np.ceil(uv.max(0)).astype(int) + 1
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+        uv = pc[:, :2] / pc[:, 2:3] * (fx, fy) + (cx, cy)
+        lo, hi = uv.min(0), uv.max(0)
+        x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        x1, y1 = min(int(hi[0]) + 2, W), min(int(hi[1]) + 2, H)
         if x1 <= x0 or y1 <= y0:
             continue
         n = obj.normals[fi]
-        e1, e2 = _face_basis(n)
-        tex = obj.texel
-        A = np.stack([tex * e1, tex * e2, P[0] - t], axis=1)
-        Hm = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ K @ R.T @ A
-        bw, bh = x1 - x0, y1 - y0
-        patch = cv2.warpPerspective(obj.texture, Hm, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         shade = world.ambient + (1 - world.ambient) * max(0.0, float(n @ world.light_dir))
-        patch = cv2.convertScaleAbs(patch, alpha=shade)
-        m = np.zeros((bh, bw), np.uint8)
-        poly = np.round((uv - [x0, y0]) * (1 << _SHIFT)).astype(np.int32)
-        cv2.fillConvexPoly(m, poly, 255, cv2.LINE_8, _SHIFT)
+        bw, bh = x1 - x0, y1 - y0
+        poly = np.round((uv - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)
         roi = img[y0:y1, x0:x1]
-        np.copyto(roi, patch, where=(m > 0)[..., None])
+        if max(hi - lo) < _FLAT_PX:
+            cv2.fillConvexPoly(roi, poly, (mean_col * shade).tolist(), cv2.LINE_8, _SHIFT)
+        else:
+            e1, e2 = bases[fi]
+            tex = obj.texel
+            A = np.stack([tex * e1, tex * e2, P[0] - t], axis=1)
+            Hm = KRt @ A
+            Hm[0] -= x0 * Hm[2]
+            Hm[1] -= y0 * Hm[2]
+            patch = cv2.warpPerspective(obj.texture, Hm, (bw, bh), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REFLECT)
+            m = np.zeros((bh, bw), np.uint8)
+            cv2.fillConvexPoly(m, poly, 255, cv2.LINE_8, _SHIFT)
+            cv2.scaleAdd(patch, shade - 1.0, patch, dst=patch) if shade != 1.0 else None
+            np.copyto(roi, patch, where=(m > 0)[..., None])
         if mask is not None:
             cv2.fillConvexPoly(mask[y0:y1, x0:x1], poly, 0, cv2.LINE_8, _SHIFT)
 

@@ -10,7 +10,7 @@ import torch
 def _seed_and_threads():
     torch.manual_seed(0)
     n = torch.get_num_threads()
-    torch.set_num_threads(min(n, 2))
+    torch.set_num_threads(1)  # tiny models; 2 threads on the shared 2-core box were 40x slower
     yield
     torch.set_num_threads(n)
 
@@ -25,7 +25,7 @@ def _overfit(model, batch, steps=300, lr=1e-2, optim="adam"):
         opt.zero_grad()
         loss.backward()
         opt.step()
-        last = float(loss)
+        last = float(loss.detach())
         first = last if first is None else first
     return first, last
 

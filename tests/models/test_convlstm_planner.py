@@ -1,0 +1,87 @@
+import torch
+
+from mimicam.models.convlstm_planner import BackgroundEncoder, ConvLSTMPlanner
+
+
+def make_batch(B=2, M=2, N=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "image": torch.rand(B, M, 3, 160, 320, generator=g),
+        "keypoint_maps": torch.rand(B, M, 13, 20, 40, generator=g),
+        "flow": torch.randn(B, M, 2, 20, 40, generator=g) * 0.5,
+        "future_keypoint_maps": torch.rand(B, N, 13, 20, 40, generator=g),
+        "future_flow": torch.randn(B, N, 2, 20, 40, generator=g) * 0.5,
+    }
+
+
+def inputs(b):
+    return b["image"], b["keypoint_maps"], b["flow"]
+
+
+def test_shapes_thesis_sizes():
+    m = ConvLSTMPlanner()  # M = N = 5, Table 4.4 / 4.5 sizes
+    b = make_batch(B=1, M=5, N=5)
+    kp, fl = m(*inputs(b))
+    assert kp.shape == (1, 5, 13, 20, 40) and fl.shape == (1, 5, 2, 20, 40)
+    assert BackgroundEncoder()(b["image"][:, 0]).shape == (1, 3, 20, 40)
+    tc = m.temporal_context
+    assert tc["observation.image"] == [-4, -3, -2, -1, 0]
+    assert tc["observation.flow"] == [-4, -3, -2, -1, 0, 1, 2, 3, 4, 5]
+
+
+def test_loss_weights():
+    m = ConvLSTMPlanner(n_input=2, n_output=2)
+    b = make_batch()
+    loss, metrics = m.compute_loss(b)
+    expect = 1.0 * metrics["loss_flow"] + 0.3 * metrics["loss_keypoints"]
+    assert torch.allclose(loss.detach(), expect)
+
+
+def test_overfit_one_batch(overfit):
+    # small background encoder and a single sample keep it to a few seconds; architecture unchanged
+    b = make_batch(B=1)
+    m = ConvLSTMPlanner(n_input=2, n_output=2, hidden_channels=8, background_channels=[4, 8])
+    m.set_normalization(ConvLSTMPlanner.compute_normalization([b]))
+    # a structured target (a blob per keypoint, smooth flow) a small conv net can fit
+    yy, xx = torch.meshgrid(torch.arange(20.0), torch.arange(40.0), indexing="ij")
+    blob = torch.exp(-((yy - 10) ** 2 + (xx - 20) ** 2) / 8.0)
+    b["future_keypoint_maps"] = blob.expand(1, 2, 13, 20, 40).clone()
+    b["future_flow"] = torch.stack([xx / 40.0, yy / 20.0]).expand(1, 2, 2, 20, 40).clone()
+    first, last = overfit(m, b, steps=250, lr=1e-2)
+    assert last <= 0.1 * first, (first, last)
+
+
+def test_gradients(check_grads):
+    check_grads(ConvLSTMPlanner(n_input=2, n_output=2), make_batch())
+
+
+def test_script_matches_eager(check_script, tmp_path):
+    b = make_batch(B=1)
+    m = ConvLSTMPlanner(n_input=2, n_output=2)
+    m.set_normalization(ConvLSTMPlanner.compute_normalization([b]))
+    check_script(m, inputs(b), tmp_path)
+
+
+def test_normalization():
+    b = make_batch(B=2)
+    stats = ConvLSTMPlanner.compute_normalization([b])
+    img = b["image"].movedim(2, -1).reshape(-1, 3)
+    assert torch.allclose(stats["image_mean"], img.mean(0), atol=1e-4)
+    assert torch.allclose(stats["image_std"], img.std(0, unbiased=False), atol=1e-4)
+    flows = torch.cat([b["flow"], b["future_flow"]], dim=1).movedim(2, -1).reshape(-1, 2)
+    assert torch.allclose(stats["flow_scale"], flows.pow(2).mean(0).sqrt(), atol=1e-4)
+    m = ConvLSTMPlanner(n_input=2, n_output=2).eval()
+    m.set_normalization(stats)
+    kp1, fl1 = m(*inputs(b))
+    # flow in other units (x4) with a x4 flow_scale: same keypoints, x4 flow
+    m.set_normalization({"flow_scale": stats["flow_scale"] * 4})
+    kp2, fl2 = m(b["image"], b["keypoint_maps"], b["flow"] * 4)
+    assert torch.allclose(kp2, kp1, atol=1e-5) and torch.allclose(fl2, fl1 * 4, atol=1e-4)
+    # image statistics: an affinely changed image with matching mean/std gives the same output
+    m.set_normalization({"flow_scale": stats["flow_scale"], "image_mean": stats["image_mean"] + 0.2,
+                         "image_std": stats["image_std"] * 0.5})
+    img2 = (b["image"] - stats["image_mean"].view(3, 1, 1)) * 0.5 + stats["image_mean"].view(3, 1, 1) + 0.2
+    kp3, fl3 = m(img2, b["keypoint_maps"], b["flow"])
+    assert torch.allclose(kp3, kp1, atol=1e-4) and torch.allclose(fl3, fl1, atol=1e-4)
+    kp4, _ = m(*inputs(b))
+    assert not torch.allclose(kp4, kp1, atol=1e-4)
