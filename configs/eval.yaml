@@ -1,7 +1,19 @@
-# Top-level config of `mimicam-eval`.
+# Top-level config of `mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|report|all> ckpt=...`.
+# Every task config is loaded under tasks.<name> (override e.g. tasks.style.seeds=5); `ckpt` is a folder
+# searched for trained checkpoints (what is missing is trained into the run folder at `size.*`).
 defaults:
   - common
+  - dataset: lerobot
+  - eval@tasks.style: style
+  - eval@tasks.motion: motion
+  - eval@tasks.heldout: heldout
+  - eval@tasks.viewpoint: viewpoint
+  - eval@tasks.planner: planner
+  - optional eval@tasks.flight: flight
+  - eval@tasks.report: report
   - _self_
   - optional experiment: null
   - optional debug: null
 command: eval
+task: all            # one of tasks.* or `all` (every task but report, then the report)
+ckpt: null           # folder with checkpoints of mimicam-train (searched recursively)

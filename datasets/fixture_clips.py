@@ -14,7 +14,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import STYLE_IDS, intrinsics, look_at, project, upper_body_orientation
 
 # keypoints in body coordinates (forward, left, up), metres, for a 1.75 m person (docs §1 order)
@@ -99,7 +98,7 @@ def make_synthetic_clip(clip_dir: Path, n_frames: int = 36, fps: float = 12.0, w
             pts = np.round(kp2[t]).astype(int)
             for a, b in _BONES:
                 cv2.line(img, tuple(pts[a]), tuple(pts[b]), (20, 20, 200), 4, cv2.LINE_AA)
-            cv2.circle(img, tuple(((pts[0] + pts[1]) // 2)), 6, (230, 200, 170), -1, cv2.LINE_AA)
+            cv2.circle(img, tuple((pts[0] + pts[1]) // 2), 6, (230, 200, 170), -1, cv2.LINE_AA)
         frames.append(img)
     write_video(clip_dir / "video.mp4", frames, fps)
     gt = {

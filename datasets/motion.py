@@ -25,10 +25,9 @@ from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
-
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
+from tqdm import tqdm
 
 MAP_W, MAP_H = 40, 20        # flow and keypoint map grid (width x height)
 GRID = 8                     # KLT motion field grid (GRID x GRID)
@@ -66,8 +65,8 @@ def klt_tracks(prev_gray: np.ndarray, gray: np.ndarray, max_corners: int = 500, 
                                  minDistance=min_distance, mask=mask, blockSize=7)
     if p0 is None or len(p0) == 0:
         return np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32)
-    lk = dict(winSize=(21, 21), maxLevel=3,
-              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    lk = {"winSize": (21, 21), "maxLevel": 3,
+              "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
     p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_gray, gray, p0, None, **lk)
     pb, st2, _ = cv2.calcOpticalFlowPyrLK(gray, prev_gray, p1, None, **lk)
     fb = np.linalg.norm((p0 - pb).reshape(-1, 2), axis=1)
@@ -184,7 +183,7 @@ class MotionStage(Stage):
                 mask = None
                 if self.exclude_subject:
                     mask = np.full((H, W), 255, np.uint8)
-                    x, y, w, h = (int(round(v)) for v in boxes[t - 1])
+                    x, y, w, h = (round(v) for v in boxes[t - 1])
                     mask[max(0, y):y + h, max(0, x):x + w] = 0
                 p0, p1 = klt_tracks(prev_gray, gray, self.max_corners, min_distance=self.min_distance,
                                     fb_max_px=self.fb_max_px, mask=mask)

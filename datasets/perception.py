@@ -28,11 +28,10 @@ from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
-
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
+from tqdm import tqdm
 
 # camera axes (x right, y down, z forward) → a z-up frame (x, z_c, -y_c), so that the world-frame
 # helpers (subject_frame, upper_body_orientation) apply to camera-frame skeletons of a level camera
@@ -147,8 +146,8 @@ def perceive_gt(clip: ClipRef, ingest: dict[str, np.ndarray], *, noise_px: float
 # ----------------------------------------------------------------------------------- mediapipe backend
 
 # mediapipe pose landmark indices (subject's own left/right)
-_MP = dict(nose=0, l_ear=7, r_ear=8, l_shoulder=11, r_shoulder=12, l_elbow=13, r_elbow=14, l_wrist=15,
-           r_wrist=16, l_hip=23, r_hip=24, l_knee=25, r_knee=26, l_ankle=27, r_ankle=28)
+_MP = {"nose": 0, "l_ear": 7, "r_ear": 8, "l_shoulder": 11, "r_shoulder": 12, "l_elbow": 13, "r_elbow": 14, "l_wrist": 15,
+           "r_wrist": 16, "l_hip": 23, "r_hip": 24, "l_knee": 25, "r_knee": 26, "l_ankle": 27, "r_ankle": 28}
 # our keypoints 3..12 (shoulders .. feet) straight from one landmark each
 _DIRECT = [_MP[n] for n in ("l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",
                             "l_knee", "r_knee", "l_ankle", "r_ankle")]
@@ -175,14 +174,26 @@ def landmark_confidence(vis: np.ndarray) -> np.ndarray:
     return np.concatenate([[head, v[_MP["nose"]], hip], v[_DIRECT]])
 
 
+# how a frame's subject box was found (`found_by` in the perception cache)
+FOUND_NONE, FOUND_HOG, FOUND_POSE, FOUND_TRACK = 0, 1, 2, 3
+
+
 class PersonPoseDetector:
-    """HOG person detector + crop + mediapipe pose for one clip (stateful: tracks the last box)."""
+    """HOG person detector + template tracker + crop + mediapipe pose for one clip (stateful).
+
+    Per frame: HOG near the previous box (a full-frame HOG search when there is none); without a HOG
+    box, the previous box's patch is followed by normalised cross-correlation (a prediction only);
+    pose runs on a square crop around the HOG or predicted box. The box counts as found when HOG or
+    pose finds the subject, or when the tracker matches well (NCC ≥ `track_min_ncc`) for at most
+    `max_track_frames` frames in a row. Without a box and without a previous box, pose on the whole
+    frame is tried (close shots, where HOG's full-body window does not fit)."""
 
     def __init__(self, static_image_mode: bool = True, model_complexity: int = 1,
-                 min_detection_confidence: float = 0.5, min_visibility: float = 0.5,
-                 hog_upscale: float = 2.0, hog_hit_threshold: float = 0.0, hog_min_weight: float = 0.3,
-                 hog_scale: float = 1.05, track_radius: float = 2.5, crop_margin: float = 0.35,
-                 crop_size: int = 256, pose_on_previous_box: bool = True, full_frame_pose: bool = True):
+                 min_detection_confidence: float = 0.3, min_visibility: float = 0.5,
+                 hog_upscale: float = 2.0, hog_hit_threshold: float = 0.0, hog_track_threshold: float = -0.3,
+                 hog_scale: float = 1.05, track_radius: float = 2.5, track_min_ncc: float = 0.6,
+                 max_track_frames: int = 4, lost_after: int = 8, crop_margin: float = 1.2,
+                 crop_size: int = 256, full_frame_pose: bool = True):
         import mediapipe as mp  # lazy: only this backend needs it
 
         self.pose = mp.solutions.pose.Pose(static_image_mode=static_image_mode,
@@ -191,18 +202,23 @@ class PersonPoseDetector:
         self.hog = cv2.HOGDescriptor()
         self.hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
         self.min_visibility, self.hog_upscale = float(min_visibility), float(hog_upscale)
-        self.hog_hit_threshold, self.hog_min_weight = float(hog_hit_threshold), float(hog_min_weight)
+        self.hog_hit_threshold, self.hog_track_threshold = float(hog_hit_threshold), float(hog_track_threshold)
         self.hog_scale, self.track_radius = float(hog_scale), float(track_radius)
+        self.track_min_ncc, self.max_track_frames, self.lost_after = float(track_min_ncc), int(max_track_frames), int(lost_after)
         self.crop_margin, self.crop_size = float(crop_margin), int(crop_size)
-        self.pose_on_previous_box, self.full_frame_pose = pose_on_previous_box, full_frame_pose
+        self.full_frame_pose = full_frame_pose
         self.prev_box: np.ndarray | None = None
+        self.prev_gray: np.ndarray | None = None
+        self.n_tracked = 0  # consecutive frames found by the tracker only
+        self.n_lost = 0     # consecutive frames without a found box
 
     def close(self) -> None:
         self.pose.close()
 
     # -- detector
-    def hog_boxes(self, gray: np.ndarray, roi: tuple[int, int, int, int] | None = None):
-        """HOG people boxes (N, 4) xywh in frame pixels and weights (N,), searched in roi (x0, y0, x1, y1)."""
+    def hog_boxes(self, gray: np.ndarray, roi: tuple[int, int, int, int] | None = None,
+                  hit_threshold: float | None = None):
+        """HOG people boxes (N, 4) xywh in frame pixels and scores (N,), searched in roi (x0, y0, x1, y1)."""
         x0, y0 = 0, 0
         if roi is not None:
             x0, y0, x1, y1 = roi
@@ -211,31 +227,50 @@ class PersonPoseDetector:
         img = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR) if s != 1 else gray
         if img.shape[0] < 128 or img.shape[1] < 64:
             return np.zeros((0, 4)), np.zeros(0)
-        rects, weights = self.hog.detectMultiScale(img, hitThreshold=self.hog_hit_threshold,
-                                                   winStride=(8, 8), padding=(8, 8), scale=self.hog_scale)
+        thr = self.hog_hit_threshold if hit_threshold is None else hit_threshold
+        rects, weights = self.hog.detectMultiScale(img, hitThreshold=thr, winStride=(8, 8), padding=(8, 8),
+                                                   scale=self.hog_scale)
         if len(rects) == 0:
             return np.zeros((0, 4)), np.zeros(0)
         rects = np.asarray(rects, float) / s
         rects[:, 0] += x0
         rects[:, 1] += y0
-        weights = np.asarray(weights, float).reshape(-1)
-        keep = weights >= self.hog_min_weight
-        return rects[keep], weights[keep]
+        return rects, np.asarray(weights, float).reshape(-1)
 
     def _pick(self, rects: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
+        """The box nearest the previous one (within one box height), else the best scored."""
         if len(rects) == 0:
             return None
         if self.prev_box is None:
             return rects[int(np.argmax(weights))]
-        c = rects[:, :2] + rects[:, 2:] / 2
-        pc = self.prev_box[:2] + self.prev_box[2:] / 2
-        return rects[int(np.argmin(np.linalg.norm(c - pc, axis=1)))]
+        d = np.linalg.norm(_centre(rects) - _centre(self.prev_box), axis=1)
+        i = int(np.argmin(d))
+        return rects[i] if d[i] <= max(self.prev_box[3], 20.0) else None
 
-    def _track_roi(self, W: int, H: int) -> tuple[int, int, int, int]:
-        x, y, w, h = self.prev_box
-        r = self.track_radius * max(w, h, 40.0)
+    def _search_roi(self, box: np.ndarray, W: int, H: int) -> tuple[int, int, int, int]:
+        x, y, w, h = box
+        r = self.track_radius * max(w, h, 40.0) / 2
         cx, cy = x + w / 2, y + h / 2
         return (int(max(0, cx - r)), int(max(0, cy - r)), int(min(W, cx + r)), int(min(H, cy + r)))
+
+    def track(self, gray: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """Follow the previous box's patch into this frame (NCC template match): (box, score)."""
+        if self.prev_box is None or self.prev_gray is None:
+            return None, 0.0
+        H, W = gray.shape
+        x, y, w, h = (round(v) for v in self.prev_box)
+        x, y = max(0, x), max(0, y)
+        w, h = min(w, W - x), min(h, H - y)
+        if w < 4 or h < 4:
+            return None, 0.0
+        tpl = self.prev_gray[y:y + h, x:x + w]
+        rx0, ry0 = max(0, x - h), max(0, y - h)
+        win = gray[ry0:min(H, y + 2 * h), rx0:min(W, x + w + h)]
+        if win.shape[0] < h or win.shape[1] < w:
+            return None, 0.0
+        res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+        _, score, _, loc = cv2.minMaxLoc(res)
+        return np.array([rx0 + loc[0], ry0 + loc[1], w, h], float), float(score)
 
     # -- pose
     def pose_in_box(self, rgb: np.ndarray, box: np.ndarray | None):
@@ -265,22 +300,28 @@ class PersonPoseDetector:
         return uv, lm[:, 2], world
 
     def __call__(self, rgb: np.ndarray) -> dict[str, Any]:
-        """Detect the subject in one RGB frame (H, W, 3)."""
+        """Find the subject in one RGB frame (H, W, 3) of the clip (frames in order)."""
         H, W = rgb.shape[:2]
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-        box = None
+        box, found_by = None, FOUND_NONE
+        predicted, ncc = None, 0.0
         if self.prev_box is not None:
-            box = self._pick(*self.hog_boxes(gray, self._track_roi(W, H)))
-        if box is None:
+            box = self._pick(*self.hog_boxes(gray, self._search_roi(self.prev_box, W, H), self.hog_track_threshold))
+            if box is None:
+                predicted, ncc = self.track(gray)
+        else:
             box = self._pick(*self.hog_boxes(gray))
-        pose = self.pose_in_box(rgb, box) if box is not None else None
-        if pose is None and box is None and self.prev_box is not None and self.pose_on_previous_box:
-            pose = self._accept(self.pose_in_box(rgb, self.prev_box))
-        if pose is None and box is None and self.full_frame_pose:
+        if box is not None:
+            found_by = FOUND_HOG
+        crop_box = box if box is not None else (predicted if predicted is not None else self.prev_box)
+        pose = None
+        if crop_box is not None:
+            pose = self._near(self.pose_in_box(rgb, crop_box), crop_box)
+        elif self.full_frame_pose:
             pose = self._accept(self.pose_in_box(rgb, None))
         out = {"detected": False, "box": np.zeros(4), "keypoints2d": np.zeros((NUM_KEYPOINTS, 2)),
                "confidence": np.zeros(NUM_KEYPOINTS), "keypoints3d": np.zeros((NUM_KEYPOINTS, 3)),
-               "has_pose": pose is not None}
+               "has_pose": pose is not None, "found_by": FOUND_NONE}
         if pose is not None:
             uv, vis, world = pose
             conf = landmark_confidence(vis)
@@ -288,28 +329,53 @@ class PersonPoseDetector:
             out["confidence"] = np.where(conf >= self.min_visibility, conf, 0.0)
             out["keypoints3d"] = landmarks_to_keypoints(world)  # camera axes, origin mid-hip, metres
             if box is None:
-                box = self._landmark_box(uv, vis, W, H)
+                box, found_by = self._landmark_box(uv, vis, W, H, like=crop_box), FOUND_POSE
+        if box is None and predicted is not None and ncc >= self.track_min_ncc \
+                and self.n_tracked < self.max_track_frames:
+            box, found_by = predicted, FOUND_TRACK
+        self.prev_gray = gray
         if box is not None:
-            out["detected"], out["box"] = True, np.asarray(box, float)
+            out["detected"], out["box"], out["found_by"] = True, np.asarray(box, float), found_by
             self.prev_box = np.asarray(box, float)
+            self.n_tracked = self.n_tracked + 1 if found_by == FOUND_TRACK else 0
+            self.n_lost = 0
+        else:
+            self.n_lost += 1
+            if predicted is not None:
+                self.prev_box = predicted  # keep following the best guess for the next search
+            if self.n_lost >= self.lost_after:
+                self.prev_box = None  # lost: search the whole frame again
         return out
 
     def _accept(self, pose):
-        """A pose found without a detector box counts only if both shoulders are clearly visible
-        (hips may be out of the picture in close shots)."""
+        """A pose found on the whole frame counts only if both shoulders are clearly visible (hips
+        may be out of the picture in close shots)."""
         if pose is None:
             return None
         vis = pose[1]
         return pose if float(min(vis[_MP["l_shoulder"]], vis[_MP["r_shoulder"]])) >= self.min_visibility else None
 
-    def _landmark_box(self, uv, vis, W, H) -> np.ndarray:
+    def _near(self, pose, box):
+        """A pose on a crop counts only if its torso centre lies within one box height of the box centre."""
+        if pose is None:
+            return None
+        torso = pose[0][[_MP["l_shoulder"], _MP["r_shoulder"], _MP["l_hip"], _MP["r_hip"]]].mean(0)
+        return pose if np.linalg.norm(torso - _centre(box)) <= max(box[3], 10.0) else None
+
+    def _landmark_box(self, uv, vis, W, H, like=None) -> np.ndarray:
+        """Subject box from the landmarks (padded for the top of the head and the feet)."""
         pts = uv[vis >= self.min_visibility] if (vis >= self.min_visibility).sum() >= 4 else uv
         x0, y0 = pts.min(0)
         x1, y1 = pts.max(0)
         h = y1 - y0
-        y0 -= 0.12 * h  # landmarks stop at the eyes/ankles: pad for the top of the head and the feet
+        y0 -= 0.12 * h
         y1 += 0.05 * h
         return _clip_boxes(np.array([x0, y0, x1 - x0, y1 - y0]), W, H)
+
+
+def _centre(box: np.ndarray) -> np.ndarray:
+    box = np.asarray(box, float)
+    return box[..., :2] + box[..., 2:] / 2
 
 
 def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: list[Path],
@@ -320,15 +386,15 @@ def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: lis
     detected = np.zeros(T, bool)
     kp2, conf = np.zeros((T, NUM_KEYPOINTS, 2)), np.zeros((T, NUM_KEYPOINTS))
     kp3, box = np.zeros((T, NUM_KEYPOINTS, 3)), np.zeros((T, 4))
-    ori = np.zeros(T)
     has_pose = np.zeros(T, bool)
+    found_by = np.zeros(T, np.int8)
     try:
         for t, f in enumerate(tqdm(frames, desc=f"perception {clip.clip_id}", disable=not progress,
                                    leave=False)):
             r = det(read_ingest_frame(f, clip.clip_id))
             detected[t], box[t], kp2[t], conf[t], kp3[t] = (r["detected"], r["box"], r["keypoints2d"],
                                                             r["confidence"], r["keypoints3d"])
-            has_pose[t] = r["has_pose"]
+            has_pose[t], found_by[t] = r["has_pose"], r["found_by"]
     finally:
         det.close()
     # orientation from the 3D shoulder line; frames with a box but no pose take the previous pose's 3D
@@ -337,7 +403,8 @@ def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: lis
         kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
     return {"detected": detected, "keypoints2d": kp2.astype(np.float32), "confidence": conf.astype(np.float32),
             "bbox_xywh": box.astype(np.float32), "keypoints3d": kp3.astype(np.float32),
-            "orientation": ori.astype(np.float32), "keypoints3d_frame": "camera", "has_pose": has_pose}
+            "orientation": ori.astype(np.float32), "keypoints3d_frame": "camera", "has_pose": has_pose,
+            "found_by": found_by}
 
 
 # ----------------------------------------------------------------------------------------------- stage
@@ -354,8 +421,8 @@ class PerceptionStage(Stage):
         if backend not in ("gt", "mediapipe"):
             raise ValueError(f"PerceptionStage: unknown backend {backend!r}; expected 'gt' or 'mediapipe'")
         self.backend, self.min_detect_ratio, self.seed = backend, float(min_detect_ratio), int(seed)
-        self.gt_options = dict(noise_px=float(noise_px), dropout=float(dropout), miss_prob=float(miss_prob),
-                               use_visibility=bool(use_visibility))
+        self.gt_options = {"noise_px": float(noise_px), "dropout": float(dropout), "miss_prob": float(miss_prob),
+                               "use_visibility": bool(use_visibility)}
         self.mediapipe_options = dict(mediapipe or {})
         self.progress = progress
 
@@ -379,7 +446,7 @@ class PerceptionStage(Stage):
                                f"{self.backend} backend)")
         kp2, conf, box, kp3, ori = fill_from_previous(det, raw["keypoints2d"], raw["confidence"],
                                                       raw["bbox_xywh"], raw["keypoints3d"], raw["orientation"])
-        extra = {"has_pose": raw["has_pose"]} if "has_pose" in raw else {}
+        extra = {k: raw[k] for k in ("has_pose", "found_by") if k in raw}
         atomic_save_npz(
             self.output_path(build_root, clip.clip_id),
             keypoints2d=kp2,                                   # (T, 13, 2) float32 pixels

@@ -41,7 +41,8 @@ class SfMResult:
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
             overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 2048,
-            first_octave: int = 0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
+            first_octave: int = 0, ransac_max_error: float = 1.5, max_H_inlier_ratio: float = 0.95,
+            num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
             quiet: bool = True, work_dir: Path | None = None) -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K."""
     import pycolmap
@@ -76,8 +77,13 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         pairing.num_threads = num_threads
         matching = pycolmap.FeatureMatchingOptions()
         matching.num_threads = num_threads
+        verify = pycolmap.TwoViewGeometryOptions()
+        # aerial views are dominated by the ground plane: with the defaults (4 px, H ratio 0.8) many
+        # pairs are classified planar-or-panoramic and the mapper can mistake translation for rotation
+        verify.ransac.max_error = ransac_max_error
+        verify.max_H_inlier_ratio = max_H_inlier_ratio
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                  device=pycolmap.Device.cpu)
+                                  verification_options=verify, device=pycolmap.Device.cpu)
         secs["match"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         opts = pycolmap.IncrementalPipelineOptions()
@@ -238,7 +244,8 @@ class CameraStage(Stage):
 
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
                  overlap: int = 6, max_num_features: int = 2048, max_image_size: int = 1024,
-                 first_octave: int = 0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
+                 first_octave: int = 0, ransac_max_error: float = 1.5, max_H_inlier_ratio: float = 0.95,
+            num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
                  height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
         if pose_source not in ("sfm", "gt"):
             raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")

@@ -19,12 +19,12 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import intrinsics
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 
@@ -168,22 +168,22 @@ def fit_frame(img: np.ndarray, dst_w: int, dst_h: int, fit: str = "cover") -> np
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     r = cv2.resize(img, (sw, sh), interpolation=interp)
     if fit == "cover":
-        x0, y0 = int(round(-ox)), int(round(-oy))
+        x0, y0 = round(-ox), round(-oy)
         return np.ascontiguousarray(r[y0:y0 + dst_h, x0:x0 + dst_w])
     out = np.zeros((dst_h, dst_w, 3), np.uint8)
-    x0, y0 = int(round(ox)), int(round(oy))
+    x0, y0 = round(ox), round(oy)
     out[y0:y0 + sh, x0:x0 + sw] = r
     return out
 
 
 def pixel_affine(src_w: int, src_h: int, dst_w: int, dst_h: int, fit: str = "cover") -> np.ndarray:
     """(2, 3) affine A with dst (u, v) = A @ (u, v, 1) for source pixels, matching `fit_frame`."""
-    s, (ox, oy), (sw, sh) = fit_transform(src_w, src_h, dst_w, dst_h, fit)
+    _s, (ox, oy), (sw, sh) = fit_transform(src_w, src_h, dst_w, dst_h, fit)
     sx, sy = sw / src_w, sh / src_h  # after rounding the scaled size
     if fit == "cover":
-        ox, oy = -float(int(round(-ox))), -float(int(round(-oy)))
+        ox, oy = -float(round(-ox)), -float(round(-oy))
     else:
-        ox, oy = float(int(round(ox))), float(int(round(oy)))
+        ox, oy = float(round(ox)), float(round(oy))
     return np.array([[sx, 0.0, ox], [0.0, sy, oy]])
 
 
@@ -219,7 +219,7 @@ def _iter_video(path: Path, clip_id: str, max_source_frames: int | None):
 
     try:
         container = av.open(str(path))
-    except Exception as e:  # av.error.InvalidDataError, FileNotFoundError, ...
+    except Exception as e:  # noqa: BLE001 (InvalidDataError, FileNotFoundError, ...)
         raise ClipRejected(clip_id, "ingest", f"cannot open video {path}: {e}") from None
     try:
         if not container.streams.video:
@@ -242,7 +242,7 @@ def _iter_video(path: Path, clip_id: str, max_source_frames: int | None):
                 yield i, float(t - t0), frame
         except ClipRejected:
             raise
-        except Exception as e:  # truncated or corrupt stream
+        except Exception as e:  # noqa: BLE001 (truncated or corrupt stream)
             raise ClipRejected(clip_id, "ingest", f"decoding {path} failed ({type(e).__name__}: {e}); "
                                                   "truncated or corrupt video") from None
     finally:

@@ -46,6 +46,20 @@ def make_textures(seed: int = 0, n: int = 5) -> np.ndarray:
     return (out * 255).astype(np.uint8)
 
 
+_MIP_CACHE: dict = {}
+
+
+def _mip(textures: np.ndarray, k: int, level: int) -> np.ndarray:
+    """Level `level` of texture k's pyramid (cached per texture array)."""
+    key = (id(textures), k, level)
+    if key not in _MIP_CACHE:
+        if len(_MIP_CACHE) > 200:
+            _MIP_CACHE.clear()
+        _MIP_CACHE[key] = textures[k] if level == 0 else cv2.resize(
+            textures[k], (TEX_PX >> level, TEX_PX >> level), interpolation=cv2.INTER_AREA)
+    return _MIP_CACHE[key]
+
+
 def make_blocks(seed: int = 0, n: int = 14) -> np.ndarray:
     """Random axis-aligned blocks (n, 2, 3) (min, max corners) standing on the ground, away from the
     subject's path (|y| > 3 m): 3D structure so that SfM is not left with a single plane."""
@@ -72,6 +86,8 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
     best_t = np.full((H, W), np.inf)
     surf = np.full((H, W), -1, np.int64)
     tex_uv = np.zeros((H, W, 2))
+    cos_in = np.ones((H, W))  # |cos| of the incidence angle, for the texture level of detail
+    dn = d / np.linalg.norm(d, axis=-1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         # ground z = 0 (surface 0)
         t = -c[2] / d[..., 2]
@@ -80,6 +96,7 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
         sel = ok & (t < best_t)
         best_t[sel], surf[sel] = t[sel], 0
         tex_uv[sel] = p[sel][:, :2]
+        cos_in[sel] = np.abs(dn[..., 2][sel])
         # walls x = ±L (surfaces 1, 2) and y = ±L (surfaces 3, 4)
         for k, (axis, sign) in enumerate(((0, 1), (0, -1), (1, 1), (1, -1)), start=1):
             t = (sign * HALF_SIZE - c[axis]) / d[..., axis]
@@ -89,6 +106,7 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             sel = ok & (t < best_t)
             best_t[sel], surf[sel] = t[sel], k
             tex_uv[sel] = np.stack([p[sel][:, other], p[sel][:, 2]], -1)
+            cos_in[sel] = np.abs(dn[..., axis][sel])
         # blocks (slab test); faces reuse the wall textures, offset per block so none repeat nearby
         for j, (lo, hi) in enumerate(np.zeros((0, 2, 3)) if blocks is None else blocks):
             t1, t2 = (lo - c) / d, (hi - c) / d  # (H, W, 3)
@@ -102,14 +120,32 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             uv = np.where(axis[:, None] == 2, p[:, :2], np.where(axis[:, None] == 0, p[:, [1, 2]], p[:, [0, 2]]))
             best_t[sel], surf[sel] = t_near[sel], 1 + (j % 4)
             tex_uv[sel] = uv + 7.3 * (j + 1)
+            cos_in[sel] = np.abs(np.take_along_axis(dn[sel], axis[:, None], 1)[:, 0])
     img = np.full((H, W, 3), 135, np.uint8)  # sky
     tx = ((tex_uv + HALF_SIZE) / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
+    # mip-mapping: without it far surfaces alias into moiré that moves like points at infinity
+    ray_len = np.linalg.norm(d, axis=-1)
+    footprint = best_t * ray_len / K[0, 0] / np.maximum(cos_in, 0.05) * TEX_PX / TEX_METRES  # texels/px
+    level = np.clip(np.log2(np.maximum(footprint, 1.0)), 0, 7)  # continuous level of detail
+    lo_lv = np.floor(level).astype(np.int64)
+    frac = (level - lo_lv)[..., None]
+    out = np.zeros((H, W, 3), np.float32)
     for k in range(textures.shape[0]):
-        m = surf == k
-        if not m.any():
+        m_k = surf == k
+        if not m_k.any():
             continue
-        sampled = cv2.remap(textures[k], tx[..., 0], tx[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        img[m] = sampled[m]
+        # trilinear: blend the two nearest pyramid levels, so no seams move with the camera
+        for lv in np.unique(lo_lv[m_k]):
+            m = m_k & (lo_lv == lv)
+            pair = [_mip(textures, k, lv), _mip(textures, k, min(lv + 1, 7))]
+            samples = []
+            for j, tex_l in enumerate(pair):
+                scale = np.float32(1.0 / (1 << min(lv + j, 7)))
+                samples.append(cv2.remap(tex_l, tx[..., 0] * scale, tx[..., 1] * scale, cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_REFLECT).astype(np.float32))
+            blend = samples[0] * (1 - frac) + samples[1] * frac
+            out[m] = blend[m]
+    img[surf >= 0] = np.clip(out[surf >= 0] + 0.5, 0, 255).astype(np.uint8)
     return img
 
 

@@ -30,13 +30,12 @@ targets ``future_keypoint_maps`` (B, N, 13, 20, 40), ``future_flow`` (B, N, 2, 2
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
+from torch import Tensor, nn
 
 N_KEYPOINTS, N_BACKGROUND, N_FLOW = 13, 3, 2
 

@@ -12,7 +12,7 @@ The training loop only needs ``model.set_normalization(type(model).compute_norma
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 from torch import Tensor, nn

@@ -57,5 +57,5 @@ def matched_index(path: list[tuple[int, int]], n_a: int) -> np.ndarray:
 
 def match_videos(fg_a, bg_a, fg_b, bg_b, window: int | None = None) -> list[tuple[int, int]]:
     """Warping path between two videos given their snippet embeddings fg (S, 64) and bg (S, 128)."""
-    cat = lambda f, g: np.concatenate([_as_sequence(f, "fg"), _as_sequence(g, "bg")], axis=1)  # noqa: E731
+    cat = lambda f, g: np.concatenate([_as_sequence(f, "fg"), _as_sequence(g, "bg")], axis=1)
     return match_snippets_dtw(cat(fg_a, bg_a), cat(fg_b, bg_b), window=window)

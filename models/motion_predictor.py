@@ -33,14 +33,13 @@ Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from mimicam.models.layers import Moments, set_buffers
 from mimicam.models.matching import match_snippets_dtw, matched_index  # noqa: F401  (re-exported)
+from torch import Tensor, nn
 
 MOTION_DIM = 7
 LOSSES = ("proposed", "duan")
@@ -180,8 +179,8 @@ class ConstantMotionBaseline(nn.Module):
         self.register_buffer("motion_mean", torch.zeros(MOTION_DIM))
         self.register_buffer("motion_std", torch.ones(MOTION_DIM))
 
-    normalization_keys = MotionPredictor.normalization_keys
-    compute_normalization = MotionPredictor.compute_normalization
+    normalization_keys = staticmethod(MotionPredictor.normalization_keys)
+    compute_normalization = staticmethod(MotionPredictor.compute_normalization)
 
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())

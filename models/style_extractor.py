@@ -33,13 +33,12 @@ Batch (§4): ``fg_snippets`` (B, S, 8, 6), ``bg_snippets`` (B, S, 8, 128) (``obs
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from mimicam.models.layers import Moments, masked_mean, set_buffers
+from torch import Tensor, nn
 
 FG_DIM, BG_DIM, N_STYLES = 6, 128, 5
 SNIPPET_LENGTH, SNIPPET_STRIDE = 8, 4

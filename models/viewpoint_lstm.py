@@ -22,13 +22,12 @@ frame = desired, so d = L - K), drawn by the windows code up to the episode end.
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from mimicam.models.layers import Moments, set_buffers
+from torch import Tensor, nn
 
 SHOT_DIM = 5
 

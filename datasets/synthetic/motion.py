@@ -38,14 +38,15 @@ class SubjectMotion:
 
 
 def smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian smoothing along axis 0 (sigma in samples), edges padded by reflection."""
-    if sigma <= 0:
-        return x.copy()
+    """Gaussian smoothing along axis 0 (sigma in samples). Edges are padded by odd reflection, so a
+    linear trend (a subject walking at constant speed) is kept without lag at the clip ends."""
+    if sigma <= 0 or len(x) < 2:
+        return np.array(x, dtype=float)
     r = int(3 * sigma) + 1
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     k /= k.sum()
     pad = [(r, r)] + [(0, 0)] * (x.ndim - 1)
-    xp = np.pad(x, pad, mode="edge")
+    xp = np.pad(np.asarray(x, float), pad, mode="reflect", reflect_type="odd")
     out = np.zeros_like(x, dtype=float)
     for i, w in enumerate(k):
         out += w * xp[i:i + x.shape[0]]

@@ -156,11 +156,31 @@ def _object_cache(obj: SceneObject):
     return c
 
 
+def _in_view(obj: SceneObject, K, R, t, W, H) -> bool:
+    """Bounding-sphere test against the view frustum."""
+    c = getattr(obj, "_sphere", None)
+    if c is None:
+        centre = obj.vertices.mean(0)
+        c = obj._sphere = (centre, float(np.linalg.norm(obj.vertices - centre, axis=1).max()))
+    pc = (c[0] - t) @ R
+    r = c[1]
+    if pc[2] + r < NEAR:
+        return False
+    # side planes through the camera centre: |x| <= z * (W/2)/fx (normalised normals)
+    for half, f, coord in ((W / 2, K[0, 0], pc[0]), (H / 2, K[1, 1], pc[1])):
+        k = half / f
+        if abs(coord) - k * pc[2] > r * np.sqrt(1 + k * k):
+            return False
+    return True
+
+
 _FLAT_PX = 10        # faces smaller than this (pixels) are filled with the texture's mean colour
 
 
 def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
     W, H = img.shape[1], img.shape[0]
+    if not _in_view(obj, K, R, t, W, H):
+        return
     bases, mean_col = _object_cache(obj)
     cam_side = obj.normals @ t - obj.offsets                        # > 0: face looks at the camera
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
@@ -290,11 +310,19 @@ def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
         cv2.fillConvexPoly(img, hull2, hi, cv2.LINE_AA, _SHIFT)
 
 
-def render_frame(world: World, body: np.ndarray, look: SubjectLook, K: np.ndarray, R_c2w: np.ndarray,
-                 t_c2w: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, FrameGT]:
-    """Render one frame (H, W, 3) uint8 BGR of `world` with the subject at `body` (16, 3) (world, order
-    `bvh.BODY_NAMES`) seen by a pinhole camera K (3, 3), pose camera-to-world R_c2w (3, 3), t_c2w (3,),
-    image `size` = (W, H). Returns the image and the frame's `FrameGT`."""
+def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarray, t_c2w: np.ndarray,
+                 look: SubjectLook | None = None, size: tuple[int, int] | None = None) -> tuple[np.ndarray, FrameGT]:
+    """Render one frame (H, W, 3) uint8 BGR of `world` with the subject at `body` (16, 3) (world
+    coordinates, order `bvh.BODY_NAMES`: the 13 keypoints, hip joints, neck) seen by a pinhole camera
+    K (3, 3) with camera-to-world pose R_c2w (3, 3), t_c2w (3,) (docs/interface.md §1).
+    `look`: the subject's appearance (default: grey clothes, height from the body); `size` (W, H):
+    default from the principal point. Returns the image and the frame's `FrameGT`."""
+    if size is None:
+        size = (int(round(2 * K[0, 2])), int(round(2 * K[1, 2])))
+    if look is None:
+        h = float(body[0, 2] - min(body[11, 2], body[12, 2])) / 0.955
+        look = SubjectLook(h, (120, 150, 200), (40, 40, 60), (150, 150, 150), (90, 90, 90), (60, 60, 220),
+                           (220, 90, 60), (30, 30, 30))
     W, H = size
     R, t = np.asarray(R_c2w, float), np.asarray(t_c2w, float)
     img = _background(world, K, R, t, size)
@@ -323,10 +351,13 @@ def render_frame(world: World, body: np.ndarray, look: SubjectLook, K: np.ndarra
 def postprocess(img: np.ndarray, rng: np.random.Generator, noise_sigma: float = 0.0,
                 prev: np.ndarray | None = None, motion_blur: float = 0.0) -> np.ndarray:
     """Optional sensor effects: Gaussian pixel noise (sigma in grey levels) and a temporal blur
-    (blend with the previous frame, weight `motion_blur`)."""
+    (blend with the previous frame, weight `motion_blur`). The noise comes from OpenCV's RNG,
+    seeded from `rng`, so it is reproducible and fast."""
     if motion_blur > 0 and prev is not None:
         img = cv2.addWeighted(img, 1.0 - motion_blur, prev, motion_blur, 0.0)
     if noise_sigma > 0:
-        n = rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
-        img = np.clip(img.astype(np.float32) + n, 0, 255).astype(np.uint8)
+        cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
+        n = np.empty(img.shape, np.int16)
+        cv2.randn(n, 0.0, float(noise_sigma))
+        img = cv2.add(img, n, dtype=cv2.CV_8U)
     return img

@@ -8,6 +8,7 @@ through a homography and test rays against them for keypoint occlusion.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -40,6 +41,15 @@ def _jitter(rng, c, amount=18):
     return np.clip(np.asarray(c, float) + rng.uniform(-amount, amount, 3), 0, 255)
 
 
+@lru_cache(maxsize=12)
+def cached_material(material: str, variant: int, size: int, texel: float) -> np.ndarray:
+    """Ground texture of (material, variant): a pure function of its arguments, cached per process
+    (making a 2048² texture takes ~0.5 s; clips draw one of a few variants)."""
+    img = material_texture(np.random.default_rng([variant, GROUND_MATERIALS.index(material)]), material, size, texel)
+    img.setflags(write=False)
+    return img
+
+
 def material_texture(rng: np.random.Generator, material: str, size: int, texel: float) -> np.ndarray:
     """(size, size, 3) uint8 BGR texture of a ground material; `texel` metres per texel."""
     n = noise(rng, size)
@@ -54,17 +64,18 @@ def material_texture(rng: np.random.Generator, material: str, size: int, texel: 
     elif material == "tiles":
         img = _colour_map(n, _jitter(rng, (120, 125, 140)), _jitter(rng, (190, 195, 205)))
         tile = rng.uniform(0.4, 0.8) / texel
-        yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
-        ix, iy = (xx // tile).astype(np.int64), (yy // tile).astype(np.int64)
-        shade = ((ix * 7919 + iy * 104729 + int(rng.integers(1 << 20))) % 97) / 97.0 - 0.5
+        ar = np.arange(size, dtype=np.float32)
+        ix = (ar // tile).astype(np.int64)
+        shade = ((ix[None, :] * 7919 + ix[:, None] * 104729 + int(rng.integers(1 << 20))) % 97) / 97.0 - 0.5
         img += (60 * shade).astype(np.float32)[..., None]
-        grout = ((xx % tile) < 1.5) | ((yy % tile) < 1.5)
+        g = (ar % tile) < 1.5
+        grout = g[None, :] | g[:, None]
         img[grout] = _jitter(rng, (60, 60, 65))
         img += 20 * fine[..., None]
     elif material == "sand":
         img = _colour_map(n, _jitter(rng, (120, 170, 195)), _jitter(rng, (170, 210, 230)))
-        yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
-        img += (14 * np.sin((xx * 0.8 + yy * 0.3) * texel * 2 * np.pi / 0.35 + 3 * n))[..., None]
+        ar = np.arange(size, dtype=np.float32) * (texel * 2 * np.pi / 0.35)
+        img += (14 * np.sin(0.8 * ar[None, :] + 0.3 * ar[:, None] + 3 * n))[..., None]
         img += 22 * fine[..., None]
         _stones(rng, img, size, texel, count=int(0.15 * (size * texel) ** 2), r=(0.02, 0.06))
     elif material == "asphalt":
@@ -194,18 +205,20 @@ def _object_texture(rng, kind, size=256) -> np.ndarray:
 
 def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]] | None = None,
                n_objects: int = 24, area: float = 40.0, texture_size: int = 2048, texel: float = 0.03,
-               material: str | None = None, centre: np.ndarray | None = None) -> World:
+               material: str | None = None, centre: np.ndarray | None = None,
+               texture_variants: int = 3) -> World:
     """Random world. `keep_out` lists (points (N, 2), radius) that objects must not come closer to
     (the subject path, the camera path); `centre` (2,) is where objects are scattered around."""
     material = material or str(rng.choice(GROUND_MATERIALS))
     if material not in GROUND_MATERIALS:
         raise ValueError(f"unknown ground material {material!r}; known: {', '.join(GROUND_MATERIALS)}")
-    ground = material_texture(rng, material, texture_size, texel)
+    ground = cached_material(material, int(rng.integers(0, texture_variants)), texture_size, texel)
     other = str(rng.choice([m for m in GROUND_MATERIALS if m != material]))
-    patch = material_texture(rng, other, texture_size, texel)
-    mask = noise(rng, texture_size, octaves=(3, 8), gains=[1.0, 0.5])
-    w = np.clip((mask - 0.35) * 4, 0, 1)[..., None]
-    ground = (ground * (1 - w) + patch * w).astype(np.uint8)
+    patch = cached_material(other, int(rng.integers(0, texture_variants)), texture_size, texel)
+    # patches of a second material, through a low-frequency mask (computed small, then upsampled)
+    mask = noise(rng, 256, octaves=(3, 8), gains=[1.0, 0.5])
+    w = cv2.resize(np.clip((mask - 0.35) * 4, 0, 1), (texture_size, texture_size), interpolation=cv2.INTER_LINEAR)
+    ground = cv2.blendLinear(ground, patch, 1.0 - w, w)
     centre = np.zeros(2) if centre is None else np.asarray(centre, float)
     keep_out = keep_out or []
     textures = {k: _object_texture(rng, k) for k in ("tree", "trunk", "rock", "pole", "box")}
@@ -224,7 +237,7 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
             h = rng.uniform(2.0, 3.5)
             objects.append(box_object("trunk", xy, (0.25, 0.25, h), rng.uniform(0, np.pi), textures["trunk"], 0.01))
             r = rng.uniform(0.9, 1.6)
-            objects.append(lathe_object("tree", [xy[0], xy[1], h + 0.6 * r], [r, r, 1.2 * r], 8, 5,
+            objects.append(lathe_object("tree", [xy[0], xy[1], h + 0.6 * r], [r, r, 1.2 * r], 7, 4,
                                         textures["tree"], 0.01))
         elif kind == "rock":
             s = rng.uniform(0.4, 1.0)

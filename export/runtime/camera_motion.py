@@ -66,13 +66,15 @@ class Waypoint:
     step: float  # metres moved along the ray
     predicted_scale: float  # on-screen height / H the subject will have at `position`
     status: str = "ok"  # ok | hold:<reason>
+    goal_step: float = 0.0  # metres along the ray to the best point without the step clamp
 
 
 def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np.ndarray, s: float,
                   subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
-                  subject_height: float = 1.8, v_max: float = 1.5) -> Waypoint:
+                  subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None) -> Waypoint:
     """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
     chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
+    `max_step` (m) lowers the bound v_max Δt, e.g. to what the drone can reach from its current speed.
 
     ω (3, rad/s) and v (3, unit) are in the current camera frame (interface §3 `action.camera_motion`).
     The on-screen height uses the camera-subject distance (the gimbal keeps the subject near the
@@ -101,9 +103,18 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     if n < 1e-6:
         return hold("no-direction")
     d = R_t @ (np.asarray(v_dir, float) / n)  # (3,) world direction of travel
-    lam_max = v_max * dt
+    lam_max = v_max * dt if max_step is None else max(0.0, min(v_max * dt, float(max_step)))
     D = fy * subject_height / (s * image_h)  # distance at which the subject has height s
     a = p_t - p_s
+    lam, dist = _best_step(a, d, D, lam_max, fy, image_h, subject_height, s)
+    goal, _ = _best_step(a, d, D, 1e6, fy, image_h, subject_height, s)
+    return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
+                    float(screen_height(dist, fy, image_h, subject_height)), goal_step=goal)
+
+
+def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float, image_h: float,
+               subject_height: float, s: float) -> tuple[float, float]:
+    """λ in [0, lam_max] whose distance |a + λ d| gives the on-screen height closest to s; (λ, distance)."""
     ad = float(a @ d)
     cands = [0.0, lam_max, float(np.clip(-ad, 0.0, lam_max))]
     disc = ad * ad - (a @ a - D * D)
@@ -111,10 +122,8 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
         for lam in (-ad - np.sqrt(disc), -ad + np.sqrt(disc)):
             if 0.0 <= lam <= lam_max:
                 cands.append(float(lam))
-    cands = np.array(cands)
-    dist = np.linalg.norm(a[None] + cands[:, None] * d[None], axis=1)
+    lams = np.array(cands)
+    dist = np.linalg.norm(a[None] + lams[:, None] * d[None], axis=1)
     err = np.abs(screen_height(dist, fy, image_h, subject_height) - s)
     best = int(np.argmin(err))
-    lam = float(cands[best])
-    return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
-                    float(screen_height(dist[best], fy, image_h, subject_height)))
+    return float(lams[best]), float(dist[best])

@@ -67,7 +67,7 @@ class ConstantVelocityKalman:
         """Fuse a position measurement (3,); a NaN measurement is ignored. Returns the filtered position."""
         z = np.asarray(z, float).reshape(3)
         if not np.all(np.isfinite(z)):
-            return self.position
+            return self.position if self.initialised else np.full(3, np.nan)
         if self.x is None:
             self.reset(z)
             return self.position

@@ -107,7 +107,8 @@ def allocate_times(waypoints: np.ndarray, v_max: float, a_max: float, yaw_rate_m
 
 def solve_minsnap(waypoints: np.ndarray, durations: np.ndarray, start_vel: np.ndarray | None = None,
                   start_acc: np.ndarray | None = None, end_vel: np.ndarray | None = None,
-                  end_acc: np.ndarray | None = None, continuity: int = 3, end_free: bool = False) -> np.ndarray:
+                  end_acc: np.ndarray | None = None, continuity: int = 3, end_free: bool = False,
+                  start_jerk: np.ndarray | None = None) -> np.ndarray:
     """Coefficients (M, 8, 4) of the min-snap trajectory through `waypoints` (M+1, 4).
 
     Boundary derivatives default to rest (zero velocity, acceleration and jerk at both ends);
@@ -122,7 +123,8 @@ def solve_minsnap(waypoints: np.ndarray, durations: np.ndarray, start_vel: np.nd
     T = np.asarray(durations, float).reshape(M)
     zeros = np.zeros(N_AXES)
     start = [wp[0], zeros if start_vel is None else np.asarray(start_vel, float),
-             zeros if start_acc is None else np.asarray(start_acc, float), zeros]
+             zeros if start_acc is None else np.asarray(start_acc, float),
+             zeros if start_jerk is None else np.asarray(start_jerk, float)]
     end = [wp[-1], zeros if end_vel is None else np.asarray(end_vel, float),
            zeros if end_acc is None else np.asarray(end_acc, float), zeros]
 
@@ -183,10 +185,13 @@ class MinSnapPlanner:
 
     def plan(self, waypoints: np.ndarray, durations: np.ndarray | None = None,
              start_vel: np.ndarray | None = None, start_acc: np.ndarray | None = None,
-             end_vel: np.ndarray | None = None, subject: np.ndarray | None = None) -> Trajectory:
+             end_vel: np.ndarray | None = None, subject: np.ndarray | None = None,
+             end_free: bool = False, min_duration: float = 0.0, start_jerk: np.ndarray | None = None
+             ) -> Trajectory:
         """Trajectory from waypoints (M+1, 4) = current pose first, then targets (x, y, z, yaw).
 
-        `durations` (M,) default to a trapezoidal allocation; `subject` (3,) enables the safety sphere.
+        `durations` (M,) default to a trapezoidal allocation (at least `min_duration` in all);
+        `subject` (3,) enables the safety sphere; `end_free` leaves the final derivatives to the optimiser.
         """
         wp = np.array(waypoints, float)
         if wp.ndim != 2 or wp.shape[1] != N_AXES or len(wp) < 2:
@@ -194,7 +199,7 @@ class MinSnapPlanner:
         current = wp[0]
         if not np.all(np.isfinite(current)):
             return hover(current, "nan")
-        vectors = [v for v in (start_vel, start_acc, end_vel, subject, durations) if v is not None]
+        vectors = [v for v in (start_vel, start_acc, start_jerk, end_vel, subject, durations) if v is not None]
         if not np.all(np.isfinite(wp)) or not all(np.all(np.isfinite(v)) for v in vectors):
             return hover(current, "nan")
 
@@ -211,13 +216,17 @@ class MinSnapPlanner:
                 traj.skipped = skipped
                 return traj
         wp[:, 3] = np.unwrap(wp[:, 3])
-        T = allocate_times(wp, self.v_max, self.a_max, self.yaw_rate_max) if durations is None \
-            else np.asarray(durations, float).reshape(len(wp) - 1)
+        if durations is None:
+            T = allocate_times(wp, self.v_max, self.a_max, self.yaw_rate_max)
+            if T.sum() < min_duration:
+                T = T * (min_duration / T.sum())
+        else:
+            T = np.asarray(durations, float).reshape(len(wp) - 1)
         if np.any(T <= 0):
             raise ValueError(f"segment durations must be positive, got {T}")
 
         for it in range(1, self.max_iters + 1):
-            coeffs = solve_minsnap(wp, T, start_vel, start_acc, end_vel)
+            coeffs = solve_minsnap(wp, T, start_vel, start_acc, end_vel, end_free=end_free, start_jerk=start_jerk)
             if not np.all(np.isfinite(coeffs)):
                 return hover(current, "nan")
             traj = Trajectory(coeffs, T.copy(), status="ok" if it == 1 else "extended", iterations=it,

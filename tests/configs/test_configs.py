@@ -12,7 +12,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 COMMANDS = ["synth", "build", "train", "eval", "export"]
 # nodes whose target reads data from disk when called: checked by signature binding only
-BIND_ONLY = ("stage.data",)
+# (eval tasks get run_dir, log, dataset, size, ckpt_root at call time: partial binding)
+BIND_ONLY = ("stage.data", "tasks.")
 
 
 def _options(group: str) -> list[str]:
@@ -54,7 +55,8 @@ def _target_nodes(node, path=""):
 def _bind(path: str, node: DictConfig) -> None:
     obj = get_object(node._target_)
     kwargs = {k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if not k.startswith("_")}
-    inspect.signature(obj).bind(**kwargs)
+    sig = inspect.signature(obj)
+    sig.bind_partial(**kwargs) if path.startswith("tasks.") else sig.bind(**kwargs)
 
 
 @pytest.mark.parametrize("cmd,overrides", _cases(), ids=lambda x: x if isinstance(x, str) else " ".join(x))

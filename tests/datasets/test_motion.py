@@ -3,10 +3,18 @@
 import cv2
 import numpy as np
 import pytest
-
 from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas
-from mimicam.datasets.motion import (MotionStage, dense_flow, draw_mask, flow_cells, foreground_feature,
-                                     grid_motion_field, keypoint_maps, klt_tracks, make_dis)
+from mimicam.datasets.motion import (
+    MotionStage,
+    dense_flow,
+    draw_mask,
+    flow_cells,
+    foreground_feature,
+    grid_motion_field,
+    keypoint_maps,
+    klt_tracks,
+    make_dis,
+)
 from mimicam.datasets.perception import PerceptionStage
 from mimicam.datasets.pipeline import ClipRejected, load_npz
 from mimicam.datasets.sources import IngestStage, discover_clips
@@ -114,3 +122,15 @@ def test_motion_stage_on_fixture_clip(tmp_path):
     # rerunning a stage needs its inputs
     with pytest.raises(ClipRejected, match="cache .* missing"):
         MotionStage().run(clip, tmp_path / "empty")
+
+
+def test_motion_config_instantiates():
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    cfg_dir = str(Path(__file__).resolve().parents[2] / "configs")
+    with initialize_config_dir(config_dir=cfg_dir, version_base="1.3"):
+        st = instantiate(compose("build", overrides=["+dataset/stages@m=motion"]).m)
+    assert isinstance(st, MotionStage) and st.dis_preset == "fast" and st.grid == 8 and st.empty == "nearest"

@@ -4,11 +4,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from mimicam.datasets.fixture_clips import make_synthetic_dataset
 from mimicam.datasets.geometry import KEYPOINT_NAMES, look_at, upper_body_orientation
-from mimicam.datasets.perception import (PerceptionStage, camera_frame_orientation, fill_from_previous,
-                                         landmark_confidence, landmarks_to_keypoints)
+from mimicam.datasets.perception import (
+    PerceptionStage,
+    camera_frame_orientation,
+    fill_from_previous,
+    landmark_confidence,
+    landmarks_to_keypoints,
+)
 from mimicam.datasets.pipeline import ClipRejected, load_npz
 from mimicam.datasets.sources import IngestStage, discover_clips
 
@@ -133,3 +137,41 @@ def test_landmark_mapping():
     vis[8] = 0.1
     c = landmark_confidence(vis)
     assert c.shape == (13,) and abs(c[name["head"]] - 0.9) < 1e-9
+
+
+def test_gt_backend_on_the_synthetic_renderer(tmp_path):
+    """The real renderer's clips: stored keypoints = GT 3D reprojected with the stored K and GT pose."""
+    synth = pytest.importorskip("mimicam.datasets.synthetic.generate", reason="synthetic renderer not available")
+    from mimicam.datasets.geometry import project
+
+    spec = synth.SyntheticDataset(n_clips=1, clip_seconds=2.5, width=320, height=240, styles=["follow"],
+                                  mixed_fraction=0.0)
+    root = spec.generate(tmp_path / "syn", seed=0, progress=False)
+    clip = discover_clips(root)[0]
+    b = tmp_path / "b"
+    IngestStage(fps=4, width=640, height=480, min_frames=8).run(clip, b)
+    PerceptionStage(backend="gt").run(clip, b)
+    ing = load_npz(b / f"stages/ingest/{clip.clip_id}.npz")
+    per = load_npz(b / f"stages/perception/{clip.clip_id}.npz")
+    gt = load_npz(Path(clip.gt_path))
+    gi = ing["gt_index"]
+    np.testing.assert_allclose(ing["timestamps"], gt["timestamps"][gi], atol=1e-3)
+    uv = np.stack([project(gt["keypoints3d"][i], ing["K"], gt["R_c2w"][i], gt["t_c2w"][i])[0] for i in gi])
+    seen = per["confidence"] > 0
+    assert seen.mean() > 0.5
+    np.testing.assert_allclose(per["keypoints2d"][seen], uv[seen], atol=1e-2)
+    np.testing.assert_allclose(per["orientation"], gt["orientation"][gi], atol=1e-5)
+
+
+def test_perception_configs_instantiate():
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    cfg_dir = str(Path(__file__).resolve().parents[2] / "configs")
+    with initialize_config_dir(config_dir=cfg_dir, version_base="1.3"):
+        cfg = compose("build", overrides=["+dataset/stages@gt=perception_gt",
+                                          "+dataset/stages@mp=perception_mediapipe", "seed=7"])
+        gt, mp = instantiate(cfg.gt), instantiate(cfg.mp)
+    assert isinstance(gt, PerceptionStage) and gt.backend == "gt" and gt.seed == 7
+    assert mp.backend == "mediapipe" and mp.min_detect_ratio == 0.8
+    assert mp.mediapipe_options["crop_margin"] == 1.2 and mp.mediapipe_options["hog_upscale"] == 2.0

@@ -5,12 +5,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas, write_video
 from mimicam.datasets.geometry import intrinsics
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
-from mimicam.datasets.sources import (IngestStage, discover_clips, fit_frame, fit_intrinsics, pixel_affine,
-                                      read_ingest_frame)
+from mimicam.datasets.sources import (
+    IngestStage,
+    discover_clips,
+    fit_frame,
+    fit_intrinsics,
+    pixel_affine,
+    read_ingest_frame,
+)
 
 
 def _counter_frames(n, w=160, h=120):
@@ -25,7 +30,7 @@ def _counter_frames(n, w=160, h=120):
 
 def _frame_code(img):
     """Index encoded by _counter_frames."""
-    return int(round((np.argmax(img[40:80].mean(axis=(0, 2))) - 1.5) / 4))
+    return round((np.argmax(img[40:80].mean(axis=(0, 2))) - 1.5) / 4)
 
 
 def _write_frames(folder: Path, frames, ext=".png", gray=False):
@@ -195,3 +200,19 @@ def test_ingest_config_composes_and_debug_shrinks():
             cfg = compose("build", overrides=["+dataset/stages@stage=ingest"] + overrides)
             st = instantiate(cfg.stage)
             assert isinstance(st, IngestStage) and (st.width, st.height) == size and st.fps == 4
+
+
+def test_rerun_after_interrupted_ingest(tmp_path):
+    """A stale temp folder and a frames folder without its npz (killed before the npz) are redone."""
+    write_video(tmp_path / "v.mp4", _counter_frames(36), 12)
+    clip = discover_clips(tmp_path / "v.mp4")[0]
+    st = IngestStage(fps=4, width=160, height=120)
+    d = tmp_path / "b/stages/ingest"
+    (d / ".v.tmp").mkdir(parents=True)
+    (d / ".v.tmp" / "000000.jpg").write_bytes(b"partial")
+    (d / "v").mkdir()
+    (d / "v" / "000099.jpg").write_bytes(b"stale")
+    assert not st.done(tmp_path / "b", "v")
+    st.run(clip, tmp_path / "b")
+    assert st.done(tmp_path / "b", "v") and not (d / ".v.tmp").exists()
+    assert sorted(p.name for p in (d / "v").iterdir()) == [f"{k:06d}.jpg" for k in range(12)]

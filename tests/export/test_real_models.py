@@ -8,7 +8,7 @@ import torch
 from mimicam.export.torchscript import export_model, read_extra_files
 
 B = 2
-# (module, class, forward inputs per docs/interface.md §4, exported methods the onboard runtime uses)
+# module: (class, kwargs, forward inputs per docs/interface.md §4, exported methods the runtime uses)
 MODELS = {
     "viewpoint_lstm": ("ViewpointLSTM", {"hidden_size": 32},
                        lambda g: (torch.randn(B, 5, 5, generator=g), torch.randn(B, 5, generator=g)), []),
@@ -26,7 +26,8 @@ MODELS = {
 }
 
 
-def _build(module: str):
+def build_model(module: str):
+    """A model of models/ with random, non-trivial normalisation buffers, and its example inputs."""
     cls_name, kwargs, make_inputs, methods = MODELS[module]
     try:
         mod = importlib.import_module(f"mimicam.models.{module}")
@@ -36,22 +37,47 @@ def _build(module: str):
         pytest.skip(f"mimicam.models.{module} has no {cls_name} yet")
     model = getattr(mod, cls_name)(**kwargs)
     g = torch.Generator().manual_seed(0)
-    with torch.no_grad():  # non-trivial normalisation buffers, so the check covers them
+    with torch.no_grad():
         for name, buf in model.named_buffers():
             if buf.is_floating_point():
                 buf.copy_(0.5 + torch.rand(buf.shape, generator=g))
     return model, make_inputs(g), methods
 
 
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory, fresh_check_module):
+    """Each importable model exported once (parity-checked by export_model), with expected outputs."""
+    out = {}
+    for module in MODELS:
+        try:
+            model, inputs, _ = build_model(module)
+        except pytest.skip.Exception as e:
+            out[module] = str(e)
+            continue
+        d = tmp_path_factory.mktemp(module)
+        path = export_model(model, inputs, d / f"{module}.pt", {"config": {"stage": module}})
+        out[module] = (path, fresh_check_module.save_expected(model, path, d))
+    return out
+
+
 @pytest.mark.parametrize("module", list(MODELS))
-def test_model_exports_and_runs_in_fresh_process(module, tmp_path, fresh_check):
-    model, inputs, methods = _build(module)
-    path = export_model(model, inputs, tmp_path / f"{module}.pt", {"config": {"stage": module}})
+def test_model_exports_with_parity(module, exported):
+    if isinstance(exported[module], str):
+        pytest.skip(exported[module])
+    path, _ = exported[module]
     spec = read_extra_files(path)["input_spec.json"]
     assert spec["method"] == "script"
-    for m in methods:
-        assert spec["methods"][m]["checked"], f"{module}.{m} must be exported and checked"
-    expected = fresh_check.save_expected(model, path, tmp_path)
-    res = fresh_check.run(path, expected, tmp_path)
+    assert spec["inputs"][0]["shape"][0] == B
+    for m in MODELS[module][3]:
+        assert spec["methods"][m]["checked"], f"{module}.{m} must be exported and parity-checked"
+
+
+def test_all_models_run_in_one_fresh_process(tmp_path, exported, fresh_check):
+    pairs = [v for v in exported.values() if not isinstance(v, str)]
+    if not pairs:
+        pytest.skip("no model of models/ importable")
+    res = fresh_check.run(*pairs[0], tmp_path, *pairs[1:])
     assert res.returncode == 0, res.stderr[-3000:]
-    assert f"FRESH-OK {module}" in res.stdout
+    for path, _ in pairs:
+        assert f"FRESH-OK {path.stem}" in res.stdout
+    assert "NO-MIMICAM" in res.stdout

@@ -84,7 +84,7 @@ def test_fresh_process_loads_with_torch_only(tmp_path, fresh_check):
     expected = fresh_check.save_expected(model, path, tmp_path)
     res = fresh_check.run(path, expected, tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "FRESH-OK head methods 0" in res.stdout
+    assert "FRESH-OK head methods 0" in res.stdout and "NO-MIMICAM" in res.stdout
     # the check can fail: perturbed expectations are caught
     bad = dict(np.load(expected))
     bad["output_1"] = bad["output_1"] + 1e-3

@@ -21,7 +21,7 @@ def _overfit(model, batch, steps=300, lr=1e-2, optim="adam"):
     opt = cls(model.parameters(), lr=lr)
     first = last = None
     for _ in range(steps):
-        loss, metrics = model.compute_loss(batch)
+        loss, _ = model.compute_loss(batch)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -1,6 +1,5 @@
 import pytest
 import torch
-
 from mimicam.models.layers import NormalizationError
 from mimicam.models.viewpoint_lstm import ViewpointLSTM
 
@@ -8,7 +7,7 @@ from mimicam.models.viewpoint_lstm import ViewpointLSTM
 def make_batch(B=8, K=5, scale=(1.0, 1.0, 6.0, 6.0, 3.0), seed=0):
     g = torch.Generator().manual_seed(seed)
     s = torch.tensor(scale)
-    shot = lambda *shape: (torch.rand(*shape, 5, generator=g) * 1.6 - 0.8) * s  # noqa: E731
+    shot = lambda *shape: (torch.rand(*shape, 5, generator=g) * 1.6 - 0.8) * s
     return {"shot_past": shot(B, K), "shot_desired": shot(B), "shot_next": shot(B)}
 
 

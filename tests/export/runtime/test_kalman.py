@@ -39,3 +39,9 @@ def test_nan_measurement_is_ignored_and_predict_requires_init():
     kf.update(np.array([1.0, 2.0, 3.0]))
     p = kf.update(np.array([np.nan, 0, 0]))
     np.testing.assert_allclose(p, [1, 2, 3])
+
+
+def test_nan_before_first_measurement_stays_uninitialised():
+    kf = ConstantVelocityKalman()
+    assert np.all(np.isnan(kf.update(np.full(3, np.nan))))
+    assert not kf.initialised

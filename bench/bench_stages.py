@@ -1,0 +1,121 @@
+"""Per-stage time per frame of the dataset builder stages 1-3 at 640x480.
+
+    .venv/bin/python bench/bench_stages.py [--frames 32] [--real-frames 80]
+
+Ingest, perception (gt), motion run on a fixture clip rendered at 640x480, 12 fps (sampled to 4 fps);
+perception (mediapipe) and motion also run on the first source frames of the real clip
+`../shared/data/real/uav123_person12` (640x360 → 640x480). Prints ms per sampled frame, and the
+motion stage's parts (DIS flow, KLT field, keypoint maps) separately.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+from mimicam.datasets.fixture_clips import make_synthetic_dataset
+from mimicam.datasets.motion import (
+    MotionStage,
+    dense_flow,
+    draw_mask,
+    flow_cells,
+    grid_motion_field,
+    keypoint_maps,
+    klt_tracks,
+    make_dis,
+)
+from mimicam.datasets.perception import PerceptionStage
+from mimicam.datasets.pipeline import ClipRejected, load_npz
+from mimicam.datasets.sources import IngestStage, discover_clips, read_ingest_frame
+
+REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" / "uav123_person12"
+
+
+def timed(fn, *a):
+    t = time.perf_counter()
+    out = fn(*a)
+    return out, time.perf_counter() - t
+
+
+def motion_parts(build: Path, clip_id: str, preset: str) -> dict[str, float]:
+    """ms per frame of the motion stage's parts on an ingested + perceived clip."""
+    ing = load_npz(build / "stages/ingest" / f"{clip_id}.npz")
+    per = load_npz(build / "stages/perception" / f"{clip_id}.npz")
+    W, H = (int(v) for v in ing["image_size"])
+    T = len(ing["timestamps"])
+    grays = [cv2.cvtColor(read_ingest_frame(build / f"stages/ingest/{clip_id}/{k:06d}.jpg"), cv2.COLOR_RGB2GRAY)
+             for k in range(T)]
+    dis = make_dis(preset)
+    t0 = time.perf_counter()
+    for a, b in itertools.pairwise(grays):
+        flow_cells(dense_flow(dis, a, b))
+    t1 = time.perf_counter()
+    for a, b in itertools.pairwise(grays):
+        grid_motion_field(*klt_tracks(a, b, 400), W, H)
+    t2 = time.perf_counter()
+    keypoint_maps(per["keypoints2d"], draw_mask(per["confidence"]), W, H)
+    t3 = time.perf_counter()
+    n = max(T - 1, 1)
+    return {f"DIS {preset}": 1e3 * (t1 - t0) / n, "KLT grid": 1e3 * (t2 - t1) / n, "keypoint maps": 1e3 * (t3 - t2) / T}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=32, help="sampled frames of the fixture clip (4 fps)")
+    ap.add_argument("--real-frames", type=int, default=80, help="source frames of the real clip (10 fps)")
+    args = ap.parse_args()
+    print(f"cv2 threads: {cv2.getNumThreads()}, cpus: {cv2.getNumberOfCPUs()}")
+    rows: list[tuple[str, str, float]] = []
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        root = make_synthetic_dataset(d / "syn", n_clips=1, n_frames=3 * args.frames, width=640, height=480,
+                                      pan_px=(2.0, 1.0))
+        clip = discover_clips(root)[0]
+        b = d / "b"
+        out, dt = timed(IngestStage(fps=4, width=640, height=480).run, clip, b)
+        T = out["frames"]
+        rows.append(("ingest (640x480 mp4v 12 fps → 4 fps)", "fixture", 1e3 * dt / T))
+        _, dt = timed(PerceptionStage(backend="gt").run, clip, b)
+        rows.append(("perception gt", "fixture", 1e3 * dt / T))
+        _, dt = timed(MotionStage().run, clip, b)
+        rows.append(("motion (all outputs, DIS fast)", "fixture", 1e3 * dt / T))
+        for preset in ("fast", "medium"):
+            for k, v in motion_parts(b, clip.clip_id, preset).items():
+                if preset == "medium" and k != "DIS medium":
+                    continue
+                rows.append((f"  motion part: {k}", "fixture", v))
+
+        if REAL.is_dir():
+            rclip = discover_clips(REAL)[0]
+            rb = d / "rb"
+            out, dt = timed(IngestStage(fps=4, width=640, height=480, max_source_frames=args.real_frames).run,
+                            rclip, rb)
+            RT = out["frames"]
+            rows.append(("ingest (640x360 jpg 10 fps → 4 fps)", "uav123", 1e3 * dt / RT))
+            try:
+                out, dt = timed(PerceptionStage(backend="mediapipe").run, rclip, rb)
+                rows.append((f"perception mediapipe (detect ratio {out['detect_ratio']:.2f})", "uav123",
+                             1e3 * dt / RT))
+                _, dt = timed(MotionStage().run, rclip, rb)
+                rows.append(("motion (all outputs, DIS fast)", "uav123", 1e3 * dt / RT))
+            except ClipRejected as e:
+                print("real clip rejected:", e)
+        else:
+            print(f"real clip not found at {REAL}: mediapipe row skipped")
+
+    print(f"\n{'stage':52s} {'clip':8s} {'ms/frame':>9s}")
+    for name, src, ms in rows:
+        print(f"{name:52s} {src:8s} {ms:9.1f}")
+    by = {(n.split(' (')[0], s): ms for n, s, ms in rows}
+    for src, per_name in (("fixture", "perception gt"), ("uav123", "perception mediapipe")):
+        m, p = by.get(("motion", src)), by.get((per_name, src))
+        if m is not None and p is not None:
+            print(f"perception + motion + maps, {src}: {p + m:.1f} ms/frame (target ≤ 100)")
+
+
+if __name__ == "__main__":
+    main()

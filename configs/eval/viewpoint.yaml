@@ -1,0 +1,12 @@
+# Viewpoint prediction (thesis Table 4.2): trained on professional (dataset.root) vs random-camera clips,
+# tested on the professional test clips. random_root: a LeRobot dataset built from random-camera clips.
+_target_: mimicam.eval.viewpoint.run
+random_root: null
+seeds: ${size.eval_seeds}
+split: test
+width: ${size.width}     # frame size of the dataset, for the pixel error
+height: ${size.height}
+k: 5
+min_window: 20
+max_tuples_per_clip: 400
+train_missing: true

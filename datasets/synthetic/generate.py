@@ -1,0 +1,368 @@
+"""Synthetic clips on disk (docs/interface.md §2): one clip → video.mp4 + gt.npz + meta.json, and a
+dataset of N clips generated in parallel with resume.
+
+Each clip is fully determined by (dataset seed, clip index, config): same inputs, same bytes in
+gt.npz and the same video frames. A clip is written into a temporary folder and renamed into place,
+so a folder `clips/<clip_id>/` is always complete; a rerun skips those clips.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import shutil
+import warnings
+import zipfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
+from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
+from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
+from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth
+from mimicam.datasets.synthetic.render import postprocess, random_look, render_frame
+from mimicam.datasets.synthetic.styles import (RANDOM_STYLE, STYLE_FUNCTIONS, Limits, make_trajectory,
+                                               style_index, subject_ref)
+from mimicam.datasets.synthetic.world import GROUND_MATERIALS, make_world
+
+log = logging.getLogger(__name__)
+VERSION = 1
+GT_FILES = ("gt.npz", "meta.json", "video.mp4")
+MOVING_STYLES = ("follow", "super-dolly")
+MOVING_MOTIONS = ("walk", "run")
+MIN_MIXED_SECONDS = 4.0
+
+
+def default_bvh_dir() -> Path:
+    """`<repo>/../shared/data/mocap` (the shared CMU files beside the repository)."""
+    return Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap"
+
+
+@dataclass
+class SyntheticDataset:
+    """Configuration of a synthetic dataset (built by Hydra from configs/dataset/synthetic*.yaml)."""
+
+    n_clips: int = 5
+    clip_seconds: float = 12.0
+    fps: float = 12.0
+    width: int = 640
+    height: int = 480
+    hfov_deg: float = 70.0
+    workers: int = 1
+    camera: str = "styles"                   # "styles" (the five + mixes) or "random" (baseline)
+    styles: list = field(default_factory=lambda: list(STYLE_NAMES))
+    style_weights: list | None = None        # relative frequency of each single style
+    mixed_fraction: float = 0.2              # fraction of clips that mix 2-3 styles
+    max_mixed_styles: int = 3
+    transition_seconds: float = 1.5
+    subject_height: list = field(default_factory=lambda: [1.6, 1.9])
+    motions: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=dict)
+    world: dict = field(default_factory=dict)
+    effects: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.validate()
+
+    # ------------------------------------------------------------ config checks
+    def validate(self) -> None:
+        if self.camera not in ("styles", "random"):
+            raise SynthConfigError(f"dataset.camera must be 'styles' or 'random', got {self.camera!r}")
+        for s in self.styles:
+            if s not in STYLE_FUNCTIONS or s == RANDOM_STYLE:
+                raise SynthConfigError(f"unknown style {s!r} in dataset.styles; known: {', '.join(STYLE_NAMES)}")
+        if not self.styles and self.camera == "styles":
+            raise SynthConfigError("dataset.styles is empty")
+        if self.style_weights is not None and (len(self.style_weights) != len(self.styles)
+                                               or min(self.style_weights) < 0 or sum(self.style_weights) <= 0):
+            raise SynthConfigError(f"dataset.style_weights {self.style_weights} must be {len(self.styles)} "
+                                   "non-negative numbers with a positive sum")
+        if not 0 <= self.mixed_fraction <= 1:
+            raise SynthConfigError(f"dataset.mixed_fraction={self.mixed_fraction} must be in [0, 1]")
+        if self.n_clips < 0 or self.clip_seconds <= 0 or self.fps <= 0 or self.width < 16 or self.height < 16:
+            raise SynthConfigError(f"bad clip size: n_clips={self.n_clips} clip_seconds={self.clip_seconds} "
+                                   f"fps={self.fps} size={self.width}x{self.height}")
+        if not 10 <= self.hfov_deg <= 150:
+            raise SynthConfigError(f"dataset.hfov_deg={self.hfov_deg} must be in [10, 150]")
+        lo, hi = self.subject_height
+        if not 0.5 <= lo <= hi <= 2.5:
+            raise SynthConfigError(f"dataset.subject_height={self.subject_height} must be [lo, hi] within 0.5-2.5 m")
+        Limits(**self.limits)
+        for k in self.motions.get("procedural", PROCEDURAL_MOTIONS):
+            if k not in PROCEDURAL_MOTIONS:
+                raise SynthConfigError(f"unknown procedural motion {k!r}; known: {', '.join(PROCEDURAL_MOTIONS)}")
+        for m in self.world.get("materials") or []:
+            if m not in GROUND_MATERIALS:
+                raise SynthConfigError(f"unknown ground material {m!r}; known: {', '.join(GROUND_MATERIALS)}")
+        for f in self.bvh_files():
+            if not Path(f).is_file():
+                raise SynthConfigError(f"BVH file {f} does not exist")
+            # parse and map now, so a bad file fails before any rendering (BvhError names it)
+            joint_map(load_bvh(f), self.motions.get("aliases") or None)
+
+    def bvh_files(self) -> list[str]:
+        files = self.motions.get("bvh_files")
+        if files:
+            return [str(f) for f in files]
+        d = self.motions.get("bvh_dir")
+        d = Path(d) if d else default_bvh_dir()
+        return sorted(str(p.resolve()) for p in d.glob("*.bvh")) if d.is_dir() else []
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    # ------------------------------------------------------------ planning
+    def plan(self, seed: int) -> list[dict[str, Any]]:
+        """One entry per clip: clip_id, index, seed, styles. Deterministic in `seed`."""
+        rng = np.random.default_rng([seed, 7919])
+        n = self.n_clips
+        if self.camera == "random":
+            style_lists = [[RANDOM_STYLE] for _ in range(n)]
+        else:
+            n_mix = int(round(self.mixed_fraction * n)) if len(self.styles) > 1 else 0
+            if n_mix and self.clip_seconds < MIN_MIXED_SECONDS:
+                warnings.warn(f"clips of {self.clip_seconds} s are too short to mix styles "
+                              f"(need >= {MIN_MIXED_SECONDS} s): no mixed clips", stacklevel=2)
+                n_mix = 0
+            w = np.asarray(self.style_weights if self.style_weights is not None else [1.0] * len(self.styles), float)
+            counts = np.floor(w / w.sum() * (n - n_mix)).astype(int)
+            order = np.argsort(-(w / w.sum() * (n - n_mix) - counts), kind="stable")
+            counts[order[: (n - n_mix) - counts.sum()]] += 1
+            style_lists = [[s] for s, c in zip(self.styles, counts) for _ in range(c)]
+            for _ in range(n_mix):
+                # at least ~2 s per style: short clips mix fewer styles
+                k_max = max(2, min(self.max_mixed_styles, len(self.styles), int(self.clip_seconds // 2.0)))
+                k = int(rng.integers(2, k_max + 1))
+                seq = [str(rng.choice(self.styles))]
+                while len(seq) < k:
+                    seq.append(str(rng.choice([s for s in self.styles if s != seq[-1]])))
+                style_lists.append(seq)
+            perm = rng.permutation(len(style_lists))
+            style_lists = [style_lists[i] for i in perm]
+        plan = []
+        for i, st in enumerate(style_lists):
+            clip_seed = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+            plan.append({"clip_id": f"clip_{i:04d}", "index": i, "seed": clip_seed, "styles": st})
+        return plan
+
+    def generate(self, out_dir: str | Path, seed: int = 0, workers: int | None = None,
+                 progress: bool = True) -> Path:
+        """Write the dataset to `out_dir` (see `generate_dataset`)."""
+        return generate_dataset(self, out_dir, seed, workers, progress)
+
+
+# ---------------------------------------------------------------- one clip
+def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """np.savez with fixed zip timestamps, so equal arrays give equal bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
+        for k in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asarray(arrays[k]), allow_pickle=False)
+            info = zipfile.ZipInfo(k + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            zf.writestr(info, buf.getvalue())
+
+
+def _subject_motion(spec: SyntheticDataset, rng, times, height, styles):
+    procedural = list(spec.motions.get("procedural", PROCEDURAL_MOTIONS))
+    bvh_files = spec.bvh_files()
+    need_moving = any(s in MOVING_STYLES for s in styles)
+    bvh_fraction = float(spec.motions.get("bvh_fraction", 0.4))
+    if bvh_files and rng.uniform() < bvh_fraction:
+        f = str(rng.choice(bvh_files))
+        return bvh_motion(rng, times, height, f, aliases=spec.motions.get("aliases") or None,
+                          up_axis=spec.motions.get("up_axis", "y"))
+    pool = [k for k in procedural if k in MOVING_MOTIONS] if need_moving else procedural
+    kind = str(rng.choice(pool or procedural))
+    return procedural_motion(rng, times, height, kind)
+
+
+def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
+    """Render one planned clip in memory: frames (T, H, W, 3) uint8 BGR, gt arrays, meta dict."""
+    rng = np.random.default_rng(clip["seed"])
+    T = max(2, int(round(spec.clip_seconds * spec.fps)))
+    times = np.arange(T) / spec.fps
+    height = float(rng.uniform(*spec.subject_height))
+    look = random_look(rng, height)
+    limits = Limits(**spec.limits)
+    err = None
+    for _ in range(8):
+        motion = _subject_motion(spec, rng, times, height, clip["styles"])
+        ref = subject_ref(motion)
+        try:
+            traj = make_trajectory(rng, ref, clip["styles"], limits, spec.transition_seconds, tries=6)
+            break
+        except TrajectoryError as e:
+            err = e
+    else:
+        raise TrajectoryError(f"clip {clip['clip_id']}: {err}")
+    R = traj.R_c2w
+    shake = float(spec.effects.get("shake_deg", 0.0))
+    if shake > 0:  # smooth hand-held jitter, part of the GT pose
+        w = smooth(rng.normal(0, 1, (T, 3)), 0.15 * spec.fps)
+        w *= np.deg2rad(shake) / max(w.std(), 1e-9)
+        R = R @ rotation_exp(w)
+    t = traj.positions
+    wcfg = dict(spec.world)
+    materials = wcfg.pop("materials", None)
+    material = str(rng.choice(materials)) if materials else None
+    extent = np.ptp(motion.root[:, :2], axis=0).max()
+    area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
+    world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (t[:, :2], 1.8)], area=area,
+                       centre=motion.root[:, :2].mean(0), material=material, **wcfg)
+    K = intrinsics(spec.width, spec.height, spec.hfov_deg)
+    size = (spec.width, spec.height)
+    frames = np.zeros((T, spec.height, spec.width, 3), np.uint8)
+    kp2d, vis, inf, bbox = np.zeros((T, 13, 2)), np.zeros((T, 13), bool), np.zeros((T, 13), bool), np.zeros((T, 4))
+    noise = float(spec.effects.get("noise_sigma", 0.0))
+    blur = float(spec.effects.get("motion_blur", 0.0))
+    prev = None
+    for i in range(T):
+        img, gt = render_frame(world, motion.body[i], K, R[i], t[i], look, size)
+        img = postprocess(img, rng, noise, prev, blur)
+        prev = img
+        frames[i] = img
+        kp2d[i], vis[i], inf[i], bbox[i] = gt.keypoints2d, gt.visible, gt.in_frame, gt.bbox_xywh
+    kp3d = motion.keypoints3d
+    gt_arrays = {
+        "K": K, "image_size": np.array([spec.width, spec.height], np.int64), "fps": np.float64(spec.fps),
+        "timestamps": times.astype(np.float64), "R_c2w": R.astype(np.float64), "t_c2w": t.astype(np.float64),
+        "keypoints3d": kp3d.astype(np.float64), "root3d": motion.root.astype(np.float64), "keypoints2d": kp2d,
+        "visible": vis, "in_frame": inf, "bbox_xywh": bbox,
+        "orientation": upper_body_orientation(kp3d, R).astype(np.float64),
+        "style": traj.style.astype(np.int64), "subject_height": np.float64(height),
+    }
+    meta = {
+        "clip_id": clip["clip_id"], "seed": clip["seed"], "index": clip["index"], "version": VERSION,
+        "styles": traj.styles, "segments": traj.segments, "fps": spec.fps, "size": [spec.width, spec.height],
+        "n_frames": T, "motion": motion.kind, "ground": world.material, "n_objects": len(world.objects),
+        "config": spec.to_dict(),
+    }
+    return {"frames": frames, "gt": gt_arrays, "meta": meta}
+
+
+def write_video(path: Path, frames: np.ndarray, fps: float) -> None:
+    H, W = frames.shape[1:3]
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (W, H))
+    if not vw.isOpened():
+        raise SynthError(f"{path}: OpenCV cannot open an mp4v video writer")
+    for f in frames:
+        vw.write(f)
+    vw.release()
+
+
+def read_video(path: str | Path) -> np.ndarray:
+    """All frames (T, H, W, 3) uint8 BGR of a clip's video."""
+    cap = cv2.VideoCapture(str(path))
+    out = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        out.append(f)
+    cap.release()
+    if not out:
+        raise SynthError(f"{path}: no frames could be decoded")
+    return np.stack(out)
+
+
+def clip_complete(clip_dir: Path, seed: int | None = None) -> bool:
+    """A finished clip folder (all files present and, if given, made with `seed`)."""
+    if not all((clip_dir / f).is_file() for f in GT_FILES):
+        return False
+    if seed is None:
+        return True
+    try:
+        return json.loads((clip_dir / "meta.json").read_text()).get("seed") == seed
+    except (OSError, ValueError):
+        return False
+
+
+def generate_clip(spec: SyntheticDataset, clip: dict[str, Any], out_dir: str | Path) -> Path:
+    """Render one clip and write `<out_dir>/clips/<clip_id>/` atomically (temp folder + rename)."""
+    cv2.setNumThreads(1)
+    clips = Path(out_dir) / "clips"
+    clips.mkdir(parents=True, exist_ok=True)
+    final = clips / clip["clip_id"]
+    if clip_complete(final, clip["seed"]):
+        return final
+    for stale in clips.glob(f".tmp-{clip['clip_id']}-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    tmp = clips / f".tmp-{clip['clip_id']}-{os.getpid()}"
+    tmp.mkdir()
+    try:
+        out = render_clip(spec, clip)
+        save_npz_deterministic(tmp / "gt.npz", out["gt"])
+        write_video(tmp / "video.mp4", out["frames"], spec.fps)
+        (tmp / "meta.json").write_text(json.dumps(out["meta"], indent=1, default=_json_default))
+        if final.exists():
+            shutil.rmtree(final)
+        os.rename(tmp, final)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return final
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _worker(spec_dict, clip, out_dir):
+    spec = SyntheticDataset(**spec_dict)
+    generate_clip(spec, clip, out_dir)
+    return clip["clip_id"]
+
+
+def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0, workers: int | None = None,
+                     progress: bool = True) -> Path:
+    """Generate all planned clips (skipping finished ones) with `workers` processes and a tqdm bar,
+    then write `manifest.json`. Returns the dataset folder."""
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not spec.bvh_files() and float(spec.motions.get("bvh_fraction", 0.4)) > 0:
+        warnings.warn(f"no BVH files found (looked in {spec.motions.get('bvh_dir') or default_bvh_dir()}); "
+                      "using procedural motions only", stacklevel=2)
+    plan = spec.plan(seed)
+    todo = [c for c in plan if not clip_complete(out / "clips" / c["clip_id"], c["seed"])]
+    workers = spec.workers if workers is None else workers
+    bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="synthetic clips", disable=not progress)
+    if workers <= 1 or len(todo) <= 1:
+        for c in todo:
+            generate_clip(spec, c, out)
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = [ex.submit(_worker, spec.to_dict(), c, str(out)) for c in todo]
+            for f in as_completed(futs):
+                f.result()
+                bar.update(1)
+    bar.close()
+    manifest = {"clips": [], "config": {**spec.to_dict(), "seed": seed}, "version": VERSION}
+    for c in plan:
+        meta = json.loads((out / "clips" / c["clip_id"] / "meta.json").read_text())
+        manifest["clips"].append({"clip_id": c["clip_id"], "styles": meta["styles"], "n_frames": meta["n_frames"],
+                                  "fps": meta["fps"], "seed": c["seed"]})
+    tmp = out / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, out / "manifest.json")
+    return out
+
+
+def check_style(name: str) -> int:
+    """Style id of a configured style name (clear error for unknown names)."""
+    return style_index(name)

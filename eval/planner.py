@@ -1,0 +1,105 @@
+"""ConvLSTM planner (thesis §4.3): future flow end-point error and keypoint-map error per horizon step,
+for several numbers of observed (M) and predicted (N) frames, against a copy-last-frame baseline
+(every future frame = the last observed frame's maps).
+
+Errors per test window and horizon step k = 1..N: flow EPE (cells per frame interval, the unit of
+`observation.flow`), keypoint-map MSE, and the distance (cells) between predicted and true keypoint
+peaks of the present keypoints; per (M, N) the mean per step, then mean ± std over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from mimicam.datasets import windows as W
+from mimicam.eval import metrics as M
+from mimicam.eval import plots as P
+from mimicam.eval.runs import EvalError, eval_episodes, find_runs, train_stage
+from mimicam.eval.style import _json_default, _save
+from mimicam.train import checkpoint as ck
+
+KEYS = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
+ERRORS = ("flow_epe", "keypoint_mse", "keypoint_peak_cells")
+
+
+def _step_errors(kp_pred, flow_pred, batch) -> dict[str, np.ndarray]:
+    kp_true, flow_true = batch["future_keypoint_maps"].numpy(), batch["future_flow"].numpy()
+    return {"flow_epe": M.flow_epe(flow_pred, flow_true),                       # (B, N)
+            "keypoint_mse": M.keypoint_map_mse(kp_pred, kp_true),                # (B, N)
+            "keypoint_peak_cells": M.keypoint_peak_error(kp_pred, kp_true)}      # (B, N)
+
+
+@torch.no_grad()
+def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> dict[str, dict[str, list[float]]]:
+    """Mean error per horizon step (N,) of the model and of the copy-last-frame baseline."""
+    acc: dict[str, dict[str, list[np.ndarray]]] = {"model": {}, "copy_last": {}}
+    if model is not None:
+        model.eval()
+    for s in range(0, len(data), batch_size):
+        b = data.batch(torch.arange(s, min(s + batch_size, len(data))))
+        last_kp = b["keypoint_maps"][:, -1:].numpy()                               # (B, 1, 13, 20, 40)
+        last_flow = b["flow"][:, -1:].numpy()                                       # (B, 1, 2, 20, 40)
+        outs = {"copy_last": (np.repeat(last_kp, n, 1), np.repeat(last_flow, n, 1))}
+        if model is not None:
+            kp, flow = model(b["image"], b["keypoint_maps"], b["flow"])
+            outs["model"] = (kp.numpy(), flow.numpy())
+        for name, (kp, flow) in outs.items():
+            for k, v in _step_errors(kp, flow, b).items():
+                acc[name].setdefault(k, []).append(v)
+    return {name: {k: np.nanmean(np.concatenate(v), axis=0).tolist() for k, v in d.items()}
+            for name, d in acc.items() if d}
+
+
+def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = None, ckpt_root: str | None = None,
+        mn: Sequence[Sequence[int]] = ((3, 3), (5, 5)), seeds: int = 1, split: str = "test",
+        train_missing: bool = True) -> dict[str, Any]:
+    """Per-step planner errors for every (M, N) in `mn`, with the copy-last-frame baseline."""
+    run_dir = Path(run_dir)
+    (run_dir / "planner").mkdir(parents=True, exist_ok=True)
+    root = root or dataset["root"]
+    episodes, used_split = eval_episodes(root, dataset["repo_id"], KEYS, split)
+    found = find_runs(ckpt_root, "planner") + find_runs(run_dir / "checkpoints", "planner")
+    result: dict[str, Any] = {"split": used_split, "root": root, "choices": {}, "plots": {}}
+    curves: dict[str, dict[str, list[float]]] = {k: {} for k in ERRORS}
+    for m, n in [tuple(int(x) for x in c) for c in mn]:
+        try:
+            data = W.PlannerData(episodes, m, n, flip=False)
+        except W.DatasetError as e:
+            result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "skipped": str(e)}
+            continue
+        per_seed, base = [], None
+        for seed in range(int(seeds)):
+            path = next((r["path"] for r in found if int(r["seed"] or 0) == seed
+                         and (r["model"].get("n_input"), r["model"].get("n_output")) == (m, n)), None)
+            if path is None:
+                if not train_missing:
+                    raise EvalError(f"no planner checkpoint with M={m}, N={n} (seed {seed}) under {ckpt_root}")
+                path = train_stage(["stage=planner", f"seed={seed}", f"dataset.root={root}",
+                                    f"dataset.repo_id={dataset['repo_id']}", f"model.n_input={m}", f"model.n_output={n}"],
+                                   run_dir / "checkpoints" / "planner" / f"M{m}_N{n}" / f"seed_{seed}",
+                                   run_dir / "train_logs" / f"planner_M{m}_N{n}_{seed}", size)
+            errs = horizon_errors(ck.load_model(path), data, n)
+            per_seed.append(errs["model"])
+            base = errs["copy_last"]
+        agg = {k: [M.mean_std([s[k][i] for s in per_seed]) for i in range(n)] for k in ERRORS}
+        result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "n_windows": len(data), "per_seed": per_seed,
+                                           "mean_std": agg, "copy_last": base,
+                                           "mean_over_steps": {k: float(np.nanmean([s["mean"] for s in agg[k]]))
+                                                               for k in ERRORS},
+                                           "copy_last_mean_over_steps": {k: float(np.nanmean(base[k])) for k in ERRORS}}
+        for k in ERRORS:
+            curves[k][f"M={m}, N={n}"] = [s["mean"] for s in agg[k]]
+            curves[k][f"copy-last baseline (N={n})"] = base[k]
+        log.log_scalar(f"eval/planner/M{m}_N{n}/flow_epe", result["choices"][f"M{m}_N{n}"]["mean_over_steps"]["flow_epe"])
+    if not any("mean_std" in c for c in result["choices"].values()):
+        raise EvalError(f"no (M, N) choice of {list(mn)} fits the test clips of {root}")
+    for k, unit in (("flow_epe", "EPE (cells / frame)"), ("keypoint_mse", "keypoint-map MSE"),
+                    ("keypoint_peak_cells", "keypoint peak error (cells)")):
+        result["plots"][k] = _save(log, f"planner/{k}", P.per_step_curves(curves[k], unit, f"planner: {k} per horizon step"))
+    (run_dir / "planner" / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
+    return result

@@ -1,0 +1,278 @@
+"""Style classification of held-out clips for the four ablations (thesis Fig. 4.16, Table 4.7), and
+the segmentation of mixed-style clips into single-style parts.
+
+Classification: every single-style clip of the evaluation split is cut into snippets (8 frames,
+stride 4) and classified as a whole; confusion matrix, per-class P/R/F1 and accuracy per seed, then
+mean ± std over seeds.
+
+Segmentation (the thesis decomposes a mixed demo "by motion coherency" and gives no algorithm): a
+sliding-window classifier. Each snippet i is classified from the window of snippets i-h..i+h; the
+class probabilities are smoothed over `smooth` snippets, the arg-max runs shorter than `min_len`
+snippets are merged into their longer neighbour, every remaining segment is classified again as a
+whole, and the labels are spread to frames (a frame takes the label of the snippet whose centre is
+nearest). Scored against the per-frame labels (frame accuracy, boundary error in frames); each true
+segment is then classified by the majority of its predicted frame labels.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mimicam.datasets import windows as W
+from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.eval import metrics as M
+from mimicam.eval import plots as P
+from mimicam.eval.runs import STYLE_VARIANTS, EvalError, eval_episodes, find_runs, style_variant, train_stage
+from mimicam.models.matching import match_snippets_dtw
+from mimicam.train import checkpoint as ck
+
+KEYS = ["observation.fg", "observation.bg_motion", "style"]
+
+
+# -- classification ------------------------------------------------------------------------------
+def _pad(items: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, torch.Tensor]:
+    s_max = max(len(fg) for fg, _ in items)
+    fg = np.zeros((len(items), s_max, W.SNIPPET_LEN, 6), np.float32)       # (B, S, 8, 6)
+    bg = np.zeros((len(items), s_max, W.SNIPPET_LEN, 128), np.float32)     # (B, S, 8, 128)
+    mask = np.zeros((len(items), s_max), bool)                             # (B, S)
+    for i, (f, b) in enumerate(items):
+        fg[i, :len(f)], bg[i, :len(b)], mask[i, :len(f)] = f, b, True
+    return {"fg_snippets": torch.from_numpy(fg), "bg_snippets": torch.from_numpy(bg),
+            "snippet_mask": torch.from_numpy(mask)}
+
+
+@torch.no_grad()
+def predict_snippet_sets(model, items: list[tuple[np.ndarray, np.ndarray]], batch_size: int = 64
+                         ) -> dict[str, np.ndarray]:
+    """Class probabilities (B, 5) and attention (B, S) of snippet sequences [(fg (S, 8, 6), bg (S, 8, 128))]."""
+    model.eval()
+    probs, att_fg, att_bg = [], [], []
+    for s in range(0, len(items), batch_size):
+        out = model.predict(_pad(items[s:s + batch_size]))
+        probs.append(out["probabilities"].numpy())
+        att_fg += list(out["attention_fg"].numpy())
+        att_bg += list(out["attention_bg"].numpy())
+    return {"probabilities": np.concatenate(probs), "attention_fg": att_fg, "attention_bg": att_bg}
+
+
+def classify_clips(model, episodes: Sequence[W.Episode]) -> dict[str, Any]:
+    """Predicted style of every single-style clip: y_true, y_pred (N,), probabilities (N, 5)."""
+    eps = [e for e in episodes if e.single_style is not None and e.length >= W.SNIPPET_LEN]
+    if not eps:
+        raise EvalError("no single-style clips of at least one snippet to classify")
+    out = predict_snippet_sets(model, [W.fg_bg_snippets(e) for e in eps])
+    return {"y_true": np.array([e.single_style for e in eps]), "y_pred": out["probabilities"].argmax(1),
+            "probabilities": out["probabilities"], "clip_ids": [e.clip_id for e in eps]}
+
+
+# -- segmentation of mixed clips -----------------------------------------------------------------
+def _merge_short_runs(labels: np.ndarray, min_len: int) -> np.ndarray:
+    labels = labels.copy()
+    while True:
+        runs = M.segments_from_labels(labels)
+        short = [k for k, (s, e, _) in enumerate(runs) if e - s < min_len]
+        if not short or len(runs) == 1:
+            return labels
+        k = min(short, key=lambda k: runs[k][1] - runs[k][0])
+        s, e, _ = runs[k]
+        left = runs[k - 1] if k > 0 else None
+        right = runs[k + 1] if k + 1 < len(runs) else None
+        nb = max((r for r in (left, right) if r is not None), key=lambda r: r[1] - r[0])
+        labels[s:e] = nb[2]
+
+
+def snippet_to_frames(snippet_labels: np.ndarray, n_frames: int) -> np.ndarray:
+    """Per-frame labels (T,): each frame takes the label of the snippet whose centre is nearest."""
+    centres = np.arange(len(snippet_labels)) * W.SNIPPET_STRIDE + (W.SNIPPET_LEN - 1) / 2
+    idx = np.abs(np.arange(n_frames)[:, None] - centres[None, :]).argmin(1)
+    return np.asarray(snippet_labels)[idx]
+
+
+def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, min_len: int = 2
+                 ) -> dict[str, Any]:
+    """Sliding-window segmentation of one clip (see the module docstring): per-frame labels (T,),
+    segments [(start, end, style)] in frames, per-snippet probabilities (S, 5)."""
+    fg, bg = W.fg_bg_snippets(ep)                                          # (S, 8, 6), (S, 8, 128)
+    S = len(fg)
+    windows = [(fg[max(0, i - half_window):i + half_window + 1], bg[max(0, i - half_window):i + half_window + 1])
+               for i in range(S)]
+    prob = predict_snippet_sets(model, windows)["probabilities"]           # (S, 5)
+    if smooth > 1 and S > 1:
+        k = np.ones(smooth) / smooth
+        padded = np.pad(prob, ((smooth // 2, smooth - 1 - smooth // 2), (0, 0)), mode="edge")
+        prob = np.stack([np.convolve(padded[:, c], k, mode="valid") for c in range(prob.shape[1])], 1)
+    labels = _merge_short_runs(prob.argmax(1), min_len)                    # (S,)
+    runs = M.segments_from_labels(labels)
+    if len(runs) > 1:                                                      # classify each segment whole
+        whole = predict_snippet_sets(model, [(fg[s:e], bg[s:e]) for s, e, _ in runs])["probabilities"]
+        for (s, e, _), p in zip(runs, whole):
+            labels[s:e] = int(p.argmax())
+    else:
+        labels[:] = int(predict_snippet_sets(model, [(fg, bg)])["probabilities"][0].argmax())
+    frames = snippet_to_frames(labels, ep.length)
+    return {"frame_labels": frames, "segments": M.segments_from_labels(frames), "snippet_probabilities": prob}
+
+
+def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[str, Any]:
+    """Segmentation scores over the mixed clips (per-frame labels of several styles)."""
+    mixed = [e for e in episodes if e.single_style is None and "style" in e.data
+             and len(np.unique(e.data["style"])) > 1 and e.length >= W.SNIPPET_LEN]
+    if not mixed:
+        return {"n_clips": 0}
+    per_clip, seg_true, seg_pred, timelines = [], [], [], {}
+    for ep in mixed:
+        res = segment_clip(model, ep, **kw)
+        true = ep.data["style"]
+        sc = M.segmentation_scores(res["frame_labels"], true)
+        sc["clip_id"] = ep.clip_id
+        per_clip.append(sc)
+        for s, e, lab in M.segments_from_labels(true):
+            seg_true.append(lab)
+            seg_pred.append(int(np.bincount(res["frame_labels"][s:e], minlength=5).argmax()))
+        timelines[ep.clip_id] = {"true": true, "predicted": res["frame_labels"]}
+    return {"n_clips": len(mixed), "per_clip": per_clip,
+            "frame_accuracy": float(np.mean([c["frame_accuracy"] for c in per_clip])),
+            "boundary_error": float(np.mean([c["boundary_error"] for c in per_clip])),
+            "segment_classification": M.classification_scores(seg_true, seg_pred),
+            "segment_confusion": M.confusion(seg_true, seg_pred).tolist(), "_timelines": timelines}
+
+
+# -- the task ------------------------------------------------------------------------------------
+def style_checkpoints(variants: Sequence[str], seeds: Sequence[int], *, ckpt_root: str | None, run_dir: Path,
+                      dataset: dict, size, train_missing: bool = True) -> dict[str, dict[int, str]]:
+    """Checkpoint of every (ablation, seed): found under `ckpt_root` / the run folder, or trained."""
+    found: dict[tuple[str, int], str] = {}
+    for run in find_runs(ckpt_root, "style") + find_runs(run_dir / "checkpoints", "style"):
+        if run["config"].get("stage", {}).get("data", {}).get("exclude_styles"):
+            continue  # a held-out-style run is not a five-style classifier
+        found.setdefault((style_variant(run["model"]), int(run["seed"] or 0)), run["path"])
+    out: dict[str, dict[int, str]] = {}
+    for v in variants:
+        if v not in STYLE_VARIANTS:
+            raise EvalError(f"unknown style ablation {v!r}; known: {', '.join(STYLE_VARIANTS)}")
+        for seed in seeds:
+            path = found.get((v, seed))
+            if path is None:
+                if not train_missing:
+                    raise EvalError(f"no style checkpoint for {v} seed {seed} under {ckpt_root}")
+                path = train_stage(["stage=style", f"model={STYLE_VARIANTS[v][0]}", f"seed={seed}",
+                                    f"dataset.root={dataset['root']}", f"dataset.repo_id={dataset['repo_id']}"],
+                                   run_dir / "checkpoints" / "style" / v / f"seed_{seed}",
+                                   run_dir / "train_logs" / f"style_{v}_seed_{seed}", size)
+            out.setdefault(v, {})[seed] = path
+    return out
+
+
+def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None = None,
+        variants: Sequence[str] = tuple(STYLE_VARIANTS), seeds: int = 3, split: str = "test",
+        train_missing: bool = True, segmentation: dict | None = None) -> dict[str, Any]:
+    """Style classification (4 ablations x seeds) + mixed-clip segmentation + attention / DTW plots."""
+    run_dir = Path(run_dir)
+    out_dir = run_dir / "style"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seed_list = list(range(int(seeds)))
+    ckpts = style_checkpoints(variants, seed_list, ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
+                              size=size, train_missing=train_missing)
+    episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
+    result: dict[str, Any] = {"split": used_split, "requested_split": split, "seeds": seed_list,
+                              "n_clips": int(sum(e.single_style is not None for e in episodes)),
+                              "variants": {}, "plots": {}}
+    cms = {}
+    seg_cfg = dict(segmentation or {})
+    for v in tqdm(list(ckpts), desc="style ablations"):
+        per_seed, cm_sum, seg_runs = [], np.zeros((5, 5), np.int64), []
+        for seed, path in ckpts[v].items():
+            model = ck.load_model(path)
+            cls = classify_clips(model, episodes)
+            scores = M.classification_scores(cls["y_true"], cls["y_pred"])
+            cm = M.confusion(cls["y_true"], cls["y_pred"])
+            cm_sum += cm
+            scores["confusion"] = cm.tolist()
+            scores["checkpoint"] = str(ck.resolve_checkpoint(path))
+            per_seed.append(scores)
+            seg = evaluate_segmentation(model, episodes, **seg_cfg)
+            seg_runs.append(seg)
+        agg = M.aggregate_seeds([{k: s[k] for k in ("accuracy", "macro_f1", "per_class")} for s in per_seed])
+        seg_agg = M.aggregate_seeds([{k: s[k] for k in ("frame_accuracy", "boundary_error")}
+                                     | {"segment_accuracy": s["segment_classification"]["accuracy"]}
+                                     for s in seg_runs if s.get("n_clips")])
+        result["variants"][v] = {"label": STYLE_VARIANTS[v][1], "per_seed": per_seed, "mean_std": agg,
+                                 "confusion_sum": cm_sum.tolist(),
+                                 "mixed": {"n_clips": seg_runs[0].get("n_clips", 0), "mean_std": seg_agg,
+                                           "per_seed": [{k: val for k, val in s.items() if not k.startswith("_")}
+                                                        for s in seg_runs]}}
+        cms[STYLE_VARIANTS[v][1]] = cm_sum
+        log.log_scalar(f"eval/style/{v}/accuracy", agg["accuracy"]["mean"])
+        if v == list(ckpts)[-1] and seg_runs[0].get("n_clips"):
+            clip_id, tl = next(iter(seg_runs[0]["_timelines"].items()))
+            fig = P.segmentation_timeline({"true": tl["true"], "predicted": tl["predicted"]},
+                                          title=f"mixed clip {clip_id}: {STYLE_VARIANTS[v][1]} segmentation")
+            result["plots"]["segmentation"] = _save(log, "style/segmentation", fig)
+    result["plots"]["confusion"] = _save(log, "style/confusion",
+                                         P.confusion_matrices(cms, title=f"style classification, {used_split} clips, "
+                                                                          f"summed over {len(seed_list)} seed(s)"))
+    f1 = {STYLE_VARIANTS[v][1]: {n: (r["per_class"][n]["f1"]["mean"], r["per_class"][n]["f1"]["std"])
+                                 for n in STYLE_NAMES}
+          for v, r in ((v, result["variants"][v]["mean_std"]) for v in result["variants"])}
+    result["plots"]["f1"] = _save(log, "style/per_class_f1", P.grouped_bars(f1, "F1", "per-class F1 (mean ± std over seeds)"))
+    # insight plots from the attention variant (or the last one)
+    v_att = "fg_bg_att" if "fg_bg_att" in ckpts else list(ckpts)[-1]
+    model = ck.load_model(next(iter(ckpts[v_att].values())))
+    result["plots"].update(insight_plots(model, episodes, log))
+    (out_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
+    return result
+
+
+def insight_plots(model, episodes: Sequence[W.Episode], log, fps: float = 4.0) -> dict[str, str]:
+    """Attention weights over time of one clip (Fig. 4.17) and the DTW path of two clips of one style
+    (Fig. 4.14); returns {name: png path relative to the run folder}."""
+    out = {}
+    single = [e for e in episodes if e.single_style is not None and e.length >= W.SNIPPET_LEN]
+    if not single:
+        return out
+    ep = max(single, key=lambda e: e.length)
+    fg, bg = W.fg_bg_snippets(ep)
+    pr = predict_snippet_sets(model, [(fg, bg)])
+    fig = P.attention_over_time(pr["attention_fg"][0], pr["attention_bg"][0], fps,
+                                title=f"temporal attention, clip {ep.clip_id} ({STYLE_NAMES[ep.single_style]})",
+                                scale=ep.data["observation.fg"][:, 3])
+    out["attention"] = _save(log, "style/attention", fig)
+    by_style: dict[int, list[W.Episode]] = {}
+    for e in single:
+        by_style.setdefault(e.single_style, []).append(e)
+    pair = next((v[:2] for v in by_style.values() if len(v) >= 2), None)
+    if pair is not None:
+        embs, pos = [], []
+        for e in pair:
+            f, b = W.fg_bg_snippets(e)
+            fe, be = model.embed_snippets(torch.from_numpy(f)[None], torch.from_numpy(b)[None])
+            embs.append(np.concatenate([fe[0].detach().numpy(), be[0].detach().numpy()], 1))  # (S, 192)
+            pos.append(f[:, :, :2].mean(1))                                                 # (S, 2)
+        path = match_snippets_dtw(embs[0], embs[1])
+        fig = P.dtw_warping(embs[0], embs[1], path, pos[0], pos[1],
+                            title=f"DTW of {pair[0].clip_id} and {pair[1].clip_id} "
+                                  f"({STYLE_NAMES[pair[0].single_style]})")
+        out["dtw"] = _save(log, "style/dtw_warping", fig)
+    return out
+
+
+def _save(log, name: str, fig) -> str:
+    path = log.log_plot(name, fig)
+    P.close(fig)
+    return str(Path(path).relative_to(log.run_dir))
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    return str(o)

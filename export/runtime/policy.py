@@ -1,0 +1,220 @@
+"""One-shot imitation policy onboard (thesis §4.4, Fig. 4.13 right): the 4 Hz decision step.
+
+Loads the exported TorchScript style extractor and motion predictor (torch.jit.load only; nothing
+from mimicam's training code), computes the demo's style feature once, then each step:
+
+  subject box → Lim et al. localisation → Kalman filter → predicted subject position p_s(t + Δt)
+  fg/bg observation of the latest 8 frames → snippet embeddings → predictor(v, fg, bg, motion) → (ω, v, s)
+  camera-motion estimation → waypoint → min-snap trajectory (limits, safety sphere, hover fallback)
+  PD gimbal towards the screen position the predicted orientation gives the subject.
+
+Forward signatures assumed (docs/interface.md §4, models/style_extractor.py, models/motion_predictor.py):
+  extractor.embed_snippets(fg (B, S, 8, 6), bg (B, S, 8, 128)) -> (fg_embed (B, S, 64), bg_embed (B, S, 128))
+  extractor.style_feature(fg (B, S, 8, 6), bg (B, S, 8, 128), mask (B, S) bool) -> (B, 160)
+  predictor(style_feature (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion (B, 7)) -> (B, 7)
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .camera_motion import Waypoint, localize_subject, next_waypoint, yaw_pitch
+from .gimbal import GimbalCommand, PDGimbal
+from .kalman import ConstantVelocityKalman
+from .minsnap import MinSnapPlanner, Trajectory, hover
+
+
+@dataclass
+class Observation:
+    """What perception and the navigation system hand to one decision step."""
+
+    fg_window: np.ndarray  # (8, 6) observation.fg of the latest 8 frames
+    bg_window: np.ndarray  # (8, 128) observation.bg_motion of the latest 8 frames, flattened
+    position: np.ndarray  # (3,) drone camera centre, world
+    R_c2w: np.ndarray  # (3, 3) camera orientation
+    bbox_xywh: np.ndarray | None = None  # (4,) subject box in pixels (None: not detected)
+    velocity: np.ndarray | None = None  # (3,) current velocity, world (None: zero)
+    motion: np.ndarray | None = None  # (7,) current camera motion (None: the policy's last output)
+
+
+@dataclass
+class Command:
+    trajectory: Trajectory  # what the flight controller follows until the next step
+    waypoint: Waypoint | None
+    gimbal: GimbalCommand | None
+    motion: np.ndarray  # (7,) predicted (ω, v, s)
+    subject_next: np.ndarray  # (3,) predicted subject position at t + Δt
+    status: str
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def load_torchscript(path_or_module: str | Path | torch.jit.ScriptModule) -> torch.jit.ScriptModule:
+    if isinstance(path_or_module, (str, Path)):
+        if not Path(path_or_module).exists():
+            raise FileNotFoundError(f"exported model {path_or_module} not found (run mimicam-export first)")
+        module = torch.jit.load(str(path_or_module), map_location="cpu")
+    else:
+        module = path_or_module
+    return module.eval()
+
+
+class OneShotPolicy:
+    """The onboard decision step of the one-shot imitation policy (perception excluded)."""
+
+    def __init__(self, style_extractor, motion_predictor, K: np.ndarray, image_size: tuple[int, int],
+                 dt: float = 0.25, subject_height: float = 1.8, planner: MinSnapPlanner | None = None,
+                 gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
+                 num_threads: int | None = None):
+        if num_threads is not None:
+            torch.set_num_threads(int(num_threads))
+        self.extractor = load_torchscript(style_extractor)
+        self.predictor = load_torchscript(motion_predictor)
+        for name, mod, attr in (("style extractor", self.extractor, "embed_snippets"),
+                                ("style extractor", self.extractor, "style_feature")):
+            if not hasattr(mod, attr):
+                raise TypeError(f"the exported {name} has no `{attr}` method (export it with @torch.jit.export)")
+        self.K = np.asarray(K, float)
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.dt = float(dt)
+        self.subject_height = float(subject_height)
+        self.planner = planner or MinSnapPlanner()
+        self.gimbal = gimbal or PDGimbal()
+        self.kalman = kalman or ConstantVelocityKalman()
+        self.style: torch.Tensor | None = None  # (1, 160)
+        self.last_motion: np.ndarray | None = None
+        self._gimbal_ready = False
+        self._yaw_rate = 0.0  # rad/s at the end of the previous plan
+
+    # -- once per demo -------------------------------------------------------------------------
+    def set_demo(self, fg_snippets: np.ndarray, bg_snippets: np.ndarray,
+                 snippet_mask: np.ndarray | None = None) -> np.ndarray:
+        """Style feature (160,) of the demo from its snippets fg (S, 8, 6), bg (S, 8, 128)."""
+        fg = torch.as_tensor(np.asarray(fg_snippets), dtype=torch.float32)[None]  # (1, S, 8, 6)
+        bg = torch.as_tensor(np.asarray(bg_snippets), dtype=torch.float32)[None]  # (1, S, 8, 128)
+        mask = torch.ones(fg.shape[:2], dtype=torch.bool) if snippet_mask is None \
+            else torch.as_tensor(np.asarray(snippet_mask), dtype=torch.bool)[None]
+        with torch.no_grad():
+            self.style = self.extractor.style_feature(fg, bg, mask)  # (1, 160)
+        return self.style[0].numpy().copy()
+
+    # -- every step ----------------------------------------------------------------------------
+    def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray) -> np.ndarray:
+        """Next (ω, v, s) (7,) from the latest 8-frame observation and the current motion."""
+        if self.style is None:
+            raise RuntimeError("set_demo() must run before the first step (the style feature is missing)")
+        fg = torch.as_tensor(np.asarray(fg_window), dtype=torch.float32)[None, None]  # (1, 1, 8, 6)
+        bg = torch.as_tensor(np.asarray(bg_window), dtype=torch.float32)[None, None]  # (1, 1, 8, 128)
+        m = torch.as_tensor(np.asarray(motion), dtype=torch.float32)[None]  # (1, 7)
+        with torch.no_grad():
+            fg_e, bg_e = self.extractor.embed_snippets(fg, bg)  # (1, 1, 64), (1, 1, 128)
+            out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m)  # (1, 7)
+        return out[0].double().numpy()
+
+    def _default_motion(self, obs: Observation) -> np.ndarray:
+        if self.last_motion is not None:
+            return self.last_motion
+        s = 0.0 if obs.bbox_xywh is None else float(obs.bbox_xywh[3]) / self.image_size[1]
+        return np.array([0, 0, 0, 0, 0, 1.0, s])
+
+    def step(self, obs: Observation) -> Command:
+        """One decision step; never raises on bad numbers: it hovers and says why in `status`."""
+        if self.style is None:
+            raise RuntimeError("set_demo() must run before the first step (the style feature is missing)")
+        t0 = time.perf_counter()
+        p = np.asarray(obs.position, float)
+        R = np.asarray(obs.R_c2w, float)
+        yaw, pitch = yaw_pitch(R)
+        pose = np.array([*p, yaw])
+        if not self._gimbal_ready:
+            self.gimbal.reset(pitch)
+            self._gimbal_ready = True
+
+        # subject: localise, filter, predict one step ahead
+        z = np.full(3, np.nan) if obs.bbox_xywh is None else \
+            localize_subject(obs.bbox_xywh, self.K, R, p, self.subject_height)
+        if self.kalman.initialised:
+            self.kalman.predict(self.dt)
+        self.kalman.update(z)
+        t1 = time.perf_counter()
+        if not self.kalman.initialised:
+            return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan),
+                           np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (t1 - t0)})
+        subject_next = self.kalman.predict_position(self.dt)
+
+        # network
+        motion_in = self._default_motion(obs) if obs.motion is None else np.asarray(obs.motion, float)
+        try:
+            motion = self.predict_motion(obs.fg_window, obs.bg_window, motion_in)
+        except RuntimeError as e:  # a model failing onboard must not crash the flight
+            return Command(hover(pose, "model-error", self.dt), None, None, np.full(7, np.nan), subject_next,
+                           f"hover:model-error: {e}", {"total": 1e3 * (time.perf_counter() - t0)})
+        t2 = time.perf_counter()
+
+        # camera-motion estimation → waypoint → min-snap
+        v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
+        wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
+                           self.image_size[1], self.dt, self.subject_height, self.planner.v_max)
+        if wp.status == "hold:nan":
+            traj = hover(pose, "nan", self.dt)
+            self._yaw_rate = 0.0
+        else:
+            self.last_motion = motion
+            traj = self.plan_segment(pose, v0, wp, subject_next)
+        t3 = time.perf_counter()
+
+        # gimbal: bring the subject to where the predicted orientation puts it on screen
+        desired = self._project(subject_next, wp.position, wp.R_c2w)
+        current = self._current_uv(obs, p, R)
+        gimbal = self.gimbal.step(current, desired, self.K, self.dt)
+        t4 = time.perf_counter()
+        status = traj.status if traj.is_hover else (wp.status if wp.status != "ok" else traj.status)
+        timings = {"subject": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "planning": 1e3 * (t3 - t2),
+                   "gimbal": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}
+        return Command(traj, wp, gimbal, motion, subject_next, status, timings)
+
+    def plan_segment(self, pose: np.ndarray, v0: np.ndarray, wp: Waypoint, subject: np.ndarray) -> Trajectory:
+        """Min-snap segment over Δt towards the waypoint, re-planned every step (receding horizon).
+
+        The waypoint sets the desired velocity (its step / Δt, at most v_max, and slow enough to stop at
+        the goal distance with 0.25 a_max); the segment ends at the
+        velocity the drone can reach from v0 with a bounded change (0.4 a_max Δt: a smooth 7th-order
+        velocity change peaks at about 2 Δv / T) and at the matching point, with zero acceleration and
+        jerk at both ends, so consecutive plans join smoothly. Infeasible → ×1.2 time, then hover.
+        """
+        lim = 0.4 * self.planner.a_max * self.dt
+        v_des = (wp.position - pose[:3]) / self.dt  # (3,)
+        speed = float(np.linalg.norm(v_des))
+        # slow enough to stop at the goal with a deceleration (0.25 a_max) below the per-step change limit
+        # (the goal distance left after this step at the current speed)
+        left = max(wp.goal_step - 0.5 * float(np.linalg.norm(v0)) * self.dt, 0.0)
+        brake = float(np.sqrt(2.0 * 0.25 * self.planner.a_max * left))
+        if speed > brake:
+            v_des = v_des * (brake / speed)
+        dv = v_des - v0
+        n = float(np.linalg.norm(dv))
+        v_end = v0 + (dv if n <= lim else dv * (lim / n))
+        end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
+        yaw_end = pose[3] + np.angle(np.exp(1j * (wp.yaw - pose[3])))
+        yaw_rate_end = (yaw_end - pose[3]) / self.dt
+        traj = self.planner.plan(np.stack([pose, np.array([*end, yaw_end])]), durations=np.array([self.dt]),
+                                 start_vel=np.array([*v0, self._yaw_rate]),
+                                 end_vel=np.array([*v_end, yaw_rate_end]), subject=subject)
+        self._yaw_rate = 0.0 if traj.is_hover else yaw_rate_end
+        return traj
+
+    def _project(self, X: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        xc = R.T @ (np.asarray(X, float) - p)  # (3,) camera frame
+        if xc[2] <= 1e-6:
+            return np.full(2, np.nan)
+        return (self.K @ (xc / xc[2]))[:2]
+
+    def _current_uv(self, obs: Observation, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        if obs.bbox_xywh is not None and np.all(np.isfinite(obs.bbox_xywh)):
+            x, y, w, h = np.asarray(obs.bbox_xywh, float)
+            return np.array([x + w / 2, y + h / 2])
+        return self._project(self.kalman.position, p, R)

@@ -1,0 +1,93 @@
+"""Metrics on hand-made cases with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mimicam.eval import metrics as M
+
+
+def test_perfect_classifier_gives_identity_and_accuracy_one():
+    y = [0, 1, 2, 3, 4, 0, 1, 2, 3, 4]
+    cm = M.confusion(y, y)
+    np.testing.assert_array_equal(M.normalize_rows(cm), np.eye(5))
+    s = M.classification_scores(y, y)
+    assert s["accuracy"] == 1.0 and s["macro_f1"] == 1.0
+    assert all(c["f1"] == 1.0 and c["support"] == 2 for c in s["per_class"].values())
+
+
+def test_known_confusions_give_known_scores():
+    # class 0: 2 right, 1 called 1 ; class 1: 1 right ; class 2: absent
+    y_true, y_pred = [0, 0, 0, 1], [0, 0, 1, 1]
+    cm = M.confusion(y_true, y_pred)
+    assert cm[0, 0] == 2 and cm[0, 1] == 1 and cm[1, 1] == 1 and cm.sum() == 4
+    s = M.classification_scores(y_true, y_pred)
+    assert s["accuracy"] == pytest.approx(0.75)
+    assert s["per_class"]["fly-by"]["precision"] == pytest.approx(1.0)
+    assert s["per_class"]["fly-by"]["recall"] == pytest.approx(2 / 3)
+    assert s["per_class"]["fly-through"]["precision"] == pytest.approx(0.5)
+    assert s["per_class"]["fly-through"]["f1"] == pytest.approx(2 / 3)
+    assert s["per_class"]["follow"]["support"] == 0
+    # macro F1 over the present classes only: (0.8 + 2/3) / 2
+    assert s["macro_f1"] == pytest.approx((0.8 + 2 / 3) / 2)
+
+
+def test_mean_std_and_aggregate():
+    ms = M.mean_std([1.0, 2.0, 3.0])
+    assert ms == {"mean": 2.0, "std": pytest.approx(1.0), "n": 3}
+    assert M.mean_std([5.0])["std"] == 0.0
+    agg = M.aggregate_seeds([{"a": 1.0, "b": {"c": 2.0}, "s": "x"}, {"a": 3.0, "b": {"c": 4.0}, "s": "y"}])
+    assert agg["a"]["mean"] == 2.0 and agg["a"]["std"] == pytest.approx(math.sqrt(2))
+    assert agg["b"]["c"]["mean"] == 3.0 and "s" not in agg
+    assert M.fmt_mean_std(ms, 2) == "2.00 ± 1.00"
+
+
+def test_motion_errors_known_numbers():
+    pred = np.array([[0.1, 0.0, 0.0, 1, 0, 0, 0.30], [0.0, 0.0, 0.0, 0, 0, 2, 0.5]])
+    true = np.array([[0.0, 0.0, 0.0, 0, 1, 0, 0.25], [0.0, 0.3, 0.4, 0, 0, -1, 0.5]])
+    e = M.camera_motion_errors(pred, true)
+    np.testing.assert_allclose(e["omega"], [0.1, 0.5])
+    np.testing.assert_allclose(e["direction"], [math.pi / 2, math.pi])   # orthogonal, opposite
+    np.testing.assert_allclose(e["scale"], [0.05, 0.0], atol=1e-12)
+    assert M.direction_error(np.array([[1.0, 1e-9, 0]]), np.array([[1.0, 0, 0]]))[0] < 1e-8
+
+
+def test_flow_epe_of_constant_offset():
+    true = np.random.default_rng(0).normal(size=(2, 3, 2, 20, 40))    # (B, N, 2, H, W)
+    pred = true.copy()
+    pred[:, :, 0] += 3.0
+    pred[:, :, 1] -= 4.0
+    np.testing.assert_allclose(M.flow_epe(pred, true), np.full((2, 3), 5.0))
+
+
+def test_keypoint_map_errors():
+    true = np.zeros((1, 13, 20, 40))
+    true[0, 0, 5, 10] = 1.0                                         # only keypoint 0 present
+    pred = np.zeros_like(true)
+    pred[0, 0, 8, 14] = 1.0                                         # 3 rows, 4 columns off
+    assert M.keypoint_peak_error(pred, true)[0] == pytest.approx(5.0)
+    assert M.keypoint_map_mse(pred, true)[0] == pytest.approx(2 / (13 * 20 * 40))
+    assert np.isnan(M.keypoint_peak_error(pred, np.zeros_like(true))[0])
+
+
+def test_viewpoint_errors_in_pixels_and_metres():
+    pred = np.array([[0.1, 0.0, 1.0, 2.0, 3.0]])
+    true = np.array([[0.0, 0.1, 1.0, 2.0, 0.0]])
+    # 0.1 of the half width (320) = 32 px, 0.1 of the half height (240) = 24 px -> 40 px
+    assert M.screen_position_error_px(pred, true, 640, 480)[0] == pytest.approx(40.0)
+    assert M.camera_position_error_m(pred[:, 2:], true[:, 2:])[0] == pytest.approx(3.0)
+
+
+def test_segmentation_scores_on_hand_made_labels():
+    true = [3] * 10 + [4] * 10                          # one boundary at 10
+    pred = [3] * 12 + [4] * 8                           # boundary at 12: 2 frames late
+    s = M.segmentation_scores(pred, true)
+    assert s["frame_accuracy"] == pytest.approx(18 / 20)
+    assert s["boundary_error"] == pytest.approx(2.0)
+    assert s["n_true_segments"] == 2 and s["n_pred_segments"] == 2
+    assert M.segments_from_labels(true) == [(0, 10, 3), (10, 20, 4)]
+    s = M.segmentation_scores([3] * 20, true)           # boundary missed: the clip length
+    assert s["boundary_error"] == 20.0 and s["frame_accuracy"] == 0.5
+    with pytest.raises(ValueError, match="differ in length"):
+        M.segmentation_scores([1, 2], [1])

@@ -1,0 +1,148 @@
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from mimicam.datasets.geometry import intrinsics, look_at, project
+from mimicam.export.runtime.camera_motion import screen_height
+from mimicam.export.runtime.policy import Observation, OneShotPolicy
+from mimicam.export.torchscript import export_model
+
+W, H = 640, 480
+K = intrinsics(W, H, 70.0)
+
+
+class StandInExtractor(nn.Module):
+    """Same exported methods and shapes as models/style_extractor.py (docs/interface.md §4)."""
+
+    def __init__(self):
+        super().__init__()
+        self.fg = nn.Linear(6, 64)
+        self.bg = nn.Linear(128, 128)
+        self.video = nn.Linear(192, 160)
+        self.cls = nn.Linear(160, 5)
+
+    @torch.jit.export
+    def embed_snippets(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor):
+        return torch.tanh(self.fg(fg_snippets).mean(2)), torch.tanh(self.bg(bg_snippets).mean(2))
+
+    @torch.jit.export
+    def style_feature(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        fg, bg = self.embed_snippets(fg_snippets, bg_snippets)  # (B, S, 64), (B, S, 128)
+        m = snippet_mask.float().unsqueeze(-1)  # (B, S, 1)
+        pooled = (torch.cat([fg, bg], -1) * m).sum(1) / m.sum(1).clamp(min=1.0)  # (B, 192)
+        return self.video(pooled)
+
+    def forward(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        return self.cls(self.style_feature(fg_snippets, bg_snippets, snippet_mask))
+
+
+class ScriptedMotion(nn.Module):
+    """Stand-in predictor with the motion predictor's signature; outputs a fixed (ω, v, s) plus a
+    vanishing dependence on its inputs (so they are used)."""
+
+    def __init__(self, motion):
+        super().__init__()
+        self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
+
+    def forward(self, style_feature, fg_embed, bg_embed, motion):
+        dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
+                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True))  # (B, 1)
+        return self.target.unsqueeze(0) + dep
+
+
+def _export(tmp_path, motion):
+    ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
+                                           torch.ones(1, 3, dtype=torch.bool)), tmp_path / "style.pt", {})
+    mp = export_model(ScriptedMotion(motion), (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128),
+                                               torch.randn(2, 7)), tmp_path / "motion.pt", {})
+    return ex, mp
+
+
+def _policy(tmp_path, motion):
+    ex, mp = _export(tmp_path, motion)
+    pol = OneShotPolicy(ex, mp, K, (W, H), dt=0.25)
+    rng = np.random.default_rng(0)
+    feat = pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    assert feat.shape == (160,)
+    return pol
+
+
+def _observe(p, R, subject, rng):
+    uv, _ = project(np.stack([subject + [0, 0, 0.9], subject - [0, 0, 0.9]]), K, R, p)
+    h = uv[1, 1] - uv[0, 1]
+    box = np.array([uv[0, 0] - 0.2 * h, uv[0, 1], 0.4 * h, h])
+    return Observation(rng.normal(size=(8, 6)), rng.normal(size=(8, 128)), p, R, bbox_xywh=box)
+
+
+def test_policy_approaches_to_requested_size(tmp_path):
+    s5 = screen_height(5.0, K[1, 1], H)
+    pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, s5])  # fly forward until the subject looks as from 5 m
+    subject = np.array([8.0, 0.0, 0.9])
+    p = np.array([0.0, 0.0, 1.5])
+    rng = np.random.default_rng(1)
+    dists, totals, v = [], [], np.zeros(3)
+    for _ in range(24):
+        R = look_at(p, subject)
+        obs = _observe(p, R, subject, rng)
+        obs.velocity = v
+        cmd = pol.step(obs)
+        assert not cmd.trajectory.is_hover, cmd.status
+        new_p = cmd.trajectory.evaluate(pol.dt)[0, :3]
+        v = cmd.trajectory.evaluate(pol.dt, 1)[0, :3]
+        assert np.linalg.norm(v) <= 1.5 + 1e-6
+        assert np.linalg.norm(new_p - p) <= 1.5 * 0.25 + 1e-6  # v_max * dt
+        p = new_p
+        dists.append(np.linalg.norm(subject - p))
+        totals.append(cmd.timings_ms["total"])
+    assert dists[0] > 7.0 and abs(dists[-1] - 5.0) < 0.1, np.round(dists, 2)
+    assert np.median(totals) < 40.0  # target 20 ms (see bench/bench_runtime.py); slack for a busy CI box
+    assert cmd.gimbal is not None and np.all(np.isfinite(cmd.gimbal.error))
+
+
+def test_nan_prediction_hovers(tmp_path):
+    pol = _policy(tmp_path, [0, 0, 0, np.nan, 0, 1, 0.3])
+    p = np.array([0.0, 0.0, 1.5])
+    subject = np.array([8.0, 0.0, 0.9])
+    cmd = pol.step(_observe(p, look_at(p, subject), subject, np.random.default_rng(0)))
+    assert cmd.status == "hover:nan" and cmd.trajectory.is_hover
+    np.testing.assert_allclose(cmd.trajectory.evaluate(0.2)[0, :3], p)
+
+
+def test_safety_sphere_stops_the_approach(tmp_path):
+    s1 = screen_height(1.0, K[1, 1], H)  # asks to get within 1 m: inside the 2 m sphere
+    pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, s1])
+    subject = np.array([2.2, 0.0, 1.5])
+    p = np.array([0.0, 0.0, 1.5])
+    obs = _observe(p, look_at(p, subject), subject, np.random.default_rng(0))
+    obs.velocity = np.array([1.5, 0.0, 0.0])  # flying at the subject: the next point is inside 2 m
+    cmd = pol.step(obs)
+    assert cmd.status == "hover:safety"
+    np.testing.assert_allclose(cmd.trajectory.evaluate(0.25)[0, :3], p)
+
+
+def test_no_subject_and_no_demo(tmp_path):
+    pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, 0.3])
+    p = np.array([0.0, 0.0, 1.5])
+    obs = Observation(np.zeros((8, 6)), np.zeros((8, 128)), p, np.eye(3), bbox_xywh=None)
+    assert pol.step(obs).status == "hover:no-subject"
+    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, 0.3])
+    with pytest.raises(RuntimeError, match="set_demo"):
+        OneShotPolicy(ex, mp, K, (W, H)).step(obs)
+
+
+def test_policy_runs_the_real_exported_models(tmp_path):
+    se = pytest.importorskip("mimicam.models.style_extractor")
+    mp = pytest.importorskip("mimicam.models.motion_predictor")
+    ex = export_model(se.StyleExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
+                                            torch.ones(1, 3, dtype=torch.bool)), tmp_path / "style.pt", {})
+    pr = export_model(mp.MotionPredictor(), (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128),
+                                             torch.randn(2, 7)), tmp_path / "motion.pt", {})
+    pol = OneShotPolicy(ex, pr, K, (W, H))
+    rng = np.random.default_rng(0)
+    pol.set_demo(rng.normal(size=(5, 8, 6)), rng.normal(size=(5, 8, 128)))
+    p, subject = np.array([0.0, 0.0, 1.5]), np.array([8.0, 0.0, 0.9])
+    cmd = pol.step(_observe(p, look_at(p, subject), subject, rng))
+    assert cmd.motion.shape == (7,) and np.all(np.isfinite(cmd.motion))
+    assert abs(np.linalg.norm(cmd.motion[3:6]) - 1) < 1e-5  # the predictor normalises the direction
+    assert not cmd.trajectory.is_hover or cmd.status.startswith("hover:")

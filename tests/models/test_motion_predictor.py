@@ -1,0 +1,166 @@
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor, motion_errors
+
+
+def motion(B, g):
+    omega = torch.randn(B, 3, generator=g) * 0.3
+    direction = F.normalize(torch.randn(B, 3, generator=g), dim=1)
+    scale = torch.rand(B, 1, generator=g) * 0.5 + 0.1
+    return torch.cat([omega, direction, scale], dim=1)
+
+
+def make_batch(B=16, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    b = {"style_feature": torch.randn(B, 160, generator=g), "fg_embed": torch.randn(B, 64, generator=g).tanh(),
+         "bg_embed": torch.randn(B, 128, generator=g).tanh(), "motion": motion(B, g), "motion_next": motion(B, g)}
+    b.update(style_fg_embed=torch.randn(B, 64, generator=g).tanh(), style_bg_embed=torch.randn(B, 128, generator=g).tanh(),
+             style_motion=motion(B, g), style_motion_next=motion(B, g))
+    return b
+
+
+def inputs(b):
+    return b["style_feature"], b["fg_embed"], b["bg_embed"], b["motion"]
+
+
+@pytest.mark.parametrize("kw", [{}, {"loss": "duan"}, {"style_context": "style", "residual": False}])
+def test_shapes_and_unit_direction(kw):
+    m = MotionPredictor(**kw)
+    out = m(*inputs(make_batch(B=5)))
+    assert out.shape == (5, 7)
+    assert torch.allclose(out[:, 3:6].norm(dim=1), torch.ones(5), atol=1e-5)
+    assert m.context(*inputs(make_batch(B=5))[:3]).shape == (5, 64)
+    assert m.temporal_context["action.camera_motion"] == [0, 1]
+    assert m.temporal_context["observation.fg"] == list(range(-7, 1))
+
+
+def test_loss_terms():
+    b = make_batch()
+    torch.manual_seed(0)
+    proposed = MotionPredictor()
+    duan = MotionPredictor(loss="duan")
+    duan.load_state_dict(proposed.state_dict())
+    lp, mp = proposed.compute_loss(b)
+    ld, md = duan.compute_loss(b)
+    assert "loss_style" not in md
+    assert torch.allclose(ld, md["loss_content"])
+    assert torch.allclose(lp, mp["loss_content"] + 0.7 * mp["loss_style"])
+    assert torch.allclose(mp["loss_content"], md["loss_content"])
+    # the style term uses the content context: style embeddings do not matter in that mode...
+    b2 = dict(b, style_fg_embed=torch.zeros(16, 64), style_bg_embed=torch.zeros(16, 128))
+    assert torch.allclose(proposed.compute_loss(b2)[0], lp)
+    # ...but they do with style_context="style"
+    own = MotionPredictor(style_context="style")
+    own.load_state_dict(proposed.state_dict())
+    assert not torch.allclose(own.compute_loss(b2)[0], own.compute_loss(b)[0])
+    with pytest.raises(ValueError, match="loss must be one of"):
+        MotionPredictor(loss="bc")
+
+
+def test_motion_errors_physical_units():
+    target = torch.tensor([[0.1, 0.0, 0.0, 1.0, 0.0, 0.0, 0.3]])
+    pred = torch.tensor([[0.1, 0.3, -0.4, 0.0, 1.0, 0.0, 0.5]])
+    loss, m = motion_errors(pred, target, torch.ones(7))
+    assert m["err_omega"].item() == pytest.approx(0.5)
+    assert m["err_dir"].item() == pytest.approx(math.pi / 2, abs=1e-5)
+    assert m["err_scale"].item() == pytest.approx(0.2)
+    assert loss.item() == pytest.approx(0.25 / 3 + 1.0 + 0.04, abs=1e-6)
+
+
+@pytest.mark.parametrize("kw", [{}, {"loss": "duan"}])
+def test_overfit_one_batch(overfit, kw):
+    b = make_batch(B=16)
+    m = MotionPredictor(**kw)
+    m.set_normalization(MotionPredictor.compute_normalization([b]))
+    first, last = overfit(m, b, steps=300, lr=3e-3, optim="adamax")
+    assert last <= 0.1 * first, (first, last)
+
+
+@pytest.mark.parametrize("kw", [{}, {"style_context": "style", "residual": False}])
+def test_gradients(check_grads, kw):
+    check_grads(MotionPredictor(**kw), make_batch())
+
+
+def test_script_matches_eager(check_script, tmp_path):
+    b = make_batch(B=4)
+    m = MotionPredictor()
+    m.set_normalization(MotionPredictor.compute_normalization([b]))
+    loaded = check_script(m, inputs(b), tmp_path)
+    ctx = loaded.context(*inputs(b)[:3])
+    assert torch.allclose(loaded.act(ctx, b["motion"]), m(*inputs(b)), atol=1e-5)
+    check_script(ConstantMotionBaseline(), inputs(b), tmp_path)
+
+
+def test_normalization():
+    b = make_batch()
+    stats = MotionPredictor.compute_normalization([b])
+    both = torch.cat([b["motion"], b["style_motion"]])
+    assert torch.allclose(stats["motion_mean"], both.mean(0), atol=1e-5)
+    assert torch.allclose(stats["motion_std"], both.std(0, unbiased=False), atol=1e-5)
+    m = MotionPredictor().eval()
+    y1 = m(*inputs(b))
+    m.set_normalization(stats)
+    y2 = m(*inputs(b))
+    assert not torch.allclose(y1, y2, atol=1e-4)
+    # residual mode: the ω / s corrections scale with the std buffer
+    m.set_normalization({"motion_std": stats["motion_std"] * 2})
+    d_small, d_big = y2 - b["motion"], m(*inputs(b)) - b["motion"]
+    assert not torch.allclose(d_small[:, :3], d_big[:, :3], atol=1e-4)
+
+
+def test_constant_baseline():
+    b = make_batch()
+    base = ConstantMotionBaseline()
+    assert torch.equal(base(*inputs(b)), b["motion"])
+    assert list(base.parameters()) == []
+    base.set_normalization(MotionPredictor.compute_normalization([b]))
+    _, metrics = base.compute_loss(b)
+    _, expect = motion_errors(b["motion"], b["motion_next"], base.motion_std)
+    assert torch.allclose(metrics["err_dir"], expect["err_dir"])
+    assert metrics["err_omega"] > 0
+
+
+def style_dynamics(n, seed):
+    """Next motion depends on the style (through v) and the current motion: a constant guess is wrong.
+    The "style snippet" is another snippet of the same style, as DTW matching would give."""
+    g = torch.Generator().manual_seed(seed)
+    vs = torch.randn(5, 160, generator=torch.Generator().manual_seed(99))  # one style feature per style
+    drift = torch.randn(5, 7, generator=torch.Generator().manual_seed(98)) * 0.2
+    s = torch.randint(0, 5, (n,), generator=g)
+
+    def step(cur):
+        nxt = cur.clone()
+        nxt[:, :3] = 0.7 * cur[:, :3] + drift[s, :3]
+        nxt[:, 3:6] = F.normalize(cur[:, 3:6] + drift[s, 3:6] * 3, dim=1)
+        nxt[:, 6] = cur[:, 6] + drift[s, 6] * 0.3
+        return nxt
+
+    cur, cur_s = motion(n, g), motion(n, g)
+    fg = lambda: torch.randn(n, 64, generator=g).tanh()
+    bg = lambda: torch.randn(n, 128, generator=g).tanh()
+    return {"style_feature": vs[s] + 0.1 * torch.randn(n, 160, generator=g), "fg_embed": fg(), "bg_embed": bg(),
+            "motion": cur, "motion_next": step(cur), "style_fg_embed": fg(), "style_bg_embed": bg(),
+            "style_motion": cur_s, "style_motion_next": step(cur_s)}
+
+
+@pytest.mark.parametrize("kw", [{}, {"loss": "duan"}])
+def test_beats_constant_motion_on_held_out(kw):
+    train, test = style_dynamics(512, 0), style_dynamics(256, 1)
+    m = MotionPredictor(**kw)
+    m.set_normalization(MotionPredictor.compute_normalization([train]))
+    opt = torch.optim.Adamax(m.parameters(), lr=3e-3)
+    for i in range(400):
+        idx = torch.randint(0, 512, (64,), generator=torch.Generator().manual_seed(i))
+        loss, _ = m.compute_loss({k: v[idx] for k, v in train.items()})
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    m.eval()
+    with torch.no_grad():
+        _, learned = m.compute_loss(test)
+        _, const = ConstantMotionBaseline().compute_loss(test)
+    for k in ("err_omega", "err_dir", "err_scale"):
+        assert learned[k] < 0.5 * const[k], (k, float(learned[k]), float(const[k]))

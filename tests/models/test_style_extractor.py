@@ -1,0 +1,167 @@
+
+import pytest
+import torch
+from mimicam.models.style_extractor import StyleExtractor, snippet_starts
+
+VARIANTS = {
+    "fg_bg_att": {},
+    "fg_bg": {"use_attention": False},
+    "fg_only": {"use_bg": False, "use_attention": False, "video_hidden": 160},
+    "bg_only": {"use_fg": False, "use_attention": False, "video_hidden": 160},
+}
+
+
+def make_batch(B=5, S=6, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.ones(B, S, dtype=torch.bool)
+    mask[1, 4:] = False  # variable snippet counts, right padded
+    mask[3, 2:] = False
+    return {
+        "fg_snippets": torch.rand(B, S, 8, 6, generator=g),
+        "bg_snippets": torch.randn(B, S, 8, 128, generator=g) * 0.02,
+        "snippet_mask": mask,
+        "style": torch.arange(B) % 5,
+    }
+
+
+def make_structured_batch(B=10, S=6, seed=0):
+    """Snippets with few degrees of freedom (linear in time, low-rank motion field) an auto-encoder can fit."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.linspace(0, 1, 8).view(1, 1, 8, 1)
+    fg = torch.rand(B, S, 1, 6, generator=g) + t * (torch.rand(B, S, 1, 6, generator=g) - 0.5)  # (B, S, 8, 6)
+    basis = torch.randn(2, 128, generator=g)
+    coef = torch.randn(B, S, 1, 2, generator=g) * (1 + t)  # (B, S, 8, 2)
+    bg = 0.02 * coef @ basis  # (B, S, 8, 128)
+    b = make_batch(B, S, seed)
+    b.update(fg_snippets=fg, bg_snippets=bg)
+    return b
+
+
+def inputs(b):
+    return b["fg_snippets"], b["bg_snippets"], b["snippet_mask"]
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_shapes(name):
+    m = StyleExtractor(**VARIANTS[name])
+    b = make_batch()
+    assert m(*inputs(b)).shape == (5, 5)
+    assert m.style_feature(*inputs(b)).shape == (5, 160)
+    fg, bg = m.embed_snippets(b["fg_snippets"], b["bg_snippets"])
+    use_fg, use_bg = VARIANTS[name].get("use_fg", True), VARIANTS[name].get("use_bg", True)
+    assert fg.shape == (5, 6, 64 if use_fg else 0) and bg.shape == (5, 6, 128 if use_bg else 0)
+    beta_fg, beta_bg = m.attention(*inputs(b))
+    assert beta_fg.shape == (5, 6) and beta_bg.shape == (5, 6)
+    assert (beta_fg[~b["snippet_mask"]] == 0).all() and (beta_bg[~b["snippet_mask"]] == 0).all()
+
+
+def test_padding_does_not_change_the_feature():
+    m = StyleExtractor().eval()
+    b = make_batch()
+    v = m.style_feature(*inputs(b))
+    b2 = {k: t.clone() for k, t in b.items()}
+    b2["fg_snippets"][1, 4:] = 5.0  # garbage in padded snippets
+    b2["bg_snippets"][1, 4:] = -3.0
+    assert torch.allclose(m.style_feature(*inputs(b2)), v, atol=1e-6)
+    # and a video alone (no padding) gives the same feature as inside the padded batch
+    alone = m.style_feature(b["fg_snippets"][1:2, :4], b["bg_snippets"][1:2, :4], b["snippet_mask"][1:2, :4])
+    assert torch.allclose(alone, v[1:2], atol=1e-5)
+
+
+def test_no_attention_is_uniform_average():
+    m = StyleExtractor(use_attention=False).eval()
+    b = make_batch()
+    beta_fg, _ = m.attention(*inputs(b))
+    assert torch.equal(beta_fg, b["snippet_mask"].float())
+
+
+@pytest.mark.parametrize("name", ["fg_bg_att", "fg_only"])
+def test_overfit_one_batch(overfit, name):
+    kw = dict(VARIANTS[name], fg_hidden=16, bg_hidden=16, video_hidden=16 if name == "fg_bg_att" else 32)
+    m = StyleExtractor(**kw)
+    b = make_structured_batch(B=10, S=4)
+    m.set_normalization(StyleExtractor.compute_normalization([b]))
+    first, last = overfit(m, b, steps=200, lr=3e-2)
+    assert last <= 0.1 * first, (first, last)
+    assert m.compute_loss(b)[1]["accuracy"] == 1.0
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_gradients(check_grads, name):
+    check_grads(StyleExtractor(**VARIANTS[name]), make_batch())
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_script_matches_eager(check_script, tmp_path, name):
+    b = make_batch()
+    m = StyleExtractor(**VARIANTS[name])
+    m.set_normalization(StyleExtractor.compute_normalization([b]))
+    loaded = check_script(m, inputs(b), tmp_path)
+    v, _, _, fg, _ = loaded.encode(*inputs(b))
+    assert torch.allclose(v, m.style_feature(*inputs(b)), atol=1e-5)
+    assert torch.allclose(loaded.embed_snippets(b["fg_snippets"], b["bg_snippets"])[0], fg)
+
+
+def test_normalization():
+    b = make_batch()
+    stats = StyleExtractor.compute_normalization([b])
+    real = b["snippet_mask"]
+    fg = b["fg_snippets"][real].reshape(-1, 6)
+    assert torch.allclose(stats["fg_mean"], fg.mean(0), atol=1e-5)
+    assert torch.allclose(stats["fg_std"], fg.std(0, unbiased=False), atol=1e-5)
+    bg = b["bg_snippets"][real].reshape(-1, 2, 64)
+    assert torch.allclose(stats["bg_scale"], bg.pow(2).mean((0, 2)).sqrt(), atol=1e-6)
+    m = StyleExtractor().eval()
+    m.set_normalization(stats)
+    y1 = m(*inputs(b))
+    # inputs in other units with matching statistics -> the same logits
+    m.set_normalization({"fg_mean": stats["fg_mean"] * 3 + 1, "fg_std": stats["fg_std"] * 3,
+                         "bg_scale": stats["bg_scale"] * 10})
+    y2 = m(b["fg_snippets"] * 3 + 1, b["bg_snippets"] * 10, b["snippet_mask"])
+    assert torch.allclose(y1, y2, atol=1e-5)
+    assert not torch.allclose(m(*inputs(b)), y1, atol=1e-4)
+
+
+def test_snippet_starts():
+    assert snippet_starts(8) == [0]
+    assert snippet_starts(20) == [0, 4, 8, 12]
+    assert snippet_starts(7) == []
+
+
+def style_videos(n, seed, S=6):
+    """Toy videos whose FG / BG motion patterns differ per style (size trend, drift, rotation, field)."""
+    g = torch.Generator().manual_seed(seed)
+    style = torch.arange(n) % 5
+    t = torch.arange(S * 8, dtype=torch.float32).view(1, -1) / (S * 8)  # (1, F)
+    noise = lambda *s: 0.03 * torch.randn(*s, generator=g)
+    cx = 0.5 + torch.where(style.view(-1, 1) == 0, t - 0.5, 0.0 * t) + noise(n, 1)  # fly-by: drifts across
+    h = 0.3 + torch.where(style.view(-1, 1) == 1, 0.6 * t, 0.0 * t)  # fly-through: grows
+    theta = torch.where(style.view(-1, 1) == 3, 6.0 * t, 0.0 * t) + noise(n, 1)  # orbiting: turns
+    fg = torch.stack([cx.expand(-1, S * 8), 0.5 + 0 * t.expand(n, -1), 0.3 * h, h, theta.cos(), theta.sin()], -1)
+    u = {0: 0.02, 1: 0.0, 2: 0.0, 3: 0.03, 4: -0.01}
+    v = {0: 0.0, 1: 0.01, 2: -0.01, 3: 0.0, 4: 0.0}
+    bg = torch.stack([torch.cat([torch.full((S * 8, 64), u[int(k)]), torch.full((S * 8, 64), v[int(k)])], 1)
+                      for k in style])  # (n, F, 128)
+    fg, bg = fg + noise(*fg.shape), bg + noise(*bg.shape) * 0.3
+    # snippets of 8 with stride 4 from F = 8 S frames (the last S - 1 are kept; right padding not needed)
+    starts = list(range(0, S * 8 - 7, 4))[:S]
+    return {"fg_snippets": torch.stack([fg[:, s:s + 8] for s in starts], 1),
+            "bg_snippets": torch.stack([bg[:, s:s + 8] for s in starts], 1),
+            "snippet_mask": torch.ones(n, S, dtype=torch.bool), "style": style}
+
+
+def test_separates_toy_styles_on_held_out():
+    train, test = style_videos(100, 0), style_videos(50, 1)
+    m = StyleExtractor(fg_hidden=16, bg_hidden=16, video_hidden=16)
+    m.set_normalization(StyleExtractor.compute_normalization([train]))
+    opt = torch.optim.Adamax(m.parameters(), lr=2e-2)
+    for i in range(60):
+        idx = torch.randint(0, 100, (20,), generator=torch.Generator().manual_seed(i))
+        loss, _ = m.compute_loss({k: v[idx] for k, v in train.items()})
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    m.eval()
+    with torch.no_grad():
+        _, metrics = m.compute_loss(test)
+    assert metrics["accuracy"] >= 0.9, float(metrics["accuracy"])
