@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
 from mimicam.export.runtime.camera_motion import screen_height
 from mimicam.export.runtime.essential import motion_from_flow
 from mimicam.export.runtime.minsnap import MinSnapPlanner, solve_minsnap
@@ -71,8 +70,8 @@ def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
         scripted = torch.jit.load(str(path))
         e_fn, s_fn = getattr(model, method), getattr(scripted, method)
         with torch.no_grad():
-            te = np.median(timeit(lambda: e_fn(*inputs), reps))
-            ts = np.median(timeit(lambda: s_fn(*inputs), reps))
+            te = np.median(timeit(lambda f=e_fn, x=inputs: f(*x), reps))
+            ts = np.median(timeit(lambda f=s_fn, x=inputs: f(*x), reps))
         print(f"{module + '.' + method:<34}{te:>10.3f}{ts:>11.3f}{te / ts:>14.2f}")
     return exported
 
@@ -129,8 +128,8 @@ def bench_step(reps: int, exported: dict[str, Path]) -> None:
     for i in range(reps + 5):
         cmd = policy.step(obs)
         if i >= 5:
-            for k in parts:
-                parts[k].append(cmd.timings_ms[k])
+            for k, values in parts.items():
+                values.append(cmd.timings_ms[k])
     total = np.array(parts["total"])
     print(f"decision step (real exported models, perception excluded), status {cmd.status}:")
     print("  " + "  ".join(f"{k} {np.median(v):.3f}" for k, v in parts.items()) + "  (median ms)")

@@ -398,9 +398,14 @@ def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: lis
     finally:
         det.close()
     # orientation from the 3D shoulder line; frames with a box but no pose take the previous pose's 3D
-    ori = camera_frame_orientation(kp3)
+    # (the first pose's before it); a clip without any pose gets θ = 0
+    ori = np.zeros(T)
     if has_pose.any():
+        ori = camera_frame_orientation(kp3)
         kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
+    # keypoints without a pose sit at the box centre (confidence 0) unless a previous one fills them
+    no_pose = detected & ~has_pose
+    kp2[no_pose] = (box[no_pose, :2] + box[no_pose, 2:] / 2)[:, None, :]
     return {"detected": detected, "keypoints2d": kp2.astype(np.float32), "confidence": conf.astype(np.float32),
             "bbox_xywh": box.astype(np.float32), "keypoints3d": kp3.astype(np.float32),
             "orientation": ori.astype(np.float32), "keypoints3d_frame": "camera", "has_pose": has_pose,

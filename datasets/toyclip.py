@@ -10,6 +10,7 @@ only the resized frames (flow and keypoint maps are zeros).
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import cv2
@@ -32,8 +33,10 @@ SKELETON = np.array([
 ])
 
 
-def make_textures(seed: int = 0, n: int = 5) -> np.ndarray:
-    """Multi-scale random textures (n, TEX_PX, TEX_PX, 3) uint8 with plenty of SIFT corners."""
+@functools.lru_cache(maxsize=2)
+def make_textures(seed: int = 0, n: int = 3) -> np.ndarray:
+    """Multi-scale random textures (n, TEX_PX, TEX_PX, 3) uint8 with plenty of SIFT corners
+    (texture 0: ground, 1-2: walls and blocks; cached, so treat the result as read-only)."""
     rng = np.random.default_rng(seed)
     out = np.zeros((n, TEX_PX, TEX_PX, 3), np.float32)
     for i in range(n):
@@ -58,6 +61,35 @@ def _mip(textures: np.ndarray, k: int, level: int) -> np.ndarray:
         _MIP_CACHE[key] = textures[k] if level == 0 else cv2.resize(
             textures[k], (TEX_PX >> level, TEX_PX >> level), interpolation=cv2.INTER_AREA)
     return _MIP_CACHE[key]
+
+
+def _sample(tex: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples (N, 3) of `tex` at texel coordinates xy (N, 2) (cv2.remap on a padded grid)."""
+    n = len(xy)
+    cols = 1024
+    rows = -(-n // cols)
+    grid = np.zeros((rows * cols, 2), np.float32)
+    grid[:n] = xy
+    grid = grid.reshape(rows, cols, 2)
+    out = cv2.remap(tex, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return out.reshape(-1, 3)[:n]
+
+
+def _block_window(lo, hi, K, R_c2w, c, W, H):
+    """Screen window (row slice, col slice) that can show a block, None if it is behind the camera."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    pc = (corners - c) @ R_c2w  # (8, 3) camera coordinates
+    if (pc[:, 2] <= 0.05).all():
+        return None
+    if (pc[:, 2] <= 0.05).any():  # straddles the camera plane: test the whole frame
+        return slice(0, H), slice(0, W)
+    uv = pc[:, :2] / pc[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    x0, y0 = np.floor(uv.min(0)).astype(int) - 1
+    x1, y1 = np.ceil(uv.max(0)).astype(int) + 1
+    x0, x1, y0, y1 = max(x0, 0), min(x1, W), max(y0, 0), min(y1, H)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    return slice(y0, y1), slice(x0, x1)
 
 
 def make_blocks(seed: int = 0, n: int = 14) -> np.ndarray:
@@ -104,23 +136,29 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             other = 1 - axis
             ok = (t > 0) & (np.abs(p[..., other]) <= HALF_SIZE) & (p[..., 2] >= 0) & (p[..., 2] <= WALL_HEIGHT)
             sel = ok & (t < best_t)
-            best_t[sel], surf[sel] = t[sel], k
-            tex_uv[sel] = np.stack([p[sel][:, other], p[sel][:, 2]], -1)
+            best_t[sel], surf[sel] = t[sel], 1 + k % 2
+            tex_uv[sel] = np.stack([p[sel][:, other], p[sel][:, 2]], -1) + 13.7 * k  # walls share 2 textures
             cos_in[sel] = np.abs(dn[..., axis][sel])
         # blocks (slab test); faces reuse the wall textures, offset per block so none repeat nearby
         for j, (lo, hi) in enumerate(np.zeros((0, 2, 3)) if blocks is None else blocks):
-            t1, t2 = (lo - c) / d, (hi - c) / d  # (H, W, 3)
+            win = _block_window(lo, hi, K, R_c2w, c, W, H)
+            if win is None:
+                continue
+            ys, xs = win
+            dd, bt = d[ys, xs], best_t[ys, xs]  # views of the block's screen window
+            t1, t2 = (lo - c) / dd, (hi - c) / dd  # (h, w, 3)
             tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
             t_near, t_far = tn.max(-1), tf.min(-1)
-            sel = (t_near < t_far) & (t_near > 0) & (t_near < best_t)
+            sel = (t_near < t_far) & (t_near > 0) & (t_near < bt)
             if not sel.any():
                 continue
             axis = tn.argmax(-1)[sel]  # (n,) which slab the ray entered through
-            p = c + t_near[sel][:, None] * d[sel]
+            p = c + t_near[sel][:, None] * dd[sel]
             uv = np.where(axis[:, None] == 2, p[:, :2], np.where(axis[:, None] == 0, p[:, [1, 2]], p[:, [0, 2]]))
-            best_t[sel], surf[sel] = t_near[sel], 1 + (j % 4)
-            tex_uv[sel] = uv + 7.3 * (j + 1)
-            cos_in[sel] = np.abs(np.take_along_axis(dn[sel], axis[:, None], 1)[:, 0])
+            bt[sel] = t_near[sel]
+            surf[ys, xs][sel] = 1 + (j % 2)
+            tex_uv[ys, xs][sel] = uv + 7.3 * (j + 1)
+            cos_in[ys, xs][sel] = np.abs(np.take_along_axis(dn[ys, xs][sel], axis[:, None], 1)[:, 0])
     img = np.full((H, W, 3), 135, np.uint8)  # sky
     tx = ((tex_uv + HALF_SIZE) / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
     # mip-mapping: without it far surfaces alias into moiré that moves like points at infinity
@@ -137,14 +175,15 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
         # trilinear: blend the two nearest pyramid levels, so no seams move with the camera
         for lv in np.unique(lo_lv[m_k]):
             m = m_k & (lo_lv == lv)
-            pair = [_mip(textures, k, lv), _mip(textures, k, min(lv + 1, 7))]
-            samples = []
-            for j, tex_l in enumerate(pair):
-                scale = np.float32(1.0 / (1 << min(lv + j, 7)))
-                samples.append(cv2.remap(tex_l, tx[..., 0] * scale, tx[..., 1] * scale, cv2.INTER_LINEAR,
-                                         borderMode=cv2.BORDER_REFLECT).astype(np.float32))
-            blend = samples[0] * (1 - frac) + samples[1] * frac
-            out[m] = blend[m]
+            pts = tx[m]  # (N, 2) only the pixels of this surface and level
+            f = frac[m]  # (N, 1)
+            blend = np.zeros((len(pts), 3), np.float32)
+            for j in (0, 1):
+                lv_j = min(lv + j, 7)
+                scale = np.float32(1.0 / (1 << lv_j))
+                smp = _sample(_mip(textures, k, lv_j), pts * scale)
+                blend += smp.astype(np.float32) * (f if j else 1 - f)
+            out[m] = blend
     img[surf >= 0] = np.clip(out[surf >= 0] + 0.5, 0, 255).astype(np.uint8)
     return img
 
@@ -196,7 +235,7 @@ def write_fixture_clip(build_root: Path, clip_id: str, style: str = "follow", n_
     W, H = size
     K = intrinsics(W, H, hfov_deg)
     R, tc, kp3 = style_trajectory(style, n_frames, fps, seed)
-    textures = make_textures(seed) if textures is None else textures
+    textures = make_textures(0) if textures is None else textures
     blocks = make_blocks(seed)
     frame_dir = build_root / "stages" / "ingest" / clip_id
     frame_dir.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ keys); `flight` (eval/flight.py) plugs in through configs/eval/flight.yaml the s
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -40,12 +41,22 @@ def run_eval(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     dataset = OmegaConf.to_container(cfg.dataset, resolve=True)
     log = RunLogger(run_dir, name=f"eval_{task}")
     results: dict[str, Any] = {}
+    expected = _expected_errors()
     try:
         for name in names:
             t0 = time.time()
             fn = instantiate(tasks[name], _partial_=True, _convert_="all")
-            results[name] = fn(run_dir=run_dir, log=log, dataset=dataset, size=cfg.size,
-                               ckpt_root=None if cfg.ckpt is None else str(cfg.ckpt))
+            try:
+                results[name] = fn(run_dir=run_dir, log=log, dataset=dataset, size=cfg.size,
+                                   ckpt_root=None if cfg.ckpt is None else str(cfg.ckpt))
+            except expected as e:
+                if task != "all":
+                    raise
+                # `all`: one task that cannot run (e.g. no random-camera data) must not sink the others
+                (run_dir / name).mkdir(parents=True, exist_ok=True)
+                (run_dir / name / "error.json").write_text(json.dumps({"error": f"{type(e).__name__}: {e}"}))
+                print(f"[eval] {name} FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+                continue
             print(f"[eval] {name} done in {time.time() - t0:.1f}s")
         report = write_report(run_dir)
         log.log_text("report", report.read_text())
@@ -55,19 +66,26 @@ def run_eval(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return results
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="eval")
-def _main(cfg: DictConfig) -> None:
-    from hydra.core.hydra_config import HydraConfig
+def _expected_errors() -> tuple[type[Exception], ...]:
+    """Errors that mean 'cannot run as configured' (bad data, checkpoints, config), not a bug."""
+    from hydra.errors import InstantiationException
 
     from mimicam.datasets.windows import DatasetError
     from mimicam.eval.runs import EvalError
     from mimicam.train.checkpoint import CheckpointError
     from mimicam.train.loop import TrainError
 
+    return (EvalError, DatasetError, CheckpointError, TrainError, InstantiationException)
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="eval")
+def _main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         out = run_eval(cfg, run_dir)
-    except (EvalError, DatasetError, CheckpointError, TrainError) as e:
+    except _expected_errors() as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     print(f"[eval] report: {out['report']}")

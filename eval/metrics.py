@@ -83,9 +83,11 @@ def aggregate_seeds(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def fmt_mean_std(ms: dict[str, float] | None, digits: int = 3) -> str:
-    """'0.123 ± 0.004' (or 'n/a')."""
+    """'0.123 ± 0.004' ('0.123' for a single run, 'n/a' for none)."""
     if not ms or ms.get("n", 0) == 0 or not np.isfinite(ms.get("mean", np.nan)):
         return "n/a"
+    if ms.get("n", 0) == 1:  # one seed: no spread to report
+        return f"{ms['mean']:.{digits}f}"
     return f"{ms['mean']:.{digits}f} ± {ms['std']:.{digits}f}"
 
 

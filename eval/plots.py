@@ -135,7 +135,7 @@ def per_step_curves(curves: dict[str, Sequence[float]], ylabel: str, title: str 
 def segmentation_timeline(rows: dict[str, np.ndarray], names: Sequence[str] = STYLE_NAMES, title: str = ""):
     """Per-frame style labels as coloured strips, one row per labelling (truth, prediction...)."""
     cmap = plt.get_cmap("tab10")
-    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.45 * len(rows)))
+    fig, ax = plt.subplots(figsize=(7, 1.2 + 0.45 * len(rows)))
     for r, (label, lab) in enumerate(rows.items()):
         lab = np.asarray(lab)
         for t, c in enumerate(lab):
@@ -146,7 +146,7 @@ def segmentation_timeline(rows: dict[str, np.ndarray], names: Sequence[str] = ST
     ax.set_yticks(np.arange(len(rows)) + 0.4, list(rows), fontsize=8)
     ax.set_xlabel("frame")
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(names))]
-    ax.legend(handles, names, fontsize=7, ncol=len(names), loc="upper center", bbox_to_anchor=(0.5, -0.45))
+    ax.legend(handles, names, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig

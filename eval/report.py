@@ -59,7 +59,7 @@ def _ms(d: dict | None, digits: int = 3) -> str:
 def section_style(r: dict[str, Any], run_dir: Path) -> str:
     out = ["## Style classification (thesis Fig. 4.16)",
            f"Held-out `{r['split']}` clips: {r['n_clips']} single-style clips, seeds {r['seeds']} "
-           "(mean ± std over seeds; std 0 with one seed)."]
+           "(mean ± std over seeds; a single number where there is one seed)."]
     rows, mixed_rows = [], []
     for v, x in r["variants"].items():
         ms = x["mean_std"]
@@ -224,7 +224,10 @@ def write_report(run_dir: str | Path, title: str = "Mimicam evaluation") -> Path
     found = []
     for task in TASK_ORDER:
         path = run_dir / task / "metrics.json"
+        err = run_dir / task / "error.json"
         if not path.exists():
+            if err.exists():
+                parts.append(f"## {task}\n\n**Did not run:** {json.loads(err.read_text()).get('error')}")
             continue
         try:
             r = json.loads(path.read_text())

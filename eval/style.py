@@ -121,8 +121,8 @@ def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, mi
 
 def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[str, Any]:
     """Segmentation scores over the mixed clips (per-frame labels of several styles)."""
-    mixed = [e for e in episodes if e.single_style is None and "style" in e.data
-             and len(np.unique(e.data["style"])) > 1 and e.length >= W.SNIPPET_LEN]
+    mixed = [e for e in episodes if e.single_style is None and "style" in e.data and e.length >= W.SNIPPET_LEN
+             and len(np.unique(e.data["style"])) > 1 and (e.data["style"] >= 0).all()]  # -1: random camera
     if not mixed:
         return {"n_clips": 0}
     per_clip, seg_true, seg_pred, timelines = [], [], [], {}

@@ -61,8 +61,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
         roots.pop("random")
     episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
     result["split"] = used_split
-    test = W.ViewpointData(episodes, k, min(min_window, min(e.length for e in episodes)), False,
-                           max_tuples_per_clip, 0)
+    test = W.ViewpointData(episodes, k, min_window, False, max_tuples_per_clip, 0)
     result["n_tuples"] = len(test)
     found = find_runs(ckpt_root, "viewpoint") + find_runs(run_dir / "checkpoints", "viewpoint")
     for src, root in roots.items():
@@ -77,7 +76,11 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
                                     f"dataset.repo_id={dataset['repo_id']}"],
                                    run_dir / "checkpoints" / "viewpoint" / src / f"seed_{seed}",
                                    run_dir / "train_logs" / f"viewpoint_{src}_{seed}", size)
-            err = shot_errors(ck.load_model(path), test, width, height)
+            model = ck.load_model(path)
+            if getattr(model, "history", k) != k:
+                raise EvalError(f"{path}: viewpoint model has K={model.history} past shots, the evaluation K={k} "
+                                "(set tasks.viewpoint.k)")
+            err = shot_errors(model, test, width, height)
             per_seed.append({"screen_px": float(err["screen_px"].mean()), "position_m": float(err["position_m"].mean()),
                              "checkpoint": str(ck.resolve_checkpoint(path))})
         agg = M.aggregate_seeds([{k2: v for k2, v in s.items() if k2 != "checkpoint"} for s in per_seed])

@@ -30,11 +30,11 @@ class ExportParityError(ExportError):
 
 
 def _mimicam_version() -> str:
-    try:
-        from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
         return version("mimicam")
-    except Exception:  # running from a source tree without an install
+    except PackageNotFoundError:  # running from a source tree without an install
         return "unknown"
 
 

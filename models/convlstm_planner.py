@@ -30,7 +30,7 @@ targets ``future_keypoint_maps`` (B, N, 13, 20, 40), ``future_flow`` (B, N, 2, 2
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -60,7 +60,7 @@ class ConvLSTMPlanner(nn.Module):
     __jit_unused_properties__ = ["temporal_context"]
 
     def __init__(self, n_input: int = 5, n_output: int = 5, hidden_channels: int = 4,
-                 background_channels: list[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3):
+                 background_channels: Sequence[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3):
         super().__init__()
         self.n_input = n_input
         self.n_output = n_output

@@ -64,12 +64,13 @@ class Moments:
     def mean(self) -> Tensor:
         return (self.sum / max(self.n, 1)).float()
 
-    def std(self, eps: float = 1e-6) -> Tensor:
+    def std(self, eps: float = 1e-4) -> Tensor:
+        """Population std, floored at `eps` so a constant channel does not blow the input up."""
         m = self.sum / max(self.n, 1)
         var = (self.sq / max(self.n, 1) - m * m).clamp(min=0.0)
         return var.sqrt().clamp(min=eps).float()
 
-    def rms(self, eps: float = 1e-6) -> Tensor:
+    def rms(self, eps: float = 1e-4) -> Tensor:
         """Root mean square (a zero-mean scale, keeps a sign flip symmetric)."""
         return (self.sq / max(self.n, 1)).sqrt().clamp(min=eps).float()
 

@@ -33,7 +33,7 @@ Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -77,7 +77,7 @@ class MotionPredictor(nn.Module):
                    "match": "mimicam.models.matching.match_snippets_dtw on [fg_embed; bg_embed]"}
 
     def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
-                 context_sizes: list[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
+                 context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
                  residual: bool = True):
         super().__init__()
@@ -111,7 +111,8 @@ class MotionPredictor(nn.Module):
             for k in ("motion", "style_motion"):
                 if k in b:
                     m.update(b[k])
-        return {"motion_mean": m.mean(), "motion_std": m.std()}
+        # floor 1e-3: e.g. a clip set that never rolls has a ~0 std of ω_z
+        return {"motion_mean": m.mean(), "motion_std": m.std(eps=1e-3)}
 
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())

@@ -12,6 +12,8 @@ Choices where the thesis is silent:
   max|y_s|, max|z_s|) over the training split (the screen part of ``observation.shot`` is already
   divided by half the width / height). ``forward`` takes and returns raw shots (metres for T_s).
 - One LSTM layer each for encoder and decoder.
+- The tanh of Eq. 4.7 bounds the normalised prediction to (-1, 1): a subject outside the frame or a
+  camera farther than the training maxima cannot be predicted (the thesis' choice, kept).
 
 Batch (docs/interface.md §4): ``shot_past`` (B, K, 5), ``shot_desired`` (B, 5), ``shot_next`` (B, 5).
 Windows: ``temporal_context`` gives ``observation.shot`` at offsets -K+1..0 (shot_past) and +1

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import hydra
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
@@ -21,7 +22,12 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "configs")
 
 def run(cfg: DictConfig) -> Path:
     """Build the dataset spec from `cfg.dataset` and generate it; returns the output folder."""
-    spec = instantiate(cfg.dataset, _convert_="all")
+    try:
+        spec = instantiate(cfg.dataset, _convert_="all")
+    except InstantiationException as e:  # surface our own config errors, not Hydra's wrapper
+        if isinstance(e.__cause__, SynthError):
+            raise e.__cause__ from None
+        raise
     out = Path(cfg.out_dir if cfg.get("out_dir") else cfg.paths.synthetic)
     return spec.generate(out, seed=int(cfg.seed), progress=bool(cfg.get("progress", True)))
 

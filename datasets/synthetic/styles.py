@@ -191,48 +191,60 @@ def _smooth01(x):
     return x * x * (3 - 2 * x)
 
 
-def _pass_line(rng, ref: SubjectRef, i0: int, start, offset: float, speed: float, height: float, v0=None):
-    """Straight constant-velocity line that passes the subject (at its position at a random
-    crossing time) at horizontal distance `offset`."""
-    T = ref.times[-1] - ref.times[i0]
-    ic = i0 + int(np.clip(rng.uniform(0.35, 0.65), 0, 1) * (len(ref.times) - 1 - i0))
-    tc = ref.times[ic]
-    q = ref.smooth[ic, :2]
+def _pass_line(rng, ref: SubjectRef, i0: int, start, offset: float, speed: float, height: float, v0=None,
+               v_max: float = 8.0):
+    """Straight constant-velocity line that passes the subject at horizontal distance `offset`.
+    The pass is planned in the subject's moving frame: the camera velocity is the subject's mean
+    velocity plus a relative velocity `speed` * w, so the subject approaches along w (the returned
+    unit direction, which fly-through looks along). Returns (positions (T, 3), w (2,), crossing time)."""
+    t = ref.times
+    n_left = len(t) - 1 - i0
+    vs = (ref.smooth[-1, :2] - ref.smooth[i0, :2]) / max(t[-1] - t[i0], ref.dt)   # mean subject velocity
     if start is None:
-        ang = ref.heading[ic] + rng.uniform(-np.pi, np.pi)
-        u = np.array([np.cos(ang), np.sin(ang)])
-        n = np.array([-u[1], u[0]]) * rng.choice([-1, 1])
-        p_c = q + offset * n
-        P2 = p_c + speed * (ref.times - tc)[:, None] * u
-        z = np.full(len(ref.times), height)
+        ic = i0 + int(rng.uniform(0.55, 0.8) * n_left)
+        for _ in range(20):
+            ang = rng.uniform(-np.pi, np.pi)
+            w = np.array([np.cos(ang), np.sin(ang)])
+            vc = vs + speed * w
+            if np.linalg.norm(vc) <= 0.85 * v_max:
+                break
+        else:
+            w, vc = -vs / max(np.linalg.norm(vs), 1e-9), vs * 0.0 + (-vs / max(np.linalg.norm(vs), 1e-9)) * speed + vs
+        n = np.array([-w[1], w[0]]) * rng.choice([-1, 1])
+        p_c = ref.smooth[ic, :2] + offset * n
+        P2 = p_c + (t - t[ic])[:, None] * vc
+        z = np.full(len(t), height)
+        return np.concatenate([P2, z[:, None]], 1), w, t[ic]
+    s0 = np.asarray(start[:2], float)
+    best = None
+    for ic in range(i0 + max(2, int(round(1.0 / ref.dt))), len(t)):
+        q = ref.smooth[ic, :2]
+        d = q - s0
+        if np.linalg.norm(d) < 1e-6:
+            continue
+        nrm = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        for side in (-1, 1):
+            vc = (q + side * offset * nrm - s0) / (t[ic] - t[i0])
+            sp = np.linalg.norm(vc)
+            cost = (np.linalg.norm(vc - v0[:2]) if v0 is not None else 0.0) + 10.0 * max(0.0, sp - 0.8 * v_max) \
+                + 5.0 * max(0.0, 1.0 - sp)
+            if best is None or cost < best[0]:
+                best = (cost, vc, ic)
+    if best is None:
+        vc, ic = (v0[:2] if v0 is not None else np.array([1.0, 0.0])), len(t) - 1
     else:
-        s0 = start[:2]
-        to_q = q - s0
-        dist = max(np.linalg.norm(to_q), 1e-6)
-        sign = rng.choice([-1, 1])
-        if v0 is not None and np.linalg.norm(v0[:2]) > 0.5:  # pass on the side the camera heads to
-            sign = 1 if (to_q[0] * v0[1] - to_q[1] * v0[0]) < 0 else -1
-        beta = np.arcsin(np.clip(offset / dist, 0, 0.95)) * sign
-        c, s = np.cos(beta), np.sin(beta)
-        u = np.array([c * to_q[0] - s * to_q[1], s * to_q[0] + c * to_q[1]]) / dist
-        speed = float(np.clip(dist * np.cos(beta) / max(tc - ref.times[i0], 0.5), 1.0, speed * 1.5))
-        if v0 is not None:  # keep close to the current speed along the new line
-            speed = float(np.clip(0.5 * speed + 0.5 * max(float(np.dot(v0[:2], u)), 1.0), 1.0, speed * 1.5))
-            sv = float(np.linalg.norm(v0[:2]))
-            if sv > 1.0 and np.dot(u, v0[:2]) < -0.2 * sv:
-                # the subject is behind the camera's motion: turning back would break the limits,
-                # so carry straight on along the current velocity
-                u, speed = v0[:2] / sv, float(np.clip(sv, 1.0, 6.0))
-        P2 = s0 + speed * (ref.times - ref.times[i0])[:, None] * u
-        z = np.full(len(ref.times), float(start[2]))
-    del T
-    return np.concatenate([P2, z[:, None]], 1), u, tc
+        _, vc, ic = best
+    rel = vc - vs
+    w = rel / max(np.linalg.norm(rel), 1e-9)
+    P2 = s0 + (t - t[i0])[:, None] * vc
+    z = np.full(len(t), float(start[2]))
+    return np.concatenate([P2, z[:, None]], 1), w, t[ic]
 
 
 def fly_by(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     offset = rng.uniform(max(3.0, limits.safety_distance + 1.0), 8.0)
     speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
-    P, u, _ = _pass_line(rng, ref, i0, start, offset, speed, rng.uniform(1.5, 6.0), v0)
+    P, u, _ = _pass_line(rng, ref, i0, start, offset, speed, rng.uniform(1.5, 6.0), v0, limits.v_max)
     return P, _look(P, _target(ref))
 
 
@@ -246,9 +258,10 @@ def fly_through(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
     if start is not None and start[2] < h_min:
         start = np.array([start[0], start[1], h_min])
-    P, u, tc = _pass_line(rng, ref, i0, start, offset, speed, height, v0)
+    P, u, tc = _pass_line(rng, ref, i0, start, offset, speed, height, v0, limits.v_max)
     yaw = np.arctan2(u[1], u[0])
-    ahead = rng.uniform(6.0, 12.0)
+    # look down at where the subject is half-way to the crossing
+    ahead = float(np.clip(0.5 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), 4.0, 12.0))
     pitch = -np.arctan2(P[i0, 2] - zc, ahead)
     from mimicam.datasets.geometry import yaw_pitch_to_R
     R = np.broadcast_to(yaw_pitch_to_R(yaw, pitch), (len(P), 3, 3)).copy()
@@ -404,6 +417,12 @@ def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
         yaw = np.ptp(camera_yaw(traj.R_c2w))
         if yaw < np.deg2rad(35):
             return [f"fly-by yaws only {np.rad2deg(yaw):.0f}°"]
+    if name == "fly-through":  # the subject must be ahead (within ~30° of the axis) for a while
+        d = ref.centre - traj.positions
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        ahead = np.einsum("ti,ti->t", d, traj.R_c2w[:, :, 2]) > np.cos(np.deg2rad(30))
+        if ahead.mean() < 0.4:
+            return [f"fly-through sees the subject in only {100 * ahead.mean():.0f}% of the frames"]
     if name == "orbiting":
         rel = traj.positions - ref.smooth
         a = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))

@@ -71,10 +71,15 @@ class Waypoint:
 
 def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np.ndarray, s: float,
                   subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
-                  subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None) -> Waypoint:
+                  subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None,
+                  size_tol: float = 0.03) -> Waypoint:
     """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
     chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
     `max_step` (m) lowers the bound v_max Δt, e.g. to what the drone can reach from its current speed.
+
+    Sideways motion (v more than 60° off the line of sight, e.g. orbiting or fly-by) only ever grows
+    the distance, so the pure size search would keep the drone still; there the farthest point whose
+    size error stays within `size_tol` (relative) is taken instead (an addition to the thesis).
 
     ω (3, rad/s) and v (3, unit) are in the current camera frame (interface §3 `action.camera_motion`).
     The on-screen height uses the camera-subject distance (the gimbal keeps the subject near the
@@ -106,15 +111,18 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     lam_max = v_max * dt if max_step is None else max(0.0, min(v_max * dt, float(max_step)))
     D = fy * subject_height / (s * image_h)  # distance at which the subject has height s
     a = p_t - p_s
-    lam, dist = _best_step(a, d, D, lam_max, fy, image_h, subject_height, s)
-    goal, _ = _best_step(a, d, D, 1e6, fy, image_h, subject_height, s)
+    sideways = abs(float(a @ d)) < 0.5 * float(np.linalg.norm(a))
+    tol = size_tol if sideways else 0.0
+    lam, dist = _best_step(a, d, D, lam_max, fy, image_h, subject_height, s, tol)
+    goal, _ = _best_step(a, d, D, max(10 * lam_max, 3 * D), fy, image_h, subject_height, s, tol)
     return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
                     float(screen_height(dist, fy, image_h, subject_height)), goal_step=goal)
 
 
 def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float, image_h: float,
-               subject_height: float, s: float) -> tuple[float, float]:
-    """λ in [0, lam_max] whose distance |a + λ d| gives the on-screen height closest to s; (λ, distance)."""
+               subject_height: float, s: float, tol: float = 0.0) -> tuple[float, float]:
+    """λ in [0, lam_max] whose distance |a + λ d| gives the on-screen height closest to s; (λ, distance).
+    With tol > 0: the largest λ whose relative size error is within tol (if the best one is)."""
     ad = float(a @ d)
     cands = [0.0, lam_max, float(np.clip(-ad, 0.0, lam_max))]
     disc = ad * ad - (a @ a - D * D)
@@ -122,8 +130,13 @@ def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float
         for lam in (-ad - np.sqrt(disc), -ad + np.sqrt(disc)):
             if 0.0 <= lam <= lam_max:
                 cands.append(float(lam))
+    if tol > 0:
+        cands.extend(np.linspace(0.0, lam_max, 41).tolist())
     lams = np.array(cands)
     dist = np.linalg.norm(a[None] + lams[:, None] * d[None], axis=1)
     err = np.abs(screen_height(dist, fy, image_h, subject_height) - s)
     best = int(np.argmin(err))
+    if tol > 0 and err[best] <= tol * s:
+        ok = np.flatnonzero(err <= tol * s)
+        best = int(ok[np.argmax(lams[ok])])
     return float(lams[best]), float(dist[best])

@@ -45,8 +45,8 @@ def flow_to_correspondences(flow: np.ndarray, image_size: tuple[int, int], n_poi
         raise ValueError(f"flow must be (2, h, w), got {flow.shape}")
     W, H = float(image_size[0]), float(image_size[1])
     h, w = flow.shape[1:]
-    ny = max(2, int(round(np.sqrt(n_points * h / w))))
-    nx = max(2, int(round(n_points / ny)))
+    ny = max(2, round(float(np.sqrt(n_points * h / w))))
+    nx = max(2, round(n_points / ny))
     gx, gy = np.meshgrid((np.arange(nx) + 0.5) * W / nx, (np.arange(ny) + 0.5) * H / ny)  # (ny, nx)
     p0 = np.stack([gx.ravel(), gy.ravel()], -1)  # (N, 2)
     f = sample_bilinear(flow, p0[:, 0] * w / W - 0.5, p0[:, 1] * h / H - 0.5)  # (N, 2) cells

@@ -120,7 +120,8 @@ def test_real_clip_first_10s_passes_perception_and_motion(tmp_path):
 
 @pytest.mark.slow
 def test_real_clip_full_passes_perception():
-    """All 541 frames (217 at 4 fps, ~45-60 s): measured detect ratio 0.839 ≥ 0.8 → not rejected."""
+    """All 541 frames (217 at 4 fps, ~35-60 s): measured detect ratio 0.839 ≥ 0.8 → not rejected;
+    the clip goes through ingest, perception and motion."""
     import tempfile
 
     clip = _real_clip()
@@ -130,6 +131,9 @@ def test_real_clip_full_passes_perception():
         ingest = load_npz(b / "stages/ingest/uav123_person12.npz")
         PerceptionStage(backend="mediapipe").run(clip, b)
         per = load_npz(b / "stages/perception/uav123_person12.npz")
+        MotionStage().run(clip, b)
+        mo = load_npz(b / "stages/motion/uav123_person12.npz")
+    assert mo["keypoint_maps"].shape == (217, 13, 20, 40) and np.isfinite(mo["bg_motion"]).all()
     ratio = float(per["detect_ratio"])
     frac_good, n = _score(per, ingest)
     print(f"uav123_person12 full: detect ratio {ratio:.3f}; on annotated frames {frac_good:.3f} of {n} found boxes correct")

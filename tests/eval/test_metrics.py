@@ -41,6 +41,7 @@ def test_mean_std_and_aggregate():
     assert agg["a"]["mean"] == 2.0 and agg["a"]["std"] == pytest.approx(math.sqrt(2))
     assert agg["b"]["c"]["mean"] == 3.0 and "s" not in agg
     assert M.fmt_mean_std(ms, 2) == "2.00 ± 1.00"
+    assert M.fmt_mean_std(M.mean_std([0.5]), 2) == "0.50" and M.fmt_mean_std(M.mean_std([])) == "n/a"
 
 
 def test_motion_errors_known_numbers():

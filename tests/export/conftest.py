@@ -8,7 +8,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-
 from mimicam.export.torchscript import read_extra_files
 
 FRESH = textwrap.dedent("""
@@ -56,7 +55,7 @@ def _run_fresh(path, expected, cwd, *more):
     `more` = further (path, expected) pairs, all checked in the same process."""
     args = [str(path), str(expected)] + [str(x) for pair in more for x in pair]
     return subprocess.run([sys.executable, "-c", FRESH, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=180)
+                          timeout=180, check=False)
 
 
 def _spec_inputs(spec):

@@ -6,7 +6,6 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
-
 from mimicam.export.main import ExportInputError, export_checkpoint
 from mimicam.export.torchscript import TorchScriptExporter, read_extra_files
 from mimicam.train.checkpoint import save_checkpoint
@@ -52,7 +51,24 @@ def test_cli_prints_the_path(tmp_path):
     out = tmp_path / "exported"
     res = subprocess.run([sys.executable, "-m", "mimicam.export.main", f"ckpt={ckpt}", f"out={out}",
                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=180)
+                         timeout=180, check=False)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().splitlines()[-1] == str(out / "motion_predictor.pt")
     assert (out / "motion_predictor.pt").exists()
+
+
+def test_real_model_checkpoint_exports(tmp_path):
+    mp = pytest.importorskip("mimicam.models.motion_predictor")
+    model = mp.MotionPredictor()
+    with torch.no_grad():
+        model.motion_mean.uniform_(-0.5, 0.5)
+        model.motion_std.uniform_(0.5, 2.0)
+    x = (torch.randn(3, 160), torch.randn(3, 64), torch.randn(3, 128), torch.randn(3, 7))
+    ckpt = save_checkpoint(tmp_path / "ckpts", 1, model, {"_target_": "mimicam.models.motion_predictor.MotionPredictor"},
+                           stage="motion_predictor", example_inputs=x)
+    path = export_checkpoint(ckpt, TorchScriptExporter())
+    spec = read_extra_files(path)["input_spec.json"]
+    assert [i["name"] for i in spec["inputs"]] == ["style_feature", "fg_embed", "bg_embed", "motion"]
+    loaded = torch.jit.load(str(path))
+    one = tuple(t[:1] for t in x)
+    assert torch.allclose(loaded(*one), model(*one), atol=1e-6)  # normalisation buffers travel inside

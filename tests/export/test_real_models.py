@@ -4,7 +4,6 @@ import importlib
 
 import pytest
 import torch
-
 from mimicam.export.torchscript import export_model, read_extra_files
 
 B = 2

@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
-
 from mimicam.export.torchscript import ExportParityError, export_model, read_extra_files
+from torch import nn
 
 
 class NormalisedHead(nn.Module):
@@ -72,9 +71,9 @@ def test_parity_error_when_script_differs_and_nothing_written(tmp_path):
 
 def test_parity_error_when_trace_freezes_a_branch(tmp_path):
     x = torch.tensor([[3.0, 3.0], [-1.0, -1.0]])  # batch mean > 0, last sample alone < 0
-    with pytest.warns(torch.jit.TracerWarning):
-        with pytest.raises(ExportParityError, match=r"trace, sample slice 2\): output 'output'"):
-            export_model(TraceFreezesBranch(), (x,), tmp_path / "bad.pt", {})
+    with (pytest.warns(torch.jit.TracerWarning),
+          pytest.raises(ExportParityError, match=r"trace, sample slice 2\): output 'output'")):
+        export_model(TraceFreezesBranch(), (x,), tmp_path / "bad.pt", {})
     assert list(tmp_path.iterdir()) == []
 
 

@@ -1,9 +1,14 @@
 import numpy as np
 import pytest
-
 from mimicam.datasets.geometry import intrinsics, project, rotation_exp, yaw_pitch_to_R
-from mimicam.export.runtime.camera_motion import (level_rotation, localize_subject, next_waypoint, rodrigues,
-                                                  screen_height, yaw_pitch)
+from mimicam.export.runtime.camera_motion import (
+    level_rotation,
+    localize_subject,
+    next_waypoint,
+    rodrigues,
+    screen_height,
+    yaw_pitch,
+)
 
 K = intrinsics(640, 480, 70.0)
 
@@ -55,7 +60,7 @@ def test_waypoint_step_is_clamped_and_moves_sideways():
     assert wp.step == pytest.approx(0.375)
     # sideways motion (camera x = screen right = world -y here) keeps the distance: picks the root
     s6 = screen_height(np.hypot(6.0, 0.3), K[1, 1], 480)
-    wp = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s6, subject, K, 480)
+    wp = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s6, subject, K, 480, size_tol=0.0)
     np.testing.assert_allclose(wp.position, p + [0, -0.3, 0], atol=1e-9)
 
 
@@ -73,3 +78,13 @@ def test_nan_output_holds_position():
     wp = next_waypoint(p, R, np.zeros(3), np.array([np.nan, 0, 1]), 0.2, subject, K, 480)
     assert wp.status == "hold:nan"
     np.testing.assert_allclose(wp.position, p)
+
+
+def test_sideways_motion_keeps_moving_within_size_tolerance():
+    p, R, subject = _setup(5.0)
+    s = screen_height(5.0, K[1, 1], 480)  # keep the current size while moving screen-right
+    wp = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s, subject, K, 480, dt=0.25, size_tol=0.03)
+    assert wp.step == pytest.approx(0.375)  # the pure size search would stay at 0
+    assert abs(wp.predicted_scale - s) <= 0.03 * s
+    still = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s, subject, K, 480, size_tol=0.0)
+    assert still.step == pytest.approx(0.0)

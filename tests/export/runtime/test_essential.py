@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
-
 from mimicam.datasets.geometry import intrinsics, rotation_exp, rotation_log
-from mimicam.export.runtime.essential import (ScaleInitializer, flow_to_correspondences, motion_from_flow,
-                                              relative_motion)
+from mimicam.export.runtime.essential import (
+    ScaleInitializer,
+    flow_to_correspondences,
+    motion_from_flow,
+    relative_motion,
+)
 
 W, H = 640, 480
 K = intrinsics(W, H, 70.0)
@@ -76,12 +79,11 @@ def test_scale_from_known_backward_move():
 
 def test_scale_requires_pairs():
     with pytest.raises(RuntimeError, match="no accepted pair"):
-        ScaleInitializer().scale
+        _ = ScaleInitializer().scale
 
 
 def test_cheirality_choice_matches_recover_pose():
     import cv2
-
     from mimicam.export.runtime.essential import _cheirality
 
     R01 = rotation_exp(np.array([0.01, -0.02, 0.005]))

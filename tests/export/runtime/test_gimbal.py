@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-
 from mimicam.datasets.geometry import intrinsics, project, yaw_pitch_to_R
 from mimicam.export.runtime.gimbal import PDGimbal
 
@@ -21,14 +20,14 @@ def _fly(subject, desired, steps=60, dt=1 / 12, yaw=0.4, pitch=0.0):
 
 
 def test_pd_brings_subject_to_desired_pixel():
-    errs, gimbal = _fly(np.array([6.0, -1.0, 1.0]), np.array([400.0, 200.0]))
+    errs, _ = _fly(np.array([6.0, -1.0, 1.0]), np.array([400.0, 200.0]))
     assert errs[0] > 50 and errs[-1] < 2.0, (errs[0], errs[-1])
     assert np.all(np.diff(errs[:20]) < 1e-6)  # no overshoot at these gains
 
 
 def test_pitch_limits_hold():
     # subject almost straight below: would need about -70° pitch, the gimbal stops at -45°
-    errs, gimbal = _fly(np.array([1.0, 0.5, 0.0]), np.array([320.0, 240.0]), yaw=0.46)
+    _, gimbal = _fly(np.array([1.0, 0.5, 0.0]), np.array([320.0, 240.0]), yaw=0.46)
     assert gimbal.pitch == pytest.approx(np.deg2rad(-45.0))
     gimbal = PDGimbal()
     gimbal.reset(np.deg2rad(30))

@@ -1,7 +1,12 @@
 import numpy as np
 import pytest
-
-from mimicam.export.runtime.minsnap import MinSnapPlanner, Trajectory, allocate_times, snap_hessian, solve_minsnap
+from mimicam.export.runtime.minsnap import (
+    MinSnapPlanner,
+    Trajectory,
+    allocate_times,
+    snap_hessian,
+    solve_minsnap,
+)
 
 
 def test_rest_to_rest_segment_matches_closed_form():

@@ -1,0 +1,22 @@
+# Build preset: a folder of real clips (videos and/or frame folders), `source=...` on the command line,
+# mediapipe perception, SfM labels (scale-free; no GT).
+defaults:
+  - stages/ingest@stages.ingest
+  - stages/perception_mediapipe@stages.perception
+  - stages/motion@stages.motion
+  - stages/camera@stages.camera
+  - stages/write@write
+  - _self_
+name: folder
+source: ${source}
+discover:
+  _target_: mimicam.datasets.sources.discover_clips
+  root: ${dataset.source}
+stage_order: [ingest, perception, motion, camera]
+write:
+  repo_id: mimicam/real
+splits:
+  val_fraction: 0.15
+  test_fraction: 0.15
+  held_out_styles: []
+  seed: ${seed}

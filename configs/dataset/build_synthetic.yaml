@@ -1,0 +1,19 @@
+# Build preset: the synthetic clips of `mimicam-synth` → LeRobot dataset (GT perception, SfM labels).
+defaults:
+  - stages/ingest@stages.ingest
+  - stages/perception_gt@stages.perception
+  - stages/motion@stages.motion
+  - stages/camera@stages.camera
+  - stages/write@write
+  - _self_
+name: synthetic
+source: ${paths.synthetic}
+discover:
+  _target_: mimicam.datasets.sources.discover_clips
+  root: ${dataset.source}
+stage_order: [ingest, perception, motion, camera]
+splits:
+  val_fraction: 0.15
+  test_fraction: 0.15
+  held_out_styles: []   # every clip with one of these styles goes to test
+  seed: ${seed}

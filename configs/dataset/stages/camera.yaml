@@ -1,0 +1,15 @@
+# Stage 4 (camera): per-clip pycolmap SfM (CPU) → poses, camera-motion labels, shot feature.
+_target_: mimicam.datasets.sfm.CameraStage
+pose_source: sfm        # sfm | gt (GT poses of synthetic clips: quick builds, no SfM; labels then equal GT)
+max_gap: 2              # unregistered gaps up to this many frames are interpolated (slerp R, lerp centre)
+min_frames: 12          # longest valid run shorter than this → clip rejected
+overlap: 6              # sequential matching: each frame is matched with the next `overlap` frames
+max_num_features: 2048  # SIFT features per frame
+max_image_size: 1024
+first_octave: 0         # colmap default -1 upsamples 2x: ~3x slower extraction
+num_threads: -1         # per SfM run (-1: all cores); with workers > 1 processes share the cores
+refine_focal: false     # K is known (ingest); true lets bundle adjustment refine the focal length
+seed: ${seed}
+height_prior: 1.8       # metres, subject height for the shot feature of real clips (thesis §4.2.3)
+rest_eps: 1.0e-3        # speed (units/s) below which the direction label repeats the previous one
+real_scene_depth: 10.0  # real clips: SfM scale set so the median point depth is this (nominal metres)

@@ -1,0 +1,127 @@
+"""Camera-motion labels, shot features and the accuracy report on hand-made trajectories."""
+
+import numpy as np
+import pytest
+
+from mimicam.datasets.geometry import intrinsics, look_at, project, rotation_exp
+from mimicam.datasets.labels import (
+    angular_velocity,
+    camera_motion_labels,
+    label_accuracy_report,
+    report_markdown,
+    shot_features,
+    velocity_direction,
+)
+from mimicam.datasets.toyclip import SKELETON
+
+
+def _yawing(T=12, fps=4.0, rate=0.3):
+    ts = np.arange(T) / fps
+    R0 = look_at(np.zeros(3), np.array([1.0, 0.0, 0.0]))  # level camera looking along +x
+    R = np.stack([rotation_exp(np.array([0.0, 0.0, rate * t])) @ R0 for t in ts])
+    return R, ts
+
+
+def test_constant_yaw_rate_gives_omega_about_camera_minus_y():
+    R, ts = _yawing(rate=0.3)
+    w = angular_velocity(R, ts)
+    # world z (up) is camera -y for a level camera: a left turn (+yaw) is ω = (0, -0.3, 0)
+    np.testing.assert_allclose(w, np.tile([0.0, -0.3, 0.0], (len(ts), 1)), atol=1e-9)
+
+
+def test_uneven_sampling_is_a_central_difference():
+    ts = np.array([0.0, 0.25, 0.75, 1.0])
+    R0 = look_at(np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    R = np.stack([rotation_exp(np.array([0.0, 0.0, 0.5 * t])) @ R0 for t in ts])
+    np.testing.assert_allclose(angular_velocity(R, ts)[:, 1], -0.5, atol=1e-9)
+
+
+def test_straight_line_direction_and_rest():
+    T, fps = 10, 4.0
+    ts = np.arange(T) / fps
+    R = np.tile(look_at(np.zeros(3), np.array([1.0, 0.0, 0.0])), (T, 1, 1))
+    c = np.zeros((T, 3))
+    c[:6, 1] = 2.0 * ts[:6]           # moves towards world +y (camera -x: screen left) ...
+    c[6:, 1] = c[5, 1]                # ... then stops
+    d, speed = velocity_direction(R, c, ts)
+    np.testing.assert_allclose(d[:5], np.tile([-1.0, 0.0, 0.0], (5, 1)), atol=1e-9)
+    assert speed[7] == 0.0
+    np.testing.assert_allclose(d[7:], np.tile([-1.0, 0.0, 0.0], (3, 1)), atol=1e-9)  # previous direction
+
+
+def test_rest_at_start_is_forward():
+    T = 5
+    ts = np.arange(T) / 4.0
+    R = np.tile(np.eye(3), (T, 1, 1))
+    d, _ = velocity_direction(R, np.zeros((T, 3)), ts)
+    np.testing.assert_allclose(d, np.tile([0.0, 0.0, 1.0], (T, 1)))
+
+
+def test_labels_are_scale_free_and_carry_height():
+    R, ts = _yawing(T=8)
+    c = np.stack([np.cos(ts), np.sin(ts), 0.1 * ts], -1)
+    h = np.linspace(100, 140, len(ts))
+    a = camera_motion_labels(R, c, ts, h, 480)
+    b = camera_motion_labels(R, 37.0 * c + 5.0, ts, h, 480)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    np.testing.assert_allclose(a[:, 6], h / 480)
+    np.testing.assert_allclose(np.linalg.norm(a[:, 3:6], axis=1), 1.0)
+
+
+def _shot_scene():
+    K = intrinsics(640, 480, 70.0)
+    kp = SKELETON[None].copy()  # (1, 13, 3), faces +x, left shoulder at +y
+    centre = kp[0].mean(0)
+    eye = np.array([5.0, 2.0, 3.0])
+    R = look_at(eye, centre + np.array([0.0, 0.3, 0.2]))[None]
+    uv, _ = project(kp[0], K, R[0], eye)
+    return K, kp, eye, R, uv[None], centre
+
+
+def test_shot_feature_world_keypoints():
+    K, kp, eye, R, uv, centre = _shot_scene()
+    s = shot_features(uv, kp, "world", R, eye[None], K, (640, 480))
+    expect_screen = (uv[0].mean(0) - [320, 240]) / [320, 240]
+    np.testing.assert_allclose(s[0, :2], expect_screen, atol=1e-9)
+    # subject frame: x forward = world +x, y left = world +y, z up: T_s = eye - centre
+    np.testing.assert_allclose(s[0, 2:], eye - centre, atol=1e-9)
+
+
+def test_shot_feature_camera_frame_pose_with_height_prior():
+    K, kp, eye, R, uv, centre = _shot_scene()
+    # a mediapipe-like pose: camera axes, root (hip) relative, metric
+    kp_cam = (kp[0] - kp[0, 2]) @ R[0]
+    s = shot_features(uv, kp_cam[None], "camera", R, np.zeros((1, 3)), K, (640, 480), height_prior=1.8)
+    truth = eye - centre
+    # the skeleton is 1.75 m head to feet, the prior 1.8 m: the distance is ~3% long
+    assert np.linalg.norm(s[0, 2:] - truth) < 0.06 * np.linalg.norm(truth), (s[0, 2:], truth)
+
+
+def test_shot_feature_rejects_unknown_frame():
+    K, kp, eye, R, uv, _ = _shot_scene()
+    with pytest.raises(ValueError, match="keypoints3d_frame"):
+        shot_features(uv, kp, "body", R, eye[None], K, (640, 480))
+
+
+def test_accuracy_report_flags_bad_clip():
+    T = 20
+    gt = np.zeros((T, 7))
+    gt[:, 1] = -0.3
+    gt[:, 5] = 1.0
+    good = gt.copy()
+    good[:, 1] += 0.005
+    bad = gt.copy()
+    ang = np.radians(10.0)
+    bad[:, 3], bad[:, 5] = np.sin(ang), np.cos(ang)
+    clips = [{"clip_id": f"g{i}", "style": "follow", "camera_motion": good, "camera_motion_gt": gt,
+              "valid": np.ones(T, bool)} for i in range(5)]
+    clips.append({"clip_id": "b", "style": "orbiting", "camera_motion": bad, "camera_motion_gt": gt,
+                  "valid": np.ones(T, bool), "registered_ratio": 0.5})
+    rep = label_accuracy_report(clips)
+    assert rep["styles"]["follow"]["pass"] and rep["styles"]["follow"]["clips"] == 5
+    assert rep["styles"]["follow"]["omega_err"] == pytest.approx(0.005)
+    assert not rep["styles"]["orbiting"]["pass"]
+    assert rep["styles"]["orbiting"]["dir_err_deg"] == pytest.approx(10.0)
+    assert [b["clip_id"] for b in rep["beyond"]] == ["b"]
+    assert "registered only 50%" in rep["beyond"][0]["why"]
+    assert "| follow | 5 | 5 |" in report_markdown(rep)

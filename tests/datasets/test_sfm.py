@@ -1,0 +1,136 @@
+"""Stage 4: gap logic, alignment, and pycolmap SfM on a short rendered toy clip."""
+
+import time
+
+import numpy as np
+import pytest
+
+from mimicam.datasets import sfm
+from mimicam.datasets.geometry import look_at, rotation_exp, rotation_log
+from mimicam.datasets.labels import label_errors
+from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
+from mimicam.datasets.sfm import (
+    CameraStage,
+    SfMResult,
+    align_to_reference,
+    apply_similarity,
+    fill_gaps,
+    gravity_align,
+    interpolate_poses,
+)
+from mimicam.datasets.toyclip import write_fixture_clip
+
+
+def _mask(s):
+    return np.array([c == "1" for c in s])
+
+
+def test_fill_gaps_interpolates_short_gaps():
+    valid, keep, reason = fill_gaps(_mask("1110011101111"), max_gap=2, min_frames=5)
+    assert keep == (0, 13) and valid.all() and reason == ""
+
+
+def test_fill_gaps_cuts_at_long_gap_and_keeps_longest_run():
+    valid, keep, _ = fill_gaps(_mask("11100011111111"), max_gap=2, min_frames=5)
+    assert keep == (6, 14)
+    assert not valid[3:6].any()
+    # unregistered frames at the ends are cut, never extrapolated
+    _, keep, _ = fill_gaps(_mask("00111111110"), max_gap=2, min_frames=5)
+    assert keep == (2, 10)
+
+
+def test_fill_gaps_rejects_with_registered_count():
+    valid, keep, reason = fill_gaps(_mask("1100011000111"), max_gap=2, min_frames=5)
+    assert keep is None
+    assert "registered 7 of 13" in reason and "longest valid run 3" in reason
+    _, keep, reason = fill_gaps(np.zeros(6, bool))
+    assert keep is None and "registered 0 of 6" in reason
+
+
+def test_interpolate_poses_slerp_and_lerp():
+    R = np.stack([rotation_exp(np.array([0.0, 0.0, a])) for a in (0.0, 0.0, 0.6)])
+    t = np.array([[0.0, 0, 0], [9.0, 9, 9], [2.0, 0, 0]])
+    reg = np.array([True, False, True])
+    Ri, ti = interpolate_poses(R, t, reg, np.ones(3, bool))
+    np.testing.assert_allclose(rotation_log(Ri[1]), [0, 0, 0.3], atol=1e-9)
+    np.testing.assert_allclose(ti[1], [1.0, 0, 0])
+
+
+def test_align_to_reference_recovers_similarity_on_a_straight_path():
+    rng = np.random.default_rng(0)
+    T = 10
+    R_ref = np.stack([look_at(np.array([x, 0.0, 5.0]), np.array([x + 7.0, 0.0, 1.0])) for x in range(T)])
+    t_ref = np.stack([[float(x), 0.0, 5.0] for x in range(T)])  # collinear centres
+    Rs = rotation_exp(rng.normal(size=3))
+    s = 0.37
+    R_src = np.einsum("ij,tjk->tik", Rs.T, R_ref)
+    t_src = ((Rs.T @ (t_ref - [3.0, 1.0, -2.0]).T) / s).T
+    s2, R2, tr2 = align_to_reference(R_src, t_src, R_ref, t_ref)
+    Ra, ta = apply_similarity(s2, R2, tr2, R_src, t_src)
+    np.testing.assert_allclose(Ra, R_ref, atol=1e-9)
+    np.testing.assert_allclose(ta, t_ref, atol=1e-9)
+
+
+def test_gravity_align_maps_mean_up_to_z():
+    R_level = look_at(np.zeros(3), np.array([1.0, 0.0, -0.3]))
+    tilt = rotation_exp(np.array([0.4, -0.2, 0.1]))
+    R = np.stack([tilt @ R_level] * 4)
+    Rg, _, _ = gravity_align(R, np.zeros((4, 3)), np.ones(4, bool))
+    up = -Rg[0][:, 1]
+    np.testing.assert_allclose(up, [0, 0, 1], atol=1e-9)
+
+
+def _clip(tmp_path, style, n, size=(640, 480), seed=0, cid="c0"):
+    gt_dir = tmp_path / "src" / cid
+    write_fixture_clip(tmp_path, cid, style=style, n_frames=n, size=size, seed=seed, gt_dir=gt_dir)
+    return ClipRef(cid, str(gt_dir), "synthetic", gt_path=str(gt_dir / "gt.npz"), meta={"styles": [style]})
+
+
+def test_camera_stage_gt_poses_and_shape(tmp_path):
+    clip = _clip(tmp_path, "follow", 12, size=(320, 240))
+    info = CameraStage(pose_source="gt", min_frames=8).run(clip, tmp_path)
+    z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
+    assert info["frames"] == 12
+    assert z["camera_motion"].shape == (12, 7) and z["shot"].shape == (12, 5)
+    np.testing.assert_allclose(z["camera_motion"], z["camera_motion_gt"], atol=1e-6)
+    # follow: the camera moves with the subject along world +x, so the direction is constant
+    assert np.ptp(z["camera_motion"][:, 3:6], axis=0).max() < 1e-5
+
+
+def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch):
+    clip = _clip(tmp_path, "orbiting", 14, size=(320, 240))
+    gt = load_npz(tmp_path / "src" / "c0" / "gt.npz")
+
+    def fake(mask):
+        def run(image_dir, names, K, size, **kw):
+            m = _mask(mask)
+            R = np.where(m[:, None, None], gt["R_c2w"], np.eye(3))
+            t = np.where(m[:, None], 2.0 * gt["t_c2w"] + 1.0, 0.0)
+            return SfMResult(R, t, m, 100, 0.3, 1, {"total": 0.0}, 5.0)
+        return run
+
+    monkeypatch.setattr(sfm, "run_sfm", fake("11101111111111"))
+    CameraStage(min_frames=8).run(clip, tmp_path)
+    z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
+    assert z["valid"].all() and not z["registered"][3]
+    np.testing.assert_allclose(z["t_c2w"][[0, 5, 13]], gt["t_c2w"][[0, 5, 13]], atol=1e-6)  # aligned to GT
+    assert np.linalg.norm(z["t_c2w"][3] - gt["t_c2w"][3]) < 0.2  # interpolated centre
+
+    monkeypatch.setattr(sfm, "run_sfm", fake("11100011100111"))
+    with pytest.raises(ClipRejected, match="registered 9 of 14.*longest valid run 8 < min_frames 9"):
+        CameraStage(min_frames=9).run(clip, tmp_path)
+
+
+def test_sfm_on_short_rendered_clip(tmp_path):
+    clip = _clip(tmp_path, "orbiting", 16, seed=3)
+    t0 = time.perf_counter()
+    CameraStage(num_threads=2).run(clip, tmp_path)
+    secs = time.perf_counter() - t0
+    z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
+    ratio = z["registered"].mean()
+    w, d = label_errors(z["camera_motion"], z["camera_motion_gt"], z["valid"])
+    print(f"SfM 16 frames 640x480: {secs:.1f} s, registered {ratio:.0%}, points {int(z['sfm_n_points'])}, "
+          f"reproj {float(z['sfm_reproj_error']):.2f} px, median ω err {np.median(w):.4f} rad/s, "
+          f"median dir err {np.median(d):.2f} deg")
+    assert ratio >= 0.9
+    assert np.median(w) < 0.02 and np.median(d) < 5.0
