@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -68,7 +69,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=32, help="sampled frames of the fixture clip (4 fps)")
     ap.add_argument("--real-frames", type=int, default=80, help="source frames of the real clip (10 fps)")
     args = ap.parse_args()
-    print(f"cv2 threads: {cv2.getNumThreads()}, cpus: {cv2.getNumberOfCPUs()}")
+    print(f"cv2 threads: {cv2.getNumThreads()}, cpus: {cv2.getNumberOfCPUs()}, "
+          f"load average at start: {os.getloadavg()[0]:.1f} (timings are only comparable at low load)")
     rows: list[tuple[str, str, float]] = []
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
@@ -115,6 +117,7 @@ def main() -> None:
         m, p = by.get(("motion", src)), by.get((per_name, src))
         if m is not None and p is not None:
             print(f"perception + motion + maps, {src}: {p + m:.1f} ms/frame (target ≤ 100)")
+    print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -17,3 +17,4 @@ defaults:
 command: eval
 task: all            # one of tasks.* or `all` (every task but report, then the report)
 ckpt: null           # folder with checkpoints of mimicam-train (searched recursively)
+torch_threads: null  # e.g. 1 on a busy CPU: the small LSTMs ran ~100x faster with 1 thread than 2 (measured)

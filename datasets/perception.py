@@ -190,7 +190,7 @@ class PersonPoseDetector:
 
     def __init__(self, static_image_mode: bool = True, model_complexity: int = 1,
                  min_detection_confidence: float = 0.3, min_visibility: float = 0.5,
-                 hog_upscale: float = 2.0, hog_hit_threshold: float = 0.0, hog_track_threshold: float = -0.3,
+                 hog_upscale: float = 2.0, hog_hit_threshold: float = 0.0, hog_track_threshold: float = -0.5,
                  hog_scale: float = 1.05, track_radius: float = 2.5, track_min_ncc: float = 0.6,
                  max_track_frames: int = 4, lost_after: int = 8, crop_margin: float = 1.2,
                  crop_size: int = 256, full_frame_pose: bool = True):

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, look_at, project
 from mimicam.datasets.pipeline import atomic_save_npz
 
@@ -34,16 +33,17 @@ SKELETON = np.array([
 
 
 @functools.lru_cache(maxsize=2)
-def make_textures(seed: int = 0, n: int = 3) -> np.ndarray:
-    """Multi-scale random textures (n, TEX_PX, TEX_PX, 3) uint8 with plenty of SIFT corners
+def make_textures(seed: int = 0, n: int = 3, size: int = TEX_PX) -> np.ndarray:
+    """Multi-scale random textures (n, size, size, 3) uint8 with plenty of SIFT corners
     (texture 0: ground, 1-2: walls and blocks; cached, so treat the result as read-only)."""
     rng = np.random.default_rng(seed)
-    out = np.zeros((n, TEX_PX, TEX_PX, 3), np.float32)
+    out = np.zeros((n, size, size, 3), np.float32)
     for i in range(n):
-        acc = np.zeros((TEX_PX, TEX_PX, 3), np.float32)
+        acc = np.zeros((size, size, 3), np.float32)
         for cells, w in ((8, 0.6), (32, 0.8), (128, 1.0), (512, 0.8), (1024, 0.4)):
             noise = rng.random((cells, cells, 3)).astype(np.float32)
-            acc += w * cv2.resize(noise, (TEX_PX, TEX_PX), interpolation=cv2.INTER_CUBIC)
+            if cells <= size // 2:
+                acc += w * cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC)
         acc = (acc - acc.min()) / (acc.max() - acc.min())
         out[i] = acc
     return (out * 255).astype(np.uint8)
@@ -59,7 +59,7 @@ def _mip(textures: np.ndarray, k: int, level: int) -> np.ndarray:
         if len(_MIP_CACHE) > 200:
             _MIP_CACHE.clear()
         _MIP_CACHE[key] = textures[k] if level == 0 else cv2.resize(
-            textures[k], (TEX_PX >> level, TEX_PX >> level), interpolation=cv2.INTER_AREA)
+            textures[k], (textures.shape[1] >> level, textures.shape[1] >> level), interpolation=cv2.INTER_AREA)
     return _MIP_CACHE[key]
 
 
@@ -71,7 +71,7 @@ def _sample(tex: np.ndarray, xy: np.ndarray) -> np.ndarray:
     grid = np.zeros((rows * cols, 2), np.float32)
     grid[:n] = xy
     grid = grid.reshape(rows, cols, 2)
-    out = cv2.remap(tex, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    out = cv2.remap(tex, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape(-1, 3)[:n]
 
 
@@ -160,10 +160,11 @@ def render_box_world(K: np.ndarray, size: tuple[int, int], R_c2w: np.ndarray, t_
             tex_uv[ys, xs][sel] = uv + 7.3 * (j + 1)
             cos_in[ys, xs][sel] = np.abs(np.take_along_axis(dn[ys, xs][sel], axis[:, None], 1)[:, 0])
     img = np.full((H, W, 3), 135, np.uint8)  # sky
-    tx = ((tex_uv + HALF_SIZE) / TEX_METRES * TEX_PX).astype(np.float32)  # (H, W, 2) texel coordinates
+    tex_px = textures.shape[1]
+    tx = (np.mod(tex_uv + HALF_SIZE, TEX_METRES) / TEX_METRES * tex_px).astype(np.float32)  # (H, W, 2) texels
     # mip-mapping: without it far surfaces alias into moiré that moves like points at infinity
     ray_len = np.linalg.norm(d, axis=-1)
-    footprint = best_t * ray_len / K[0, 0] / np.maximum(cos_in, 0.05) * TEX_PX / TEX_METRES  # texels/px
+    footprint = best_t * ray_len / K[0, 0] / np.maximum(cos_in, 0.05) * tex_px / TEX_METRES  # texels/px
     level = np.clip(np.log2(np.maximum(footprint, 1.0)), 0, 7)  # continuous level of detail
     lo_lv = np.floor(level).astype(np.int64)
     frac = (level - lo_lv)[..., None]
@@ -235,7 +236,8 @@ def write_fixture_clip(build_root: Path, clip_id: str, style: str = "follow", n_
     W, H = size
     K = intrinsics(W, H, hfov_deg)
     R, tc, kp3 = style_trajectory(style, n_frames, fps, seed)
-    textures = make_textures(0) if textures is None else textures
+    if textures is None:  # small frames do not need the finest texels
+        textures = make_textures(0, size=TEX_PX if W > 400 else TEX_PX // 2)
     blocks = make_blocks(seed)
     frame_dir = build_root / "stages" / "ingest" / clip_id
     frame_dir.mkdir(parents=True, exist_ok=True)

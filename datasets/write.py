@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
-
 from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
 from mimicam.datasets.pipeline import ClipRef, atomic_write_json, load_npz
+from tqdm import tqdm
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never touch the hub: local roots only
 
@@ -131,7 +130,7 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
         n = len(ids)
         n_test = int(round(n * test_fraction))
         n_val = int(round(n * val_fraction))
-        if n_test + n_val >= n and n > 0:  # keep at least one training clip per task
+        if n_test + n_val >= n > 0:  # keep at least one training clip per task
             n_val = max(0, min(n_val, n - 1 - n_test))
             n_test = max(0, min(n_test, n - 1))
         for k, cid in enumerate(order):
@@ -230,9 +229,9 @@ class WriteStage:
         if not todo:
             raise RuntimeError(f"{build_root}: no fully built clip to write")
         t0 = time.perf_counter()
+        for stale in build_root.glob(".lerobot.tmp-*"):  # left by a killed build
+            shutil.rmtree(stale, ignore_errors=True)
         tmp = build_root / f".lerobot.tmp-{os.getpid()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
         ds = LeRobotDataset.create(self.repo_id, self.fps, root=tmp, features=lerobot_features(),
                                    use_videos=False, image_writer_threads=self.image_writer_threads)
         extras = []
@@ -248,7 +247,11 @@ class WriteStage:
                                "kind": meta["kind"]})
             ds.finalize()
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            try:  # stop lerobot's writer threads and buffers before deleting what they write to
+                ds.stop_image_writer()
+                ds.finalize()
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
             raise
         write_episodes_extra(tmp, extras)
         atomic_write_json(tmp / "meta" / "build_manifest.json", manifest)
@@ -302,7 +305,10 @@ def merge_datasets(roots: list[Path], out_root: Path, repo_id: str) -> dict[str,
     tmp = out_root.with_name(f".{out_root.name}.merge-{os.getpid()}")
     if tmp.exists():
         shutil.rmtree(tmp)
-    aggregate_datasets([repo_id] * len(roots), repo_id, roots=roots, aggr_root=tmp)
+    # data_files_size_in_mb ~ 0 puts each shard's data in its own file: appending to one file goes
+    # through pandas.concat, which fails on the multi-dim array columns under pandas 3
+    # ('PandasArrayExtensionDtype' object has no attribute 'v', lerobot 0.4.4 + pandas 3.1)
+    aggregate_datasets([repo_id] * len(roots), repo_id, roots=roots, aggr_root=tmp, data_files_size_in_mb=1e-9)
     extras, offset = [], 0
     for r in roots:
         for e in read_episodes_extra(r):

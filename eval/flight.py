@@ -55,7 +55,9 @@ BASELINES = ("follow", "best-view")
 ALL_POLICIES = LEARNED + BASELINES + ("expert",)
 SAFETY_RADIUS = 2.0
 METRIC_KEYS = ("position_error_px", "size_error", "orientation_error_deg", "flow_epe", "bg_epe_px",
-               "lost_fraction", "min_distance_m", "safety_violations", "jerk_rms", "hover_fraction", "step_ms")
+               "lost_fraction", "centre_offset_px", "min_distance_m", "safety_violations", "jerk_rms", "hover_fraction", "step_ms")
+# what the report's generic flight section lists first (metrics.json "summary": policy -> these)
+SUMMARY_KEYS = METRIC_KEYS[:-1]
 
 
 # ------------------------------------------------------------------------------------------ scenes
@@ -80,9 +82,11 @@ class Scene:
 
 
 def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, height: int, fps: float = 12.0,
-               hfov_deg: float = 70.0, avoid_motion: str | None = None, name: str = "") -> Scene:
+               hfov_deg: float = 70.0, avoid_motion: str | None = None, speed_max: float | None = None,
+               name: str = "") -> Scene:
     """A random scene for `styles` (a moving subject for follow / super-dolly); `avoid_motion` (a
-    procedural kind) is not used, so the flight's subject moves differently from the demo's."""
+    procedural kind) is not used, so the flight's subject moves differently from the demo's;
+    `speed_max` (m/s) caps the subject's speed (the onboard planner flies at most 1.5 m/s)."""
     for s in styles:
         if s not in STYLE_NAMES:
             raise FlightError(f"unknown style {s!r}; known: {', '.join(STYLE_NAMES)}")
@@ -96,7 +100,9 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
     limits = Limits()
     err = None
     for _ in range(8):
-        motion = procedural_motion(rng, times, height_m, str(rng.choice(pool)))
+        kind = str(rng.choice(pool))
+        speed = None if speed_max is None or kind not in ("walk", "run") else float(rng.uniform(0.5, 1.0) * speed_max)
+        motion = procedural_motion(rng, times, height_m, kind, speed=speed)
         try:
             traj = make_trajectory(rng, subject_ref(motion), list(styles), limits, 1.5, tries=6)
             break
@@ -255,7 +261,10 @@ def screen_errors(flown: FlightRecord, demo: FlightRecord, size: tuple[int, int]
     size_err = np.abs(np.asarray(flown.box_h) - np.asarray(demo.box_h)[j]) / H
     d_ori = np.asarray(flown.orientation) - np.asarray(demo.orientation)[j]
     ori = np.degrees(np.abs(np.angle(np.exp(1j * d_ori))))
-    return {"position_error_px": pos, "size_error": size_err, "orientation_error_deg": ori, "lost": lf}
+    # how far from the image centre the flown subject is (not a demo comparison; 'on screen' check)
+    centre = np.where(lf, half_diag, np.minimum(np.linalg.norm(np.nan_to_num(fx) - [W / 2, H / 2], axis=1), half_diag))
+    return {"position_error_px": pos, "size_error": size_err, "orientation_error_deg": ori, "lost": lf,
+            "centre_offset_px": centre}
 
 
 def motion_errors(flown: FlightRecord, demo: FlightRecord, size: tuple[int, int]) -> dict[str, np.ndarray]:
@@ -294,8 +303,8 @@ def score(flown: FlightRecord, demo: FlightRecord, size: tuple[int, int], fps: f
     out["lost_fraction"] = float(np.mean(s["lost"]))
     out |= {k: float(np.mean(v)) if len(v) else 0.0 for k, v in m.items()}
     out |= path_metrics(flown, fps)
-    out["statuses"] = {k: int(v) for k, v in zip(*np.unique([x.split(":")[0] + (":" + x.split(":")[1]
-                       if x.startswith("hover") else "") for x in flown.status] or ["none"], return_counts=True))}
+    kinds = [x if not x.startswith("hover") else ":".join(x.split(":")[:2]) for x in flown.status]
+    out["statuses"] = {k: kinds.count(k) for k in sorted(set(kinds))}
     out["series"] = {"position_error_px": s["position_error_px"].round(2).tolist(),
                      "flow_epe": m["flow_epe"].round(4).tolist()}
     return out
@@ -337,7 +346,7 @@ def _aligned_demo_path(demo: Scene, scene: Scene) -> np.ndarray:
 def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]) -> str:
     """One row per (demo, policy) with the main metrics."""
     cols = [("pos px", "position_error_px", 1), ("size", "size_error", 3), ("orient °", "orientation_error_deg", 1),
-            ("flow EPE", "flow_epe", 3), ("bg EPE px", "bg_epe_px", 2), ("lost", "lost_fraction", 2),
+            ("flow EPE", "flow_epe", 3), ("bg EPE px", "bg_epe_px", 2), ("lost", "lost_fraction", 2), ("centre px", "centre_offset_px", 1),
             ("min dist m", "min_distance_m", 2), ("in 2 m", "safety_violations", 0), ("jerk rms", "jerk_rms", 1),
             ("hover", "hover_fraction", 2), ("ms/step", "step_ms", 2)]
     lines = ["| demo | policy | " + " | ".join(c[0] for c in cols) + " |",
@@ -445,6 +454,7 @@ def resolve_models(style_ckpt, motion_ckpt, duan_ckpt, *, ckpt_root, run_dir: Pa
             continue
         style_pt = style_pt or export_if_needed(str(style_ckpt), export_dir, "style_extractor")
         out[method] = (style_pt, export_if_needed(str(given), export_dir, f"motion_{method}"))
+    out["_style_ckpt"] = str(style_ckpt)
     return out
 
 
@@ -475,13 +485,29 @@ def demo_segments_gt(scene: Scene, stride: int) -> list[tuple[int, int]]:
     return segs or [(0, n)]
 
 
+def segment_demo(style_ckpt: str, demo_rec: FlightRecord, styles: Sequence[str]) -> dict[str, Any]:
+    """Segments of a mixed demo from the style extractor checkpoint (eval/style.py `segment_clip`):
+    {"segments": [(start, end)] in sampled frames, "labels": [style names]}."""
+    from mimicam.datasets.windows import Episode
+    from mimicam.eval.style import segment_clip
+    from mimicam.train import checkpoint as ck
+
+    model = ck.load_model(style_ckpt)
+    fg = np.asarray(demo_rec.fg, np.float32)
+    data = {"observation.fg": fg, "observation.bg_motion": np.asarray(demo_rec.bg_motion, np.float32),
+            "style": np.full(len(fg), -1, np.int64)}
+    seg = segment_clip(model, Episode(0, "demo", "test", list(styles), data))
+    return {"segments": [(int(a), int(b)) for a, b, _ in seg["segments"]],
+            "labels": [STYLE_NAMES[int(c)] for _, _, c in seg["segments"]]}
+
+
 def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
         styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
         policies: Sequence[str] = ALL_POLICIES, style_ckpt: str | None = None, motion_ckpt: str | None = None,
-        duan_ckpt: str | None = None, train_missing: bool = False, seconds: float = 12.0, mixed_seconds: float = 8.0,
+        duan_ckpt: str | None = None, train_missing: bool = False, seconds: float = 12.0, mixed_seconds: float = 4.0,
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
-        video: bool = True, progress: bool = True) -> dict[str, Any]:
+        subject_speed_max: float | None = 1.4, video: bool = True, progress: bool = True) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
@@ -504,13 +530,20 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         secs = seconds if len(demo_styles) == 1 else max(seconds, mixed_seconds)
         demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}")
         scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
-                           avoid_motion=demo_scene.motion.kind.split("/")[0], name=name)
+                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=subject_speed_max, name=name)
         demo_rec = fly(demo_scene, None, stride, perception)
-        segs = demo_segments_gt(demo_scene, stride)
+        segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
+        if len(demo_styles) > 1:
+            seg_source = "gt"
+            eager = models.get("_style_ckpt")
+            if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
+                found = segment_demo(eager, demo_rec, demo_styles)
+                segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
         per: dict[str, Any] = {"_scene": {"demo_motion": demo_scene.motion.kind, "flight_motion": scene.motion.kind,
                                           "demo_seed": demo_scene.seed, "flight_seed": scene.seed,
-                                          "segments": "gt" if len(demo_styles) > 1 else "single",
-                                          "n_frames": scene.n_frames}}
+                                          "segments": seg_source,
+                                          "n_frames": scene.n_frames,
+                                          "flight_subject_speed": float(subject_ref(scene.motion).speed.mean())}}
         flights = {}
         for pol_name in policies:
             if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
@@ -534,15 +567,15 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     for p in policies:
         rows = [per[p] for per in scored.values() if p in per and "skipped" not in per[p]]
         if rows:
-            summary[p] = {k: float(np.mean([r[k] for r in rows])) for k in METRIC_KEYS}
-            summary[p]["safety_violations_total"] = int(sum(r["safety_violations"] for r in rows))
-            summary[p]["min_distance_min_m"] = float(min(r["min_distance_m"] for r in rows))
+            summary[p] = {k: float(np.mean([r[k] for r in rows])) for k in SUMMARY_KEYS}
+            summary[p]["min_distance_m"] = float(min(r["min_distance_m"] for r in rows))  # worst demo
+            summary[p]["safety_violations"] = int(sum(r["safety_violations"] for r in rows))  # all demos
     plots = _plots(out_dir, scored, policies, log)
     table = table_markdown(scored, policies)
     (out_dir / "table.md").write_text(table + "\n")
     metrics = {"summary": summary, "demos": results, "plots": plots,
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
-                          "policies": list(policies), "segmentation": "gt segments of the demo",
+                          "policies": list(policies),
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
                "table_md": "flight/table.md"}
     tmp = out_dir / "metrics.json.tmp"
@@ -557,3 +590,64 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+# ------------------------------------------------------------------- a small training set from the sim
+def clip_features(scene: Scene, stride: int = 3, perception: dict | None = None) -> dict[str, np.ndarray]:
+    """The scripted style flown in `scene` at the dataset rate through the flight's perception and motion
+    features, with the GT camera-motion labels (interface §3): the per-frame LeRobot columns (D, ...)."""
+    rec = fly(scene, None, stride, perception, keep_frames=False)
+    D = len(rec.sampled)
+    R = np.stack([rec.R_c2w[k] for k in rec.sampled])  # (D, 3, 3)
+    t = np.stack([rec.positions[k] for k in rec.sampled])  # (D, 3)
+    ts = np.arange(D) * stride / scene.fps
+    fg = np.asarray(rec.fg, np.float32)  # (D, 6)
+    motion = camera_motion_labels(R, t, ts, fg[:, 3] * scene.size[1], scene.size[1]).astype(np.float32)
+    style = scene.expert.style[rec.sampled].astype(np.int64).reshape(D, 1)
+    return {"observation.fg": fg, "observation.bg_motion": np.asarray(rec.bg_motion, np.float32),
+            "action.camera_motion": motion, "action.camera_motion_gt": motion, "style": style,
+            "frame_valid": np.ones((D, 1), bool)}
+
+
+def write_training_set(root: str | Path, n_per_style: int = 6, seconds: float = 8.0, width: int = 320,
+                       height: int = 240, fps: float = 12.0, stride: int = 3, n_mixed: int = 2, seed: int = 100,
+                       repo_id: str = "mimicam/flightsim", progress: bool = True) -> Path:
+    """A small LeRobot dataset (style + motion features only) of scripted-style clips rendered by the
+    flight simulator's scenes: `n_per_style` clips per style split 4:1:1-ish into train/val/test, plus
+    `n_mixed` mixed test clips. For training tiny policies to fly when no built dataset is at hand."""
+    import os
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(root)
+    feats = {k: {"dtype": "float32", "shape": s, "names": None} for k, s in
+             (("observation.fg", (6,)), ("observation.bg_motion", (2, 8, 8)), ("action.camera_motion", (7,)),
+              ("action.camera_motion_gt", (7,)))}
+    feats |= {"style": {"dtype": "int64", "shape": (1,), "names": None},
+              "frame_valid": {"dtype": "bool", "shape": (1,), "names": None}}
+    ds = LeRobotDataset.create(repo_id, fps=fps / stride, root=root, features=feats, use_videos=False)
+    plan = []
+    for s in STYLE_NAMES:
+        for k in range(n_per_style):
+            split = "test" if k == n_per_style - 1 else ("val" if k == n_per_style - 2 and n_per_style > 2 else "train")
+            plan.append(([s], split))
+    mixes = [["follow", "orbiting"], ["super-dolly", "orbiting"], ["fly-through", "follow"]]
+    plan += [(mixes[k % len(mixes)], "test") for k in range(n_mixed)]
+    extra = []
+    for i, (styles, split) in enumerate(tqdm(plan, desc="flight training clips", disable=not progress)):
+        scene = make_scene(styles, seed * 10_000 + i, max(seconds, 4.0 if len(styles) > 1 else 0.0), width, height, fps)
+        data = clip_features(scene, stride)
+        for f in range(len(data["style"])):
+            ds.add_frame({k: v[f] for k, v in data.items()} | {"task": "+".join(styles)})
+        ds.save_episode()
+        sids = data["style"][:, 0]
+        cut = [0] + [j for j in range(1, len(sids)) if sids[j] != sids[j - 1]] + [len(sids)]
+        segs = [{"style": STYLE_NAMES[int(sids[a])], "style_id": int(sids[a]), "start": a, "end": b}
+                for a, b in zip(cut[:-1], cut[1:])]
+        extra.append({"episode_index": i, "clip_id": f"sim_{i:04d}", "source": "flight-sim", "split": split,
+                      "styles": styles, "segments": segs, "fps": fps / stride})
+    if hasattr(ds, "finalize"):
+        ds.finalize()
+    (root / "meta" / "episodes_extra.jsonl").write_text("".join(json.dumps(e) + "\n" for e in extra))
+    return root

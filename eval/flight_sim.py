@@ -327,6 +327,7 @@ class FlightRecord:
     orientation: list = field(default_factory=list)  # N rad
     flow: list = field(default_factory=list)  # D (2, 20, 40) at sampled frames
     bg_motion: list = field(default_factory=list)  # D (2, 8, 8)
+    fg: list = field(default_factory=list)  # D (6,) fg feature (perceived)
     sampled: list = field(default_factory=list)  # D frame indices
     status: list = field(default_factory=list)  # D policy status strings
     step_ms: list = field(default_factory=list)  # D decision times

@@ -38,6 +38,10 @@ def run_eval(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         names = [task]
     else:
         raise EvalError(f"unknown task {task!r}; configured tasks: {', '.join(list(tasks) + ['all'])}")
+    if cfg.get("torch_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.torch_threads))
     dataset = OmegaConf.to_container(cfg.dataset, resolve=True)
     log = RunLogger(run_dir, name=f"eval_{task}")
     results: dict[str, Any] = {}

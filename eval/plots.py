@@ -13,6 +13,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mimicam.datasets.geometry import STYLE_NAMES  # noqa: E402
@@ -118,12 +119,30 @@ def grouped_bars(values: dict[str, dict[str, tuple[float, float]]], ylabel: str,
     return fig
 
 
+def panel_bars(panels: dict[str, dict[str, tuple[float, float]]], title: str = ""):
+    """One bar panel per metric: panels[metric][label] = (mean, std)."""
+    n = max(len(panels), 1)
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
+    colors = plt.get_cmap("tab10")
+    for ax, (metric, vals) in zip(axes[0], panels.items()):
+        labels = list(vals)
+        ax.bar(range(len(labels)), [vals[k][0] for k in labels], yerr=[vals[k][1] for k in labels], capsize=3,
+               color=[colors(i) for i in range(len(labels))])
+        ax.set_xticks(range(len(labels)), labels, fontsize=8)
+        ax.set_title(metric, fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def per_step_curves(curves: dict[str, Sequence[float]], ylabel: str, title: str = ""):
     """One line per model over the horizon steps 1..N."""
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for label, ys in curves.items():
         ys = np.asarray(ys, np.float64)
         ax.plot(np.arange(1, len(ys) + 1), ys, "o-" if "baseline" not in label else "x--", label=label, ms=4)
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_xlabel("horizon step (frames at the dataset fps)")
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)

@@ -87,8 +87,10 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
         result["sources"][src] = {"label": SOURCES[src], "root": root, "per_seed": per_seed, "mean_std": agg}
         log.log_scalar(f"eval/viewpoint/{src}/screen_px", agg["screen_px"]["mean"])
         log.log_scalar(f"eval/viewpoint/{src}/position_m", agg["position_m"]["mean"])
-    for key, unit in (("screen_px", "px"), ("position_m", "m")):
-        vals = {src: {key: (r["mean_std"][key]["mean"], r["mean_std"][key]["std"])} for src, r in result["sources"].items()}
-        result["plots"][key] = _save(log, f"viewpoint/{key}", P.grouped_bars(vals, unit, f"next-shot error: {key}"))
+    panels = {title: {src: (r["mean_std"][key]["mean"], r["mean_std"][key]["std"]) for src, r in result["sources"].items()}
+              for key, title in (("screen_px", "screen position error (px)"),
+                                 ("position_m", "relative camera position error (m)"))}
+    result["plots"]["errors"] = _save(log, "viewpoint/errors", P.panel_bars(
+        panels, f"next-shot error on professional test clips, by training data ({used_split})"))
     (run_dir / "viewpoint" / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
     return result

@@ -96,8 +96,8 @@ def check_parity(reference: dict[str, torch.Tensor], candidate: Any, atol: float
 
 
 def batch_variants(example_inputs: tuple[torch.Tensor, ...]) -> list[tuple[torch.Tensor, ...]]:
-    """Single-sample slices (first and last row) of a batch, checked too: they catch traces that froze a
-    data-dependent branch or the batch size (the drone runs with B = 1)."""
+    """Single-sample slices (first and last row) of a batch, checked too for traced models: they catch
+    traces that froze a data-dependent branch or the batch size (the drone runs with B = 1)."""
     sizes = {t.shape[0] if t.dim() else None for t in example_inputs}
     if len(sizes) != 1 or None in sizes or next(iter(sizes)) < 2:
         return []
@@ -157,11 +157,12 @@ def export_model(model: torch.nn.Module, example_inputs: tuple[torch.Tensor, ...
         raise ExportError("example_inputs must be a tuple of tensors (forward takes tensors only)")
     model = model.eval()
     name = type(model).__name__
-    checks = [example_inputs] + batch_variants(example_inputs)
     with torch.no_grad():
+        scripted, method = to_torchscript(model, example_inputs, allow_trace)
+        # single-sample slices only for traces: scripting keeps control flow and shapes symbolic
+        checks = [example_inputs] + (batch_variants(example_inputs) if method == "trace" else [])
         references = [{k: v.detach().clone() for k, v in flatten_outputs(model(*x)).items()} for x in checks]
         reference = references[0]
-        scripted, method = to_torchscript(model, example_inputs, allow_trace)
         for i, (x, ref) in enumerate(zip(checks, references)):
             check_parity(ref, scripted(*x), atol, f"{name} ({method}, {'batch' if i == 0 else f'sample slice {i}'})")
         arg_names = forward_arg_names(model, len(example_inputs))

@@ -22,14 +22,18 @@ from typing import Any
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
 from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
 from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth
 from mimicam.datasets.synthetic.render import postprocess, random_look, render_frame
-from mimicam.datasets.synthetic.styles import (RANDOM_STYLE, STYLE_FUNCTIONS, Limits, make_trajectory,
-                                               style_index, subject_ref)
+from mimicam.datasets.synthetic.styles import (
+    RANDOM_STYLE,
+    STYLE_FUNCTIONS,
+    Limits,
+    make_trajectory,
+    subject_ref,
+)
 from mimicam.datasets.synthetic.world import GROUND_MATERIALS, make_world
 
 log = logging.getLogger(__name__)
@@ -183,8 +187,24 @@ def _subject_motion(spec: SyntheticDataset, rng, times, height, styles):
     return procedural_motion(rng, times, height, kind)
 
 
-def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
-    """Render one planned clip in memory: frames (T, H, W, 3) uint8 BGR, gt arrays, meta dict."""
+@dataclass
+class ClipScene:
+    """Everything a clip is made of, before rendering: also the entry point of a flight simulator
+    (take `world`, `motion` and `look`, and call `render.render_frame` with any camera pose)."""
+
+    clip: dict
+    times: np.ndarray          # (T,)
+    motion: Any                # motion.SubjectMotion
+    look: Any                  # render.SubjectLook
+    trajectory: Any            # styles.CameraTrajectory (R_c2w with the shake applied)
+    world: Any                 # world.World
+    K: np.ndarray
+    size: tuple
+    rng: np.random.Generator   # continues the clip's random stream (pixel noise)
+
+
+def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool = True) -> ClipScene:
+    """Subject motion, camera trajectory (within the limits) and world of one planned clip."""
     rng = np.random.default_rng(clip["seed"])
     T = max(2, int(round(spec.clip_seconds * spec.fps)))
     times = np.arange(T) / spec.fps
@@ -192,7 +212,7 @@ def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
     look = random_look(rng, height)
     limits = Limits(**spec.limits)
     err = None
-    for _ in range(8):
+    for _ in range(8):  # a subject motion that admits no trajectory is redrawn
         motion = _subject_motion(spec, rng, times, height, clip["styles"])
         ref = subject_ref(motion)
         try:
@@ -202,29 +222,36 @@ def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
             err = e
     else:
         raise TrajectoryError(f"clip {clip['clip_id']}: {err}")
-    R = traj.R_c2w
     shake = float(spec.effects.get("shake_deg", 0.0))
     if shake > 0:  # smooth hand-held jitter, part of the GT pose
         w = smooth(rng.normal(0, 1, (T, 3)), 0.15 * spec.fps)
         w *= np.deg2rad(shake) / max(w.std(), 1e-9)
-        R = R @ rotation_exp(w)
-    t = traj.positions
-    wcfg = dict(spec.world)
-    materials = wcfg.pop("materials", None)
-    material = str(rng.choice(materials)) if materials else None
-    extent = np.ptp(motion.root[:, :2], axis=0).max()
-    area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
-    world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (t[:, :2], 1.8)], area=area,
-                       centre=motion.root[:, :2].mean(0), material=material, **wcfg)
+        traj.R_c2w = traj.R_c2w @ rotation_exp(w)
+    world = None
+    if with_world:
+        wcfg = dict(spec.world)
+        materials = wcfg.pop("materials", None)
+        material = str(rng.choice(materials)) if materials else None
+        extent = np.ptp(motion.root[:, :2], axis=0).max()
+        area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
+        world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (traj.positions[:, :2], 1.8)], area=area,
+                           centre=motion.root[:, :2].mean(0), material=material, **wcfg)
     K = intrinsics(spec.width, spec.height, spec.hfov_deg)
-    size = (spec.width, spec.height)
+    return ClipScene(clip, times, motion, look, traj, world, K, (spec.width, spec.height), rng)
+
+
+def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
+    """Render one planned clip in memory: frames (T, H, W, 3) uint8 BGR, gt arrays, meta dict."""
+    sc = build_scene(spec, clip)
+    motion, traj, world, K, size, rng = sc.motion, sc.trajectory, sc.world, sc.K, sc.size, sc.rng
+    R, t, times, T = traj.R_c2w, traj.positions, sc.times, len(sc.times)
     frames = np.zeros((T, spec.height, spec.width, 3), np.uint8)
     kp2d, vis, inf, bbox = np.zeros((T, 13, 2)), np.zeros((T, 13), bool), np.zeros((T, 13), bool), np.zeros((T, 4))
     noise = float(spec.effects.get("noise_sigma", 0.0))
     blur = float(spec.effects.get("motion_blur", 0.0))
     prev = None
     for i in range(T):
-        img, gt = render_frame(world, motion.body[i], K, R[i], t[i], look, size)
+        img, gt = render_frame(world, motion.body[i], K, R[i], t[i], sc.look, size)
         img = postprocess(img, rng, noise, prev, blur)
         prev = img
         frames[i] = img
@@ -236,7 +263,7 @@ def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
         "keypoints3d": kp3d.astype(np.float64), "root3d": motion.root.astype(np.float64), "keypoints2d": kp2d,
         "visible": vis, "in_frame": inf, "bbox_xywh": bbox,
         "orientation": upper_body_orientation(kp3d, R).astype(np.float64),
-        "style": traj.style.astype(np.int64), "subject_height": np.float64(height),
+        "style": traj.style.astype(np.int64), "subject_height": np.float64(motion.height),
     }
     meta = {
         "clip_id": clip["clip_id"], "seed": clip["seed"], "index": clip["index"], "version": VERSION,
@@ -362,7 +389,3 @@ def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0,
     os.replace(tmp, out / "manifest.json")
     return out
 
-
-def check_style(name: str) -> int:
-    """Style id of a configured style name (clear error for unknown names)."""
-    return style_index(name)

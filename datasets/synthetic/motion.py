@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from mimicam.datasets.synthetic.bvh import BODY_NAMES, L_HIPJ, NECK, R_HIPJ, bvh_body, load_bvh, nose_point
 from mimicam.datasets.synthetic.errors import SynthConfigError
 
@@ -63,12 +62,13 @@ def root_path(rng: np.random.Generator, times: np.ndarray, speed: float, kind: s
     T = times[-1] - times[0] if len(times) > 1 else 1.0
     if kind == "straight":
         rate = np.zeros_like(times)
-    elif kind == "curved":  # constant curvature, radius 8-25 m
-        radius = rng.uniform(8.0, 25.0)
+    elif kind == "curved":  # constant curvature, radius 8-25 m (wider when fast: a drone must keep up)
+        r_min = max(8.0, speed ** 2 / 1.5)
+        radius = rng.uniform(r_min, max(25.0, 2 * r_min))
         rate = np.full_like(times, rng.choice([-1, 1]) * speed / radius)
     else:  # one smooth turn of 60-120 degrees in the middle of the clip
         angle = rng.choice([-1, 1]) * np.deg2rad(rng.uniform(60, 120))
-        t0, dur = times[0] + rng.uniform(0.3, 0.5) * T, max(1.5, 0.25 * T)
+        t0, dur = times[0] + rng.uniform(0.3, 0.5) * T, max(3.0, 0.3 * T)
         s = np.clip((times - t0) / dur, 0, 1)
         rate = np.where((s > 0) & (s < 1), angle / dur * 2 * np.sin(np.pi * s) ** 2, 0.0)
     dt = np.diff(times, prepend=times[0])

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import project
 from mimicam.datasets.synthetic.bvh import L_HIPJ, NECK, R_HIPJ
 from mimicam.datasets.synthetic.world import SceneObject, World
@@ -95,28 +94,65 @@ class _Canvas:
 
 def _background(world: World, K, R, t, size) -> np.ndarray:
     """Ground plane + sky + distance fog (H, W, 3) uint8. Sky colour and fog depend only on the
-    elevation of the pixel ray, are smooth, and are computed on a coarse grid."""
+    elevation of the pixel ray, are smooth, and are computed on a coarse grid. Rows that are all sky
+    skip the ground warp; rows that are all near ground (no fog) skip the blend."""
     W, H = size
     xa, ya, inv = _Canvas.get(K, size)
     r3 = R[2]                                                       # world z of the camera axes
     s = r3[0] * xa + r3[1] * ya + r3[2] * inv                       # (h, w) sine of ray elevation
-    with np.errstate(divide="ignore", over="ignore"):
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         dist = np.where(s < -1e-9, t[2] / np.maximum(-s, 1e-12), np.inf)
-        alpha = np.exp(-dist / world.fog_distance).astype(np.float32)   # 1 near, 0 far / sky
-    el = np.clip(s, 0.0, 1.0) ** 0.6
-    hor, zen = world.sky_horizon.astype(np.float32), world.sky_zenith.astype(np.float32)
-    sky = np.clip(hor + (zen - hor) * el[..., None], 0, 255).astype(np.uint8)   # (h, w, 3)
-    alpha = cv2.resize(alpha, (W, H), interpolation=cv2.INTER_LINEAR)
-    sky = cv2.resize(sky, (W, H), interpolation=cv2.INTER_LINEAR)
-    S = world.ground.shape[0]
-    tex = world.ground_texel
-    # texture origin near the camera (the texture tiles), so warp coordinates stay small
-    ox = np.floor(t[0] / (tex * S)) * tex * S
-    oy = np.floor(t[1] / (tex * S)) * tex * S
-    A = np.array([[tex, 0.0, ox - t[0]], [0.0, tex, oy - t[1]], [0.0, 0.0, -t[2]]])
-    Hm = K @ R.T @ A                                                # texture (col, row, 1) → pixel
-    ground = cv2.warpPerspective(world.ground, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    return cv2.blendLinear(ground, sky, alpha, 1.0 - alpha)
+        fog = np.maximum(dist - world.fog_start, 0.0) / world.fog_distance
+        alpha = np.exp(-fog).astype(np.float32)                     # 1 near, 0 far / sky
+    h = alpha.shape[0]
+    any_ground = np.nonzero(alpha.max(1) > 0)[0]
+    if len(any_ground) == 0:                                        # looking at the sky only
+        y_g = H
+    else:
+        y_g = max(0, (int(any_ground[0]) - 1) * H // h)
+    not_clear = np.nonzero(alpha.min(1) < 1.0)[0]                   # rows with sky or fog somewhere
+    y_c = min(H, (int(not_clear[-1]) + 2) * H // h) if len(not_clear) else 0
+    y_c = max(y_c, y_g)
+    out = np.empty((H, W, 3), np.uint8)
+    if y_g < H:
+        S = world.ground.shape[0]
+        tex = world.ground_texel
+        # texture origin near the camera (the texture tiles), so warp coordinates stay small
+        ox = np.floor(t[0] / (tex * S)) * tex * S
+        oy = np.floor(t[1] / (tex * S)) * tex * S
+        A = np.array([[tex, 0.0, ox - t[0]], [0.0, tex, oy - t[1]], [0.0, 0.0, -t[2]]])
+        Hm = K @ R.T @ A                                            # texture (col, row, 1) → pixel
+        # mip level per coarse row: texel footprint of a pixel, dist / (f sqrt(grazing sine))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            foot = dist / (K[0, 0] * np.sqrt(np.maximum(-s, 1e-6)) * tex)
+        level = np.where(np.isfinite(foot), np.log2(np.maximum(foot, 1.0)), np.inf)
+        lv_row = np.minimum(np.floor(np.nanmin(level, axis=1) + 0.25), len(world.ground_mips) - 1)  # (h,)
+        lv_row[~np.isfinite(lv_row)] = len(world.ground_mips) - 1
+        lv_row = np.minimum.accumulate(lv_row[::-1])[::-1]          # never sharper further up
+        # bands of full-res rows that share a level
+        y = y_g
+        while y < H:
+            ly = int(lv_row[min(h - 1, y * h // H)])
+            y1 = y
+            while y1 < H and int(lv_row[min(h - 1, y1 * h // H)]) == ly:
+                y1 += 1
+            y1 = min(H, y1)
+            Hl = Hm @ np.diag([2.0 ** ly, 2.0 ** ly, 1.0])          # level-ly texel → pixel
+            Hl[1] -= y * Hl[2]
+            cv2.warpPerspective(world.ground_mips[ly], Hl, (W, y1 - y), dst=out[y:y1], flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_WRAP)
+            y = y1
+    if y_c > 0:
+        el = np.clip(s, 0.0, 1.0) ** 0.6
+        hor, zen = world.sky_horizon.astype(np.float32), world.sky_zenith.astype(np.float32)
+        sky = np.clip(hor + (zen - hor) * el[..., None], 0, 255).astype(np.uint8)   # (h, w, 3)
+        sky = cv2.resize(sky, (W, H), interpolation=cv2.INTER_LINEAR)[:y_c]
+        if y_g > 0:
+            out[:y_g] = sky[:y_g]
+        if y_c > y_g:
+            al = cv2.resize(alpha, (W, H), interpolation=cv2.INTER_LINEAR)[y_g:y_c]
+            out[y_g:y_c] = cv2.blendLinear(out[y_g:y_c], sky[y_g:y_c], al, 1.0 - al)
+    return out
 
 
 def _clip_near(pc: np.ndarray) -> np.ndarray:
@@ -303,9 +339,7 @@ def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
         cv2.fillConvexPoly(img, hull, base, cv2.LINE_AA, _SHIFT)
         cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, _SHIFT)
         # highlight on the lit side: a thinner copy shifted towards the light
-        inner = np.concatenate([uv[i] + 0.3 * rad[i] * ld * np.array([1, -1]) * -1 + 0.55 * rad[i] * _CIRCLE
-                                for i in range(len(uv))])
-        inner = uv.mean(0) + (inner - uv.mean(0))
+        inner = np.concatenate([uv[i] + 0.3 * rad[i] * ld + 0.55 * rad[i] * _CIRCLE for i in range(len(uv))])
         hull2 = cv2.convexHull(np.round(inner * (1 << _SHIFT)).astype(np.int32))
         cv2.fillConvexPoly(img, hull2, hi, cv2.LINE_AA, _SHIFT)
 

@@ -32,7 +32,7 @@ class SfmResult:
 
 
 def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str | Path,
-            overlap: int = 5, num_threads: int = 2) -> SfmResult:
+            overlap: int = 5, num_threads: int = 2, max_features: int = 4000) -> SfmResult:
     """Incremental SfM on frames (T, H, W, 3) BGR with known pinhole K; compares the registered
     camera centres to the GT centres t_c2w (T, 3)."""
     import pycolmap
@@ -53,6 +53,7 @@ def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str 
     reader.camera_params = ",".join(str(x) for x in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = num_threads
+    extraction.sift.max_num_features = max_features
     pycolmap.extract_features(db, img_dir, camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                               extraction_options=extraction, device=pycolmap.Device.cpu)
     pairing = pycolmap.SequentialPairingOptions()

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from mimicam.datasets.geometry import STYLE_IDS, look_at, rotation_exp, rotation_log
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth

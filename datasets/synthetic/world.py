@@ -41,7 +41,7 @@ def _jitter(rng, c, amount=18):
     return np.clip(np.asarray(c, float) + rng.uniform(-amount, amount, 3), 0, 255)
 
 
-@lru_cache(maxsize=12)
+@lru_cache(maxsize=16)
 def cached_material(material: str, variant: int, size: int, texel: float) -> np.ndarray:
     """Ground texture of (material, variant): a pure function of its arguments, cached per process
     (making a 2048² texture takes ~0.5 s; clips draw one of a few variants)."""
@@ -149,7 +149,7 @@ def lathe_object(kind, centre, radii, n_lon, n_lat, texture, texel) -> SceneObje
     verts.append([0, 0, 1])
     v = np.array(verts) * np.asarray(radii) + np.asarray(centre)
     faces = []
-    ring = lambda i, j: 1 + i * n_lon + (j % n_lon)  # noqa: E731
+    ring = lambda i, j: 1 + i * n_lon + (j % n_lon)
     for j in range(n_lon):
         faces.append(np.array([0, ring(0, j + 1), ring(0, j)]))
         faces.append(np.array([len(v) - 1, ring(n_lat - 2, j), ring(n_lat - 2, j + 1)]))
@@ -177,8 +177,22 @@ class World:
     sky_zenith: np.ndarray               # (3,) BGR
     light_dir: np.ndarray                # (3,) unit, towards the light (sun)
     ambient: float
-    fog_distance: float                  # metres: ground fades to the horizon colour
+    fog_distance: float                  # metres: ground fades to the horizon colour ...
+    fog_start: float                     # ... beyond this distance
     material: str
+    ground_mips: list = field(default_factory=list)   # ground, then halved copies (anti-aliasing)
+
+    def __post_init__(self):
+        if not self.ground_mips:
+            mips = [self.ground]
+            while mips[-1].shape[0] > 64 and len(mips) < 7:
+                mips.append(_down(mips[-1]))
+            self.ground_mips = mips
+
+
+def _down(img: np.ndarray) -> np.ndarray:
+    """Half-size copy of a tiling texture (2x2 box filter keeps the tiling seamless)."""
+    return cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
 
 
 def _object_texture(rng, kind, size=256) -> np.ndarray:
@@ -255,5 +269,6 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
     light = np.array([np.cos(sun_el) * np.cos(sun_az), np.cos(sun_el) * np.sin(sun_az), np.sin(sun_el)])
     return World(ground=ground, ground_texel=texel, objects=objects,
                  sky_horizon=_jitter(rng, (235, 225, 210), 15), sky_zenith=_jitter(rng, (200, 140, 80), 25),
-                 light_dir=light, ambient=float(rng.uniform(0.35, 0.55)), fog_distance=float(rng.uniform(60, 120)),
+                 light_dir=light, ambient=float(rng.uniform(0.35, 0.55)), fog_distance=float(rng.uniform(40, 90)),
+                 fog_start=float(rng.uniform(20, 35)),
                  material=material)

@@ -172,3 +172,28 @@ class ScaleInitializer:
     def metric(self, direction: np.ndarray) -> np.ndarray:
         """A recovered unit direction scaled to metres. (3,)"""
         return self.scale * np.asarray(direction, float)
+
+
+def flow_waypoints(future_flow: np.ndarray, K: np.ndarray, image_size: tuple[int, int], p_t: np.ndarray,
+                   R_t: np.ndarray, scale: float, n_points: int = 800) -> tuple[np.ndarray, np.ndarray, list[bool]]:
+    """Camera poses over the planner's N predicted flow maps (N, 2, h, w): chained relative motions,
+    translations scaled to metres by `scale` (ScaleInitializer.scale).
+
+    Returns positions (N, 3), orientations R_c2w (N, 3, 3) and per-step ok flags; a step whose
+    essential matrix fails keeps the previous pose (the min-snap planner then sees no motion there).
+    """
+    flows = np.asarray(future_flow)
+    if flows.ndim != 4 or flows.shape[1] != 2:
+        raise ValueError(f"future_flow must be (N, 2, h, w), got {flows.shape}")
+    p = np.asarray(p_t, float).copy()
+    R = np.asarray(R_t, float).copy()
+    positions, rotations, oks = [], [], []
+    for flow in flows:
+        m = motion_from_flow(flow, K, image_size, n_points)
+        if m.ok:
+            p = p + R @ (scale * m.direction)  # camera-0 frame → world
+            R = R @ m.R
+        positions.append(p.copy())
+        rotations.append(R.copy())
+        oks.append(m.ok)
+    return np.array(positions), np.array(rotations), oks

@@ -6,7 +6,8 @@ from mimicam's training code), computes the demo's style feature once, then each
   subject box → Lim et al. localisation → Kalman filter → predicted subject position p_s(t + Δt)
   fg/bg observation of the latest 8 frames → snippet embeddings → predictor(v, fg, bg, motion) → (ω, v, s)
   camera-motion estimation → waypoint → min-snap trajectory (limits, safety sphere, hover fallback)
-  PD gimbal towards the screen position the predicted orientation gives the subject.
+  PD gimbal: the subject's screen position now vs where the previous predicted orientation was to put
+  it; the correction goes to the yaw target and to the gimbal pitch (Command.gimbal.pitch).
 
 Forward signatures assumed (docs/interface.md §4, models/style_extractor.py, models/motion_predictor.py):
   extractor.embed_snippets(fg (B, S, 8, 6), bg (B, S, 8, 128)) -> (fg_embed (B, S, 64), bg_embed (B, S, 128))
@@ -89,6 +90,7 @@ class OneShotPolicy:
         self.last_motion: np.ndarray | None = None
         self._gimbal_ready = False
         self._yaw_rate = 0.0  # rad/s at the end of the previous plan
+        self._desired_uv: np.ndarray | None = None  # where the last predicted orientation puts the subject
 
     # -- once per demo -------------------------------------------------------------------------
     def set_demo(self, fg_snippets: np.ndarray, bg_snippets: np.ndarray,
@@ -155,29 +157,37 @@ class OneShotPolicy:
                            f"hover:model-error: {e}", {"total": 1e3 * (time.perf_counter() - t0)})
         t2 = time.perf_counter()
 
-        # camera-motion estimation → waypoint → min-snap
+        # camera-motion estimation → waypoint
         v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
         wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max)
+        # PD gimbal: the error is between where the subject is now and where the previous step's
+        # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
+        # and to the pitch of the predicted orientation (gimbal pitch, within its limits)
+        current = self._current_uv(obs, p, R)
+        desired = current if self._desired_uv is None else self._desired_uv
+        self.gimbal.pitch = float(np.clip(wp.pitch, self.gimbal.pitch_min, self.gimbal.pitch_max)) \
+            if np.isfinite(wp.pitch) else self.gimbal.pitch
+        gimbal = self.gimbal.step(current, desired, self.K, self.dt)
+        t3 = time.perf_counter()
+
+        # min-snap towards the waypoint
         if wp.status == "hold:nan":
             traj = hover(pose, "nan", self.dt)
             self._yaw_rate = 0.0
+            self._desired_uv = None
         else:
             self.last_motion = motion
-            traj = self.plan_segment(pose, v0, wp, subject_next)
-        t3 = time.perf_counter()
-
-        # gimbal: bring the subject to where the predicted orientation puts it on screen
-        desired = self._project(subject_next, wp.position, wp.R_c2w)
-        current = self._current_uv(obs, p, R)
-        gimbal = self.gimbal.step(current, desired, self.K, self.dt)
+            traj = self.plan_segment(pose, v0, wp, subject_next, yaw_correction=gimbal.yaw_rate * self.dt)
+            self._desired_uv = self._project(subject_next, wp.position, wp.R_c2w)
         t4 = time.perf_counter()
         status = traj.status if traj.is_hover else (wp.status if wp.status != "ok" else traj.status)
-        timings = {"subject": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "planning": 1e3 * (t3 - t2),
-                   "gimbal": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}
+        timings = {"subject": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "gimbal": 1e3 * (t3 - t2),
+                   "planning": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}
         return Command(traj, wp, gimbal, motion, subject_next, status, timings)
 
-    def plan_segment(self, pose: np.ndarray, v0: np.ndarray, wp: Waypoint, subject: np.ndarray) -> Trajectory:
+    def plan_segment(self, pose: np.ndarray, v0: np.ndarray, wp: Waypoint, subject: np.ndarray,
+                     yaw_correction: float = 0.0) -> Trajectory:
         """Min-snap segment over Δt towards the waypoint, re-planned every step (receding horizon).
 
         The waypoint sets the desired velocity (its step / Δt, at most v_max, and slow enough to stop at
@@ -199,7 +209,7 @@ class OneShotPolicy:
         n = float(np.linalg.norm(dv))
         v_end = v0 + (dv if n <= lim else dv * (lim / n))
         end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
-        yaw_end = pose[3] + np.angle(np.exp(1j * (wp.yaw - pose[3])))
+        yaw_end = pose[3] + np.angle(np.exp(1j * (wp.yaw + yaw_correction - pose[3])))
         yaw_rate_end = (yaw_end - pose[3]) / self.dt
         traj = self.planner.plan(np.stack([pose, np.array([*end, yaw_end])]), durations=np.array([self.dt]),
                                  start_vel=np.array([*v0, self._yaw_rate]),

@@ -120,7 +120,7 @@ def test_real_clip_first_10s_passes_perception_and_motion(tmp_path):
 
 @pytest.mark.slow
 def test_real_clip_full_passes_perception():
-    """All 541 frames (217 at 4 fps, ~35-60 s): measured detect ratio 0.839 ≥ 0.8 → not rejected;
+    """All 541 frames (217 at 4 fps, ~35-60 s): measured detect ratio 0.829 ≥ 0.8 → not rejected;
     the clip goes through ingest, perception and motion."""
     import tempfile
 

@@ -37,7 +37,7 @@ def eval_run(eval_datasets, tmp_path_factory):
             f"dataset.repo_id={eval_datasets['repo_id']}",
             f"tasks.viewpoint.random_root={eval_datasets['random']}", "tasks.viewpoint.max_tuples_per_clip=40",
             f"tasks.planner.root={eval_datasets['maps']}", "tasks.planner.mn=[[2,2],[4,3]]",
-            "tasks.heldout.styles=[orbiting]"]
+            "tasks.heldout.styles=[orbiting]", "tasks.style.seeds=2", "torch_threads=1"]
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=over)
         results = run_eval(cfg, run_dir)
@@ -61,12 +61,16 @@ def test_every_task_writes_finite_numbers(eval_run):
 def test_style_confusion_counts_every_test_clip(eval_run):
     r = _load(eval_run[0], "style")
     assert set(r["variants"]) == {"fg_only", "bg_only", "fg_bg", "fg_bg_att"}
+    assert r["seeds"] == [0, 1]
     for v in r["variants"].values():
         cm = np.array(v["confusion_sum"])
-        assert cm.sum() == r["n_clips"] * len(r["seeds"]) == 10           # 2 test clips x 5 styles
-        assert (cm.sum(1) == 2).all()                                     # every true style twice
-        acc = v["mean_std"]["accuracy"]["mean"]
-        assert acc == pytest.approx(np.trace(cm) / cm.sum())
+        assert cm.sum() == r["n_clips"] * len(r["seeds"]) == 20           # 2 test clips x 5 styles x 2 seeds
+        assert (cm.sum(1) == 4).all()                                     # every true style twice per seed
+        accs = [s["accuracy"] for s in v["per_seed"]]
+        assert accs == [np.trace(np.array(s["confusion"])) / 10 for s in v["per_seed"]]
+        assert v["mean_std"]["accuracy"]["mean"] == pytest.approx(np.mean(accs))
+        assert v["mean_std"]["accuracy"]["std"] == pytest.approx(np.std(accs, ddof=1))
+        assert len({s["checkpoint"] for s in v["per_seed"]}) == 2         # one training per seed
         assert v["mixed"]["n_clips"] == 2
 
 

@@ -17,7 +17,7 @@ def ms(m, s=0.0, n=1):
 
 def _fake_run(root: Path) -> Path:
     (root / "plots").mkdir(parents=True)
-    for name in ("style_confusion", "motion_omega", "viewpoint_screen_px", "planner_flow_epe"):
+    for name in ("style_confusion", "motion_omega", "viewpoint_errors", "planner_flow_epe"):
         (root / "plots" / f"{name}.png").write_bytes(PNG)
     per_class = {n: {"precision": ms(1.0), "recall": ms(1.0), "f1": ms(0.5), "support": ms(2)} for n in STYLE_NAMES}
     variant = lambda label, acc: {"label": label, "mean_std": {"accuracy": ms(acc, 0.01, 3), "macro_f1": ms(acc),  # noqa: E731
@@ -33,7 +33,7 @@ def _fake_run(root: Path) -> Path:
                           "duan": {"label": "Duan", "mean_std": errs(0.0222)},
                           "constant": {"label": "constant", "mean_std": errs(0.0333)}}}
     viewpoint = {"width": 640, "height": 480, "k": 5, "min_window": 20, "n_tuples": 100, "split": "test",
-                 "plots": {"screen_px": "plots/viewpoint_screen_px.png", "gone": "plots/not_there.png"},
+                 "plots": {"errors": "plots/viewpoint_errors.png", "gone": "plots/not_there.png"},
                  "sources": {"professional": {"label": "pro", "mean_std": {"screen_px": ms(12.5), "position_m": ms(0.4)}},
                              "random": {"label": "rnd", "mean_std": {"screen_px": ms(20.25), "position_m": ms(0.7)}}}}
     step = [ms(0.1), ms(0.2)]

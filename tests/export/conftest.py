@@ -1,5 +1,7 @@
 """Helpers for the export tests: run an exported file in a fresh torch-only interpreter."""
 
+import importlib
+import os
 import subprocess
 import sys
 import textwrap
@@ -8,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from mimicam.export.torchscript import read_extra_files
+from mimicam.export.torchscript import export_model, read_extra_files
 
 FRESH = textwrap.dedent("""
     import json, sys
@@ -43,7 +45,8 @@ FRESH = textwrap.dedent("""
                 diff = float(np.abs(o.numpy() - ref[f"{m}_{i}"]).max())
                 assert diff <= 1e-6, (m, i, diff)
             n_methods += 1
-        print("FRESH-OK", json.loads(files["config.json"]).get("stage"), "methods", n_methods)
+        assert not any(m == "mimicam" or m.startswith("mimicam.") for m in sys.modules)
+        print("FRESH-OK", json.loads(files["config.json"]).get("stage"), "methods", n_methods, flush=True)
 
     assert "mimicam" not in sys.modules and not any(m.startswith("mimicam") for m in sys.modules)
     print("NO-MIMICAM")
@@ -54,7 +57,8 @@ def _run_fresh(path, expected, cwd, *more):
     """Load and run exported files in one new interpreter that imports torch and numpy only.
     `more` = further (path, expected) pairs, all checked in the same process."""
     args = [str(path), str(expected)] + [str(x) for pair in more for x in pair]
-    return subprocess.run([sys.executable, "-c", FRESH, *args], cwd=cwd, capture_output=True, text=True,
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-c", FRESH, *args], cwd=cwd, env=env, capture_output=True, text=True,
                           timeout=180, check=False)
 
 
@@ -89,6 +93,15 @@ def _save_expected(model, path, tmp_path):
 
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Export tests run TorchScript's first (profiling) calls: on 2 shared cores one thread was ~3x faster."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def _helpers():
     return SimpleNamespace(run=_run_fresh, save_expected=_save_expected, spec_inputs=_spec_inputs)
 
@@ -99,6 +112,67 @@ def fresh_check():
     return _helpers()
 
 
-@pytest.fixture(scope="module")
-def fresh_check_module():
-    return _helpers()
+
+B = 2
+# module: (class, kwargs, forward inputs per docs/interface.md §4, exported methods the runtime uses)
+MODELS = {
+    "viewpoint_lstm": ("ViewpointLSTM", {"hidden_size": 32},
+                       lambda g: (torch.randn(B, 5, 5, generator=g), torch.randn(B, 5, generator=g)), []),
+    "convlstm_planner": ("ConvLSTMPlanner", {},
+                         lambda g: (torch.rand(B, 5, 3, 160, 320, generator=g),
+                                    torch.rand(B, 5, 13, 20, 40, generator=g),
+                                    torch.randn(B, 5, 2, 20, 40, generator=g)), []),
+    "style_extractor": ("StyleExtractor", {},
+                        lambda g: (torch.randn(B, 4, 8, 6, generator=g), torch.randn(B, 4, 8, 128, generator=g),
+                                   torch.tensor([[True, True, True, False], [True, True, False, False]])),
+                        ["embed_snippets", "style_feature"]),
+    "motion_predictor": ("MotionPredictor", {},
+                         lambda g: (torch.randn(B, 160, generator=g), torch.randn(B, 64, generator=g),
+                                    torch.randn(B, 128, generator=g), torch.randn(B, 7, generator=g)), ["context"]),
+}
+
+
+def build_model(module: str):
+    """A model of models/ with random, non-trivial normalisation buffers, and its example inputs."""
+    cls_name, kwargs, make_inputs, methods = MODELS[module]
+    try:
+        mod = importlib.import_module(f"mimicam.models.{module}")
+    except ImportError as e:
+        pytest.skip(f"mimicam.models.{module} not importable yet: {e}")
+    if not hasattr(mod, cls_name):
+        pytest.skip(f"mimicam.models.{module} has no {cls_name} yet")
+    model = getattr(mod, cls_name)(**kwargs)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for name, buf in model.named_buffers():
+            if buf.is_floating_point():
+                buf.copy_(0.5 + torch.rand(buf.shape, generator=g))
+    return model, make_inputs(g), methods
+
+
+@pytest.fixture(scope="session")
+def exported_models(tmp_path_factory):
+    """Each importable model of models/ exported once (parity-checked by export_model): module →
+    {"path", "expected" (npz for the fresh-process check), "methods" the runtime needs, "batch"}, or the
+    skip reason (str)."""
+    out = {}
+    n_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _export_all(out, tmp_path_factory)
+    finally:
+        torch.set_num_threads(n_threads)
+    return out
+
+
+def _export_all(out, tmp_path_factory):
+    for module in MODELS:
+        try:
+            model, inputs, _ = build_model(module)
+        except pytest.skip.Exception as e:
+            out[module] = str(e)
+            continue
+        d = tmp_path_factory.mktemp(module)
+        path = export_model(model, inputs, d / f"{module}.pt", {"config": {"stage": module}})
+        out[module] = {"path": path, "expected": _save_expected(model, path, d), "methods": MODELS[module][3],
+                       "batch": B}

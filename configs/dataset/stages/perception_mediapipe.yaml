@@ -11,7 +11,8 @@ mediapipe:
   min_visibility: 0.5         # landmarks below this visibility count as missed (confidence 0)
   hog_upscale: 2.0            # HOG runs on a 2x upscaled frame (aerial people are small)
   hog_hit_threshold: 0.0      # full-frame search (no previous box): strict
-  hog_track_threshold: -0.3   # search near the previous box: looser, the nearest box is taken
+  hog_track_threshold: -0.5   # near the previous box: looser, nearest box taken (person12: -0.5 → 0.829
+                              # found, all 76 annotated ones correct; -0.3 → 0.839, 94% correct)
   hog_scale: 1.05
   track_radius: 2.5           # search window side around the previous box, in box sizes
   track_min_ncc: 0.6          # template tracker match needed to count a frame as found

@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import pytest
-
 from mimicam.datasets.synthetic.generate import SyntheticDataset
 
 MOCAP = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "mocap"

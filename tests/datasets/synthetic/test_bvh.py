@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from mimicam.datasets.geometry import subject_frame
 from mimicam.datasets.synthetic.bvh import BODY_NAMES, bvh_body, joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import BvhError

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
-
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.datasets.synthetic.errors import BvhError, SynthConfigError
 from mimicam.datasets.synthetic.generate import generate_clip, read_video
@@ -134,3 +133,13 @@ def test_bvh_clips_render(tmp_path, tiny_spec, mocap_dir):
     d = generate_clip(spec, spec.plan(seed=2)[0], tmp_path)
     meta = json.loads((d / "meta.json").read_text())
     assert meta["motion"].startswith("bvh:cmu_131")
+
+
+def test_parallel_workers_match_sequential(tmp_path, tiny_spec):
+    spec = tiny_spec(n_clips=2)
+    spec.generate(tmp_path / "seq", seed=8, workers=1, progress=False)
+    spec.generate(tmp_path / "par", seed=8, workers=2, progress=False)
+    for c in spec.plan(8):
+        a = (tmp_path / "seq" / "clips" / c["clip_id"] / "gt.npz").read_bytes()
+        b = (tmp_path / "par" / "clips" / c["clip_id"] / "gt.npz").read_bytes()
+        assert a == b

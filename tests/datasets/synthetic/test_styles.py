@@ -2,12 +2,17 @@
 
 import numpy as np
 import pytest
-
 from mimicam.datasets.geometry import STYLE_IDS, camera_in_subject_frame
 from mimicam.datasets.synthetic.errors import SynthConfigError
 from mimicam.datasets.synthetic.motion import procedural_motion
-from mimicam.datasets.synthetic.styles import (Limits, TrajectoryError, camera_yaw, make_trajectory,
-                                               pure_frames, subject_ref)
+from mimicam.datasets.synthetic.styles import (
+    Limits,
+    TrajectoryError,
+    camera_yaw,
+    make_trajectory,
+    pure_frames,
+    subject_ref,
+)
 
 FPS = 12
 MOTIONS = ("walk", "run", "stand_turn", "jump", "gesture")

@@ -94,3 +94,30 @@ def test_cheirality_choice_matches_recover_pose():
     _, R, t = _cheirality(E[:3], p0[inl], p1[inl], K)
     np.testing.assert_allclose(R, R_cv, atol=1e-9)
     np.testing.assert_allclose(t, t_cv.ravel(), atol=1e-9)
+
+
+def test_flow_waypoints_follow_a_known_path():
+    from mimicam.export.runtime.essential import flow_waypoints
+    from mimicam.export.runtime.minsnap import MinSnapPlanner
+
+    # 5 predicted intervals of a camera moving 0.3 m to its right and turning slightly left each time
+    step_R = rotation_exp(np.array([0.0, -0.02, 0.0]))
+    step_c = np.array([0.3, 0.0, 0.05])
+    flows = np.stack([synthetic_flow(step_R, step_c, seed=20 + i) for i in range(5)])
+    R0 = np.eye(3)
+    p0 = np.zeros(3)
+    pos, rot, ok = flow_waypoints(flows, K, (W, H), p0, R0, scale=float(np.linalg.norm(step_c)))
+    assert all(ok)
+    p_true, R_true = p0.copy(), R0.copy()
+    for i in range(5):
+        p_true = p_true + R_true @ step_c
+        R_true = R_true @ step_R
+        assert np.linalg.norm(pos[i] - p_true) < 0.05 * (i + 1)
+        assert np.rad2deg(np.linalg.norm(rotation_log(rot[i].T @ R_true))) < 1.0
+    # and the min-snap planner flies through them (yaw of the optical axis as the fourth axis)
+    yaw = np.arctan2(rot[:, 1, 2], rot[:, 0, 2])
+    wp = np.concatenate([[[*p0, np.arctan2(R0[1, 2], R0[0, 2])]], np.c_[pos, yaw]])
+    traj = MinSnapPlanner().plan(wp)
+    assert not traj.is_hover
+    knots = np.concatenate([[0], np.cumsum(traj.durations)])
+    np.testing.assert_allclose(traj.evaluate(knots)[:, :3], wp[:, :3], atol=1e-6)

@@ -130,18 +130,51 @@ def test_no_subject_and_no_demo(tmp_path):
         OneShotPolicy(ex, mp, K, (W, H)).step(obs)
 
 
-def test_policy_runs_the_real_exported_models(tmp_path):
-    se = pytest.importorskip("mimicam.models.style_extractor")
-    mp = pytest.importorskip("mimicam.models.motion_predictor")
-    ex = export_model(se.StyleExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
-                                            torch.ones(1, 3, dtype=torch.bool)), tmp_path / "style.pt", {})
-    pr = export_model(mp.MotionPredictor(), (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128),
-                                             torch.randn(2, 7)), tmp_path / "motion.pt", {})
-    pol = OneShotPolicy(ex, pr, K, (W, H))
+def test_policy_runs_the_real_exported_models(exported_models):
+    ex, pr = exported_models["style_extractor"], exported_models["motion_predictor"]
+    for info in (ex, pr):
+        if isinstance(info, str):
+            pytest.skip(info)
+    pol = OneShotPolicy(ex["path"], pr["path"], K, (W, H))
     rng = np.random.default_rng(0)
     pol.set_demo(rng.normal(size=(5, 8, 6)), rng.normal(size=(5, 8, 128)))
     p, subject = np.array([0.0, 0.0, 1.5]), np.array([8.0, 0.0, 0.9])
     cmd = pol.step(_observe(p, look_at(p, subject), subject, rng))
     assert cmd.motion.shape == (7,) and np.all(np.isfinite(cmd.motion))
     assert abs(np.linalg.norm(cmd.motion[3:6]) - 1) < 1e-5  # the predictor normalises the direction
-    assert not cmd.trajectory.is_hover or cmd.status.startswith("hover:")
+    assert cmd.status in ("ok", "extended") or cmd.status.startswith(("hover:", "hold:"))
+
+
+def test_gimbal_pd_corrects_a_yaw_disturbance(tmp_path):
+    from mimicam.export.runtime.camera_motion import level_rotation
+
+    subject = np.array([6.0, 0.0, 1.5])
+    pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, screen_height(6.0, K[1, 1], H)])  # hold still, no turn
+    p = np.array([0.0, 0.0, 1.5])
+    rng = np.random.default_rng(0)
+    cmd = pol.step(_observe(p, level_rotation(0.0, 0.0), subject, rng))
+    assert cmd.trajectory.evaluate(0.25)[0, 3] == pytest.approx(0.0, abs=1e-9)
+    cmd = pol.step(_observe(p, level_rotation(0.1, 0.0), subject, rng))  # a gust turned the drone left
+    yaw_next = cmd.trajectory.evaluate(0.25)[0, 3]
+    e, dt = -0.1, 0.25  # angle error; the previous step's error was 0
+    expected = 0.1 + (pol.gimbal.kp * e + pol.gimbal.kd * e / dt) * dt  # PD turns back right
+    assert yaw_next == pytest.approx(expected, abs=2e-3)
+    assert cmd.gimbal.error[0] == pytest.approx(-0.1, abs=0.01)
+
+
+def test_runtime_folder_ships_alone(tmp_path):
+    """The drone gets only export/runtime/: copied elsewhere it imports with numpy, OpenCV and torch."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[3] / "export" / "runtime"
+    shutil.copytree(src, tmp_path / "onboard", ignore=shutil.ignore_patterns("__pycache__"))
+    code = ("import sys, onboard.policy, onboard.essential; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('mimicam', 'hydra', 'omegaconf', 'lerobot')]; "
+            "assert not bad, bad; print('ALONE-OK')")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(tmp_path), "OMP_NUM_THREADS": "1"}, check=False)
+    assert res.returncode == 0 and "ALONE-OK" in res.stdout, res.stderr[-2000:]

@@ -1,0 +1,84 @@
+"""Benchmark of stage 4 (pycolmap SfM camera labels) on clips of the synthetic renderer.
+
+Renders `--per-style` clips of every style (`mimicam.datasets.synthetic`), builds them through the
+real stages (ingest → perception gt → motion → camera SfM), and prints SfM seconds per clip (and
+per 60 frames), registration, and the label-accuracy report (SfM labels vs GT labels).
+
+    .venv/bin/python bench/bench_sfm.py --per-style 1 --seconds 15     # 60-frame clips at 4 fps
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per-style", type=int, default=1, help="clips per style")
+    ap.add_argument("--seconds", type=float, default=15.0, help="clip length (15 s = 60 frames at 4 fps)")
+    ap.add_argument("--styles", nargs="*", default=None)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=2, help="SfM threads per clip")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=str, default=None, help="work folder (default: a temp dir)")
+    args = ap.parse_args()
+
+    from mimicam.datasets.build import build
+    from mimicam.datasets.geometry import STYLE_NAMES
+    from mimicam.datasets.labels import report_markdown
+    from mimicam.datasets.motion import MotionStage
+    from mimicam.datasets.perception import PerceptionStage
+    from mimicam.datasets.sfm import CameraStage
+    from mimicam.datasets.sources import IngestStage, discover_clips
+    from mimicam.datasets.synthetic.generate import SyntheticDataset
+
+    styles = args.styles or list(STYLE_NAMES)
+    work = Path(args.out or tempfile.mkdtemp(prefix="bench_sfm_"))
+    t0 = time.perf_counter()
+    spec = SyntheticDataset(n_clips=args.per_style * len(styles), clip_seconds=args.seconds, fps=12.0,
+                            width=args.width, height=args.height, styles=styles, mixed_fraction=0.0,
+                            workers=args.workers)
+    spec.generate(work / "synthetic", seed=args.seed, progress=True)
+    t_render = time.perf_counter() - t0
+    clips = discover_clips(work / "synthetic")
+    stages = [IngestStage(fps=4.0, width=args.width, height=args.height), PerceptionStage(backend="gt"),
+              MotionStage(), CameraStage(num_threads=args.threads, seed=args.seed)]
+    summary = build(clips, stages, None, work / "built", {}, workers=args.workers, progress=True)
+
+    print(f"\nrendered {len(clips)} clips in {t_render:.1f} s; build folder {work / 'built'}")
+    print("| clip | style | frames | registered | SfM s | SfM s per 60 frames | reproj px | status |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    per60 = []
+    for c, r in zip(clips, summary["clips"]):
+        p = work / "built" / "stages" / "camera" / f"{c.clip_id}.npz"
+        style = "+".join(c.meta.get("styles") or [])
+        if not p.is_file():
+            print(f"| {c.clip_id} | {style} | - | - | - | - | - | {r['status']} at {r['stage']}: {r['reason']} |")
+            continue
+        with np.load(p) as z:
+            T = len(z["registered"])
+            secs = float(z["sfm_seconds"])
+            per60.append(secs * 60.0 / T)
+            print(f"| {c.clip_id} | {style} | {T} | {int(z['registered'].sum())}/{T} | {secs:.1f} | "
+                  f"{secs * 60.0 / T:.1f} | {float(z['sfm_reproj_error']):.2f} | {r['status']} |")
+    if per60:
+        print(f"\nSfM seconds per 60 frames at {args.width}x{args.height}: median {np.median(per60):.1f} "
+              f"(min {min(per60):.1f}, max {max(per60):.1f}); target <= 20 s")
+    st = summary["stage_seconds"]
+    print("stage seconds per clip: " + ", ".join(f"{k} {v['per_clip']:.1f}" for k, v in st.items()))
+    if summary.get("label_accuracy"):
+        print()
+        print(report_markdown(summary["label_accuracy"]))
+        (work / "label_accuracy_bench.json").write_text(json.dumps(summary["label_accuracy"], indent=1))
+
+
+if __name__ == "__main__":
+    main()

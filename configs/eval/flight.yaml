@@ -1,0 +1,34 @@
+# Closed-loop simulated field test (issue #7, thesis §4.4.3): the exported one-shot policy films a new
+# synthetic scene from one demo clip per style (and mixed demos), scored against the demo, next to the
+# baselines. `style_ckpt` / `motion_ckpt` / `duan_ckpt`: exported .pt files or checkpoint folders (exported
+# on the fly); null = the checkpoints found under `ckpt` / this run folder (trained when train_missing).
+_target_: mimicam.eval.flight.run
+styles: [fly-by, fly-through, follow, orbiting, super-dolly]
+mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
+policies: [proposed, duan, follow, best-view, expert]
+style_ckpt: null
+motion_ckpt: null
+duan_ckpt: null
+train_missing: false
+seconds: ${size.flight_seconds}
+mixed_seconds: 4.0     # a mixed demo lasts max(seconds, mixed_seconds): two styles need >= 2 s each
+width: ${size.width}
+height: ${size.height}
+fps: ${size.render_fps}
+dataset_fps: ${size.dataset_fps}
+seed: ${seed}
+perception:            # GT backend on the live frames, as the builder's perception_gt options
+  noise_px: 1.0
+  dropout: 0.05
+  miss_prob: 0.0
+follow:                # active-track baseline
+  distance: 6.0
+  height: 1.5
+best_view:             # thesis chapter 3 heuristic
+  r0: 3.0
+  k: 0.4
+  ratio_min: 1.5
+  min_height: 0.3
+subject_speed_max: 1.4 # m/s, the flight's subject (walk/run) is slower than the planner's 1.5 m/s; null: any
+video: true
+progress: true

@@ -1,0 +1,143 @@
+"""Stage 5: LeRobot write, reload with windows and pad masks, splits, shard merge."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mimicam.datasets.pipeline import ClipRef, load_npz
+from mimicam.datasets.sfm import CameraStage
+from mimicam.datasets.toyclip import write_fixture_clip
+from mimicam.datasets.write import (
+    WriteStage,
+    assign_splits,
+    merge_datasets,
+    read_episodes_extra,
+    segments_of,
+)
+
+STYLES = ["follow", "orbiting", "fly-by"]
+
+
+def _built_clips(root, n=3, frames=10):
+    clips = []
+    for i in range(n):
+        style = STYLES[i % len(STYLES)]
+        cid = f"clip{i}"
+        gt_dir = root / "src" / cid
+        write_fixture_clip(root, cid, style=style, n_frames=frames, size=(320, 240), seed=i, gt_dir=gt_dir)
+        c = ClipRef(cid, str(gt_dir), "synthetic", source=f"toy:{cid}", gt_path=str(gt_dir / "gt.npz"),
+                    meta={"styles": [style]})
+        CameraStage(pose_source="gt", min_frames=6).run(c, root)
+        clips.append(c)
+    return clips
+
+
+def test_write_reload_and_windows(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    clips = _built_clips(tmp_path)
+    splits = {"clip0": "train", "clip1": "val", "clip2": "test"}
+    w = WriteStage(progress=False)
+    info = w.run(tmp_path, clips, splits)
+    assert info["episodes"] == 3 and info["frames"] == 30 and not info["skipped"]
+    assert w.run(tmp_path, clips, splits)["skipped"]  # unchanged caches: no rewrite
+
+    root = tmp_path / "lerobot"
+    ds = LeRobotDataset("mimicam/synthetic", root=root, video_backend="pyav",
+                        delta_timestamps={"observation.shot": [-0.5, -0.25, 0.0],
+                                          "action.camera_motion": [0.0, 0.25, 0.5]})
+    assert ds.num_episodes == 3 and len(ds) == 30
+    first = ds[0]
+    assert first["observation.image"].shape == (3, 160, 320)
+    assert first["observation.shot"].shape == (3, 5)
+    assert first["observation.shot_is_pad"].tolist() == [True, True, False]
+    assert first["action.camera_motion_is_pad"].tolist() == [False, False, False]
+    last = ds[9]  # last frame of episode 0
+    assert last["action.camera_motion_is_pad"].tolist() == [False, True, True]
+    assert first["task"] == "follow" and int(ds[10]["style"]) == 3  # orbiting
+    # the stored label is the camera cache's
+    cam = load_npz(tmp_path / "stages" / "camera" / "clip1.npz")
+    np.testing.assert_allclose(ds[12]["action.camera_motion"][0].numpy(), cam["camera_motion"][2], atol=1e-6)
+
+    extra = read_episodes_extra(root)
+    assert [e["split"] for e in extra] == ["train", "val", "test"]
+    assert extra[1]["segments"] == [{"style": "orbiting", "style_id": 3, "start": 0, "end": 10}]
+    assert extra[0]["source"] == "toy:clip0" and extra[0]["fps"] == 4
+    assert not list(tmp_path.glob(".lerobot.tmp-*"))  # temp dir swapped in, nothing left
+
+
+def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch):
+    clips = _built_clips(tmp_path, n=2, frames=8)
+    w = WriteStage(progress=False)
+    w.run(tmp_path, clips, {})
+    before = json.loads((tmp_path / "lerobot" / "meta" / "info.json").read_text())
+    # a clip whose motion cache is broken makes the rewrite fail half-way
+    (tmp_path / "stages" / "camera" / "clip1.npz").touch()  # new mtime → rewrite needed
+    import mimicam.datasets.write as wmod
+
+    real = wmod.clip_frames
+
+    def boom(build_root, clip, default_styles=None):
+        if clip.clip_id == "clip1":
+            raise RuntimeError("disk full")
+        return real(build_root, clip, default_styles)
+
+    monkeypatch.setattr(wmod, "clip_frames", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        w.run(tmp_path, clips, {})
+    after = json.loads((tmp_path / "lerobot" / "meta" / "info.json").read_text())
+    assert after == before  # the old dataset is still whole
+    assert not list(tmp_path.glob(".lerobot.tmp-*"))
+
+
+def test_splits_seeded_stratified_and_held_out():
+    tasks = {f"f{i}": "follow" for i in range(20)}
+    tasks.update({f"o{i}": "orbiting" for i in range(10)})
+    tasks.update({"m0": "fly-by+super-dolly", "s0": "super-dolly"})
+    a = assign_splits(tasks, 0.2, 0.2, held_out_styles=["super-dolly"], seed=1)
+    assert a == assign_splits(dict(reversed(list(tasks.items()))), 0.2, 0.2, ["super-dolly"], seed=1)
+    assert a["m0"] == "test" and a["s0"] == "test"
+    follow = [a[f"f{i}"] for i in range(20)]
+    assert follow.count("test") == 4 and follow.count("val") == 4 and follow.count("train") == 12
+    orbit = [a[f"o{i}"] for i in range(10)]
+    assert orbit.count("test") == 2 and orbit.count("val") == 2
+    b = assign_splits(tasks, 0.2, 0.2, held_out_styles=["super-dolly"], seed=2)
+    assert a != b
+    # a single clip of a task stays in train
+    assert assign_splits({"x": "follow"}, 0.3, 0.3) == {"x": "train"}
+    with pytest.raises(ValueError, match="unknown style"):
+        assign_splits(tasks, held_out_styles=["dolly"])
+
+
+def test_segments_of_runs():
+    assert segments_of(np.array([0, 0, 3, 3, 3])) == [
+        {"style": "fly-by", "style_id": 0, "start": 0, "end": 2},
+        {"style": "orbiting", "style_id": 3, "start": 2, "end": 5}]
+
+
+def test_merge_shard_datasets(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    clips = _built_clips(tmp_path / "all", n=3, frames=8)
+    roots = []
+    for i, part in enumerate([clips[:2], clips[2:]]):
+        root = tmp_path / f"shard{i}"
+        for c in part:  # each shard holds the caches of its clips
+            for stage in ("ingest", "perception", "motion", "camera"):
+                dst = root / "stages" / stage
+                dst.mkdir(parents=True, exist_ok=True)
+                (dst / f"{c.clip_id}.npz").write_bytes(
+                    (tmp_path / "all" / "stages" / stage / f"{c.clip_id}.npz").read_bytes())
+        WriteStage(progress=False).run(root, part, {c.clip_id: "train" for c in part})
+        roots.append(root / "lerobot")
+    info = merge_datasets(roots, tmp_path / "merged", "mimicam/synthetic")
+    assert info["episodes"] == 3 and info["frames"] == 24
+    ds = LeRobotDataset("mimicam/synthetic", root=tmp_path / "merged", video_backend="pyav")
+    assert ds.num_episodes == 3 and len(ds) == 24
+    assert int(ds[16]["episode_index"]) == 2
+    extra = read_episodes_extra(tmp_path / "merged")
+    assert [(e["episode_index"], e["clip_id"]) for e in extra] == [(0, "clip0"), (1, "clip1"), (2, "clip2")]
+    # same frame content after the merge
+    cam = load_npz(tmp_path / "all" / "stages" / "camera" / "clip2.npz")
+    np.testing.assert_allclose(ds[17]["observation.shot"].numpy(), cam["shot"][1], atol=1e-6)

@@ -1,0 +1,235 @@
+"""Closed-loop simulated flights (eval/flight.py, eval/flight_sim.py) at a small size with tiny stand-in
+TorchScript models exported through the real exporter and loaded by the onboard OneShotPolicy."""
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torch import nn
+
+from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
+from mimicam.eval import flight as F
+from mimicam.eval.flight_sim import (BestViewBaseline, DroneLimits, FlightRecord, FollowBaseline, SimDrone,
+                                     best_view_direction)
+from mimicam.eval.main import CONFIG_DIR
+from mimicam.eval.report import write_report
+from mimicam.export.runtime.minsnap import MinSnapPlanner, hover
+from mimicam.export.runtime.policy import OneShotPolicy
+from mimicam.export.torchscript import export_model
+from mimicam.train.run_log import RunLogger
+
+W, H = 160, 120
+SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits
+
+
+class StandInExtractor(nn.Module):
+    """The style extractor's exported methods and shapes (docs/interface.md §4.1)."""
+
+    def __init__(self):
+        super().__init__()
+        self.fg = nn.Linear(6, 64)
+        self.bg = nn.Linear(128, 128)
+        self.video = nn.Linear(192, 160)
+        self.cls = nn.Linear(160, 5)
+
+    @torch.jit.export
+    def embed_snippets(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor):
+        return torch.tanh(self.fg(fg_snippets).mean(2)), torch.tanh(self.bg(bg_snippets).mean(2))
+
+    @torch.jit.export
+    def style_feature(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        fg, bg = self.embed_snippets(fg_snippets, bg_snippets)  # (B, S, 64), (B, S, 128)
+        m = snippet_mask.float().unsqueeze(-1)
+        return self.video((torch.cat([fg, bg], -1) * m).sum(1) / m.sum(1).clamp(min=1.0))
+
+    def forward(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        return self.cls(self.style_feature(fg_snippets, bg_snippets, snippet_mask))
+
+
+class FixedMotion(nn.Module):
+    """Predictor signature; outputs a fixed (ω, v, s) (NaN for the hover test)."""
+
+    def __init__(self, motion):
+        super().__init__()
+        self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
+
+    def forward(self, style_feature, fg_embed, bg_embed, motion):
+        dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
+                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True))  # (B, 1)
+        return self.target.unsqueeze(0) + dep
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    d = tmp_path_factory.mktemp("flight_models")
+    torch.manual_seed(0)
+    ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
+                                           torch.ones(1, 3, dtype=torch.bool)), d / "style.pt", {})
+    args = (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128), torch.randn(2, 7))
+    # keep the camera still, the subject at 1/4 of the frame height
+    mp = export_model(FixedMotion([0, 0, 0, 0, 0, 1, 0.25]), args, d / "motion.pt", {})
+    nan = export_model(FixedMotion([float("nan")] * 7), args, d / "nan.pt", {})
+    return {"style": str(ex), "motion": str(mp), "nan": str(nan)}
+
+
+@pytest.fixture(scope="module")
+def flown(models, tmp_path_factory):
+    """Every style (and one mixed demo) flown by the stand-in policy and the follow baseline."""
+    run_dir = tmp_path_factory.mktemp("flight_run")
+    torch.set_num_threads(1)
+    with RunLogger(run_dir, name="eval_flight") as log:
+        metrics = F.run(run_dir=run_dir, log=log, styles=STYLE_NAMES, mixed=[["follow", "orbiting"]],
+                        policies=["proposed", "follow"], style_ckpt=models["style"], motion_ckpt=models["motion"],
+                        seconds=SECONDS, width=W, height=H, progress=False)
+    return run_dir, metrics
+
+
+def _numbers(x):
+    if isinstance(x, dict):
+        for k, v in x.items():
+            if k != "series":
+                yield from _numbers(v)
+    elif isinstance(x, (int, float)) and not isinstance(x, bool):
+        yield x
+
+
+def test_every_style_flies_with_sane_numbers(flown):
+    run_dir, m = flown
+    assert set(m["demos"]) == set(STYLE_NAMES) | {"follow+orbiting"}
+    half_diag = 0.5 * math.hypot(W, H)
+    for demo, per in m["demos"].items():
+        sc = per["_scene"]  # a new scene: other seed, other subject motion
+        assert sc["flight_seed"] != sc["demo_seed"]
+        assert sc["demo_motion"].split("/")[0] != sc["flight_motion"].split("/")[0], demo
+        for pol in ("proposed", "follow"):
+            r = per[pol]
+            nums = list(_numbers(r))
+            assert nums and all(math.isfinite(v) for v in nums), (demo, pol)
+            assert len(r["series"]["position_error_px"]) == per["_scene"]["n_frames"]
+            assert (r["safety_violations"] > 0) == (r["min_distance_m"] < 2.0), (demo, pol)
+            assert 0.0 <= r["jerk_rms"] < 200.0, (demo, pol)
+            assert 0.0 <= r["orientation_error_deg"] <= 180.0
+            assert r["step_ms"] > 0
+        # the follow controller keeps the subject on screen, near the centre
+        f = per["follow"]
+        assert f["lost_fraction"] == 0.0, demo
+        assert f["min_distance_m"] >= 2.0 - 0.15 and f["safety_violations"] == 0, (demo, f["min_distance_m"])
+        assert f["centre_offset_px"] < 0.25 * half_diag, (demo, f["centre_offset_px"])
+        assert f["position_error_px"] < half_diag, demo
+    assert set(m["summary"]) == {"proposed", "follow"}
+
+
+def test_outputs_video_table_report(flown):
+    run_dir, m = flown
+    out = run_dir / "flight"
+    cap = cv2.VideoCapture(str(out / "orbiting.mp4"))
+    n, ok, frame = 0, True, None
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frame, n = f, n + 1
+    cap.release()
+    assert n == m["demos"]["orbiting"]["_scene"]["n_frames"]
+    assert frame.shape == (H, 3 * W, 3)  # demo | proposed | follow
+    table = (out / "table.md").read_text()
+    assert table.count("\n") >= 2 * len(m["demos"]) and "| orbiting | follow |" in table
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["summary"]["follow"]["position_error_px"] == pytest.approx(
+        np.mean([saved["demos"][d]["follow"]["position_error_px"] for d in saved["demos"]]))
+    for rel in saved["plots"].values():
+        assert (run_dir / rel).stat().st_size > 1000
+    assert (run_dir / "eval_flight.rrd").stat().st_size > 10_000  # the 3D paths were logged
+    text = write_report(run_dir).read_text()
+    assert "Closed-loop flight" in text and "summary.follow.position_error_px" in text
+
+
+def _scene(style="follow", seed=11):
+    return F.make_scene([style], seed, SECONDS, W, H)
+
+
+def test_nan_model_output_hovers(models):
+    scene = _scene()
+    pol = OneShotPolicy(models["style"], models["nan"], scene.K, scene.size, dt=0.25,
+                        subject_height=scene.motion.height)
+    rng = np.random.default_rng(0)
+    learned = F.LearnedPolicy(pol, rng.normal(size=(12, 6)).astype(np.float32),
+                              rng.normal(size=(12, 128)).astype(np.float32))
+    rec = F.fly(scene, learned, keep_frames=False)
+    assert len(rec.status) == (scene.n_frames + 2) // 3
+    assert all(s == "hover:nan" for s in rec.status), set(rec.status)
+    p = np.asarray(rec.positions)
+    assert np.abs(p - p[0]).max() < 1e-6  # started at rest and held its pose
+    assert F.path_metrics(rec, scene.fps)["hover_fraction"] == 1.0
+
+
+def test_safety_sphere_forced_and_counted():
+    scene = _scene("follow", seed=5)
+    # a follow controller told to come within 0.5 m: the planner must refuse to enter the 2 m sphere
+    pol = FollowBaseline(scene.K, scene.size, 0.25, scene.motion.height, distance=0.5, height=0.0)
+    rec = F.fly(scene, pol, keep_frames=False)
+    m = F.path_metrics(rec, scene.fps)
+    assert m["min_distance_m"] >= 2.0 - 0.25, m
+    # violations are frames with the camera inside the sphere, counted at the render rate
+    fake = FlightRecord(positions=[np.array([d, 0.0, 0.0]) for d in (5.0, 1.5, 1.9, 2.0, 2.5)],
+                        subject_centre=[np.zeros(3)] * 5)
+    m = F.path_metrics(fake, 12.0)
+    assert m["safety_violations"] == 2 and m["min_distance_m"] == pytest.approx(1.5)
+
+
+def test_time_normalised_errors_are_zero_for_the_same_flight():
+    a = FlightRecord(screen_xy=[np.array([10.0 + i, 20.0]) for i in range(9)], box_h=list(np.linspace(10, 30, 9)),
+                     orientation=list(np.linspace(-1, 1, 9)))
+    b = FlightRecord(screen_xy=[a.screen_xy[i] for i in range(0, 9, 2)], box_h=a.box_h[::2],
+                     orientation=a.orientation[::2])  # same flight at half the frame count
+    e = F.screen_errors(b, a, (W, H))
+    assert np.allclose(e["position_error_px"], 0) and np.allclose(e["size_error"], 0)
+    assert np.allclose(e["orientation_error_deg"], 0)
+    lost = FlightRecord(screen_xy=[np.full(2, np.nan)] * 5, box_h=[0.0] * 5, orientation=[0.0] * 5)
+    e = F.screen_errors(lost, a, (W, H))
+    assert e["lost"].all() and np.allclose(e["position_error_px"], 0.5 * math.hypot(W, H))
+
+
+def test_sim_drone_respects_physical_limits():
+    lim = DroneLimits()
+    drone = SimDrone(np.array([0.0, 0.0, 1.0]), 0.0, 0.0, lim)
+    far = hover(np.array([40.0, 0.0, -5.0, 0.0]), "test", 10.0)  # a goal far away and below ground
+    speeds, accs = [], []
+    for _ in range(120):
+        drone.advance(far, 0.0, 1 / 12, None)
+        speeds.append(np.linalg.norm(drone.v))
+        accs.append(np.linalg.norm(drone.a))
+        assert drone.p[2] >= lim.min_height - 1e-9
+    assert max(speeds) <= lim.v_max + 1e-9 and max(accs) <= lim.a_max + 1e-9
+    assert max(speeds) > 0.9 * lim.v_max  # it does accelerate to the limit
+
+
+def test_best_view_direction_and_skip():
+    # a T-pose in the plane x = 0 (arms along y, body along z): best view along ±x
+    ys = [0, 0, 0, 0.2, -0.2, 0.5, -0.5, 0.8, -0.8, 0.1, -0.1, 0.1, -0.1]
+    zs = [1.8, 1.7, 1.0, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 0.5, 0.5, 0.05, 0.05]
+    kp = np.stack([np.zeros(13), ys, zs], 1) + np.random.default_rng(0).normal(0, 0.005, (13, 3))
+    d, lam = best_view_direction(kp)
+    assert abs(d[0]) > 0.99 and lam[1] / lam[2] > 1.5
+    line = np.stack([np.zeros(13), np.zeros(13), np.linspace(0, 1.8, 13)], 1)
+    line[:12, :2] += 0.01 * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]] * 3)  # no plane: λ2 = λ3
+    assert best_view_direction(line)[0] is None
+    pol = BestViewBaseline(intrinsics(W, H, 70.0), (W, H), 0.25, r0=3.0, k=0.4)
+    goal = pol.goal(np.array([5.0, 0.0, 2.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]),
+                    {"keypoints3d": kp})
+    assert np.linalg.norm(goal - [0, 0, 1.0]) == pytest.approx(3.0 * 1.4, rel=1e-6)  # r = r0 (1 + k v)
+    assert goal[0] > 0  # stays on the camera's side
+
+
+def test_config_composes_with_debug_sizes():
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=["debug=default", "task=flight"])
+    f = cfg.tasks.flight
+    assert f._target_ == "mimicam.eval.flight.run"
+    assert (f.seconds, f.width, f.height, f.fps, f.dataset_fps) == (3.0, 320, 240, 12, 4)
+    assert list(f.policies) == list(F.ALL_POLICIES)
