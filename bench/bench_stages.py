@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import cv2
+
 from mimicam.datasets.fixture_clips import make_synthetic_dataset
 from mimicam.datasets.motion import (
     MotionStage,
@@ -37,9 +38,10 @@ REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real" /
 
 
 def timed(fn, *a):
-    t = time.perf_counter()
+    """(result, wall seconds, process CPU seconds of all threads)."""
+    t, c = time.perf_counter(), time.process_time()
     out = fn(*a)
-    return out, time.perf_counter() - t
+    return out, time.perf_counter() - t, time.process_time() - c
 
 
 def motion_parts(build: Path, clip_id: str, preset: str) -> dict[str, float]:
@@ -78,45 +80,45 @@ def main() -> None:
                                       pan_px=(2.0, 1.0))
         clip = discover_clips(root)[0]
         b = d / "b"
-        out, dt = timed(IngestStage(fps=4, width=640, height=480).run, clip, b)
+        out, dt, ct = timed(IngestStage(fps=4, width=640, height=480).run, clip, b)
         T = out["frames"]
-        rows.append(("ingest (640x480 mp4v 12 fps → 4 fps)", "fixture", 1e3 * dt / T))
-        _, dt = timed(PerceptionStage(backend="gt").run, clip, b)
-        rows.append(("perception gt", "fixture", 1e3 * dt / T))
-        _, dt = timed(MotionStage().run, clip, b)
-        rows.append(("motion (all outputs, DIS fast)", "fixture", 1e3 * dt / T))
+        rows.append(("ingest (640x480 mp4v 12 fps → 4 fps)", "fixture", 1e3 * dt / T, 1e3 * ct / T))
+        _, dt, ct = timed(PerceptionStage(backend="gt").run, clip, b)
+        rows.append(("perception gt", "fixture", 1e3 * dt / T, 1e3 * ct / T))
+        _, dt, ct = timed(MotionStage().run, clip, b)
+        rows.append(("motion (all outputs, DIS fast)", "fixture", 1e3 * dt / T, 1e3 * ct / T))
         for preset in ("fast", "medium"):
             for k, v in motion_parts(b, clip.clip_id, preset).items():
                 if preset == "medium" and k != "DIS medium":
                     continue
-                rows.append((f"  motion part: {k}", "fixture", v))
+                rows.append((f"  motion part: {k}", "fixture", v, float("nan")))
 
         if REAL.is_dir():
             rclip = discover_clips(REAL)[0]
             rb = d / "rb"
-            out, dt = timed(IngestStage(fps=4, width=640, height=480, max_source_frames=args.real_frames).run,
-                            rclip, rb)
+            out, dt, ct = timed(IngestStage(fps=4, width=640, height=480, max_source_frames=args.real_frames).run,
+                                rclip, rb)
             RT = out["frames"]
-            rows.append(("ingest (640x360 jpg 10 fps → 4 fps)", "uav123", 1e3 * dt / RT))
+            rows.append(("ingest (640x360 jpg 10 fps → 4 fps)", "uav123", 1e3 * dt / RT, 1e3 * ct / RT))
             try:
-                out, dt = timed(PerceptionStage(backend="mediapipe").run, rclip, rb)
+                out, dt, ct = timed(PerceptionStage(backend="mediapipe").run, rclip, rb)
                 rows.append((f"perception mediapipe (detect ratio {out['detect_ratio']:.2f})", "uav123",
-                             1e3 * dt / RT))
-                _, dt = timed(MotionStage().run, rclip, rb)
-                rows.append(("motion (all outputs, DIS fast)", "uav123", 1e3 * dt / RT))
+                             1e3 * dt / RT, 1e3 * ct / RT))
+                _, dt, ct = timed(MotionStage().run, rclip, rb)
+                rows.append(("motion (all outputs, DIS fast)", "uav123", 1e3 * dt / RT, 1e3 * ct / RT))
             except ClipRejected as e:
                 print("real clip rejected:", e)
         else:
             print(f"real clip not found at {REAL}: mediapipe row skipped")
 
-    print(f"\n{'stage':52s} {'clip':8s} {'ms/frame':>9s}")
-    for name, src, ms in rows:
-        print(f"{name:52s} {src:8s} {ms:9.1f}")
-    by = {(n.split(' (')[0], s): ms for n, s, ms in rows}
+    print(f"\n{'stage':52s} {'clip':8s} {'wall ms/frame':>14s} {'CPU ms/frame':>13s}")
+    for name, src, ms, cpu in rows:
+        print(f"{name:52s} {src:8s} {ms:14.1f} {cpu:13.1f}")
+    by = {(n.split(' (')[0], s): ms for n, s, ms, _ in rows}
     for src, per_name in (("fixture", "perception gt"), ("uav123", "perception mediapipe")):
         m, p = by.get(("motion", src)), by.get((per_name, src))
         if m is not None and p is not None:
-            print(f"perception + motion + maps, {src}: {p + m:.1f} ms/frame (target ≤ 100)")
+            print(f"perception + motion + maps, {src}: {p + m:.1f} ms/frame wall (target ≤ 100)")
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 

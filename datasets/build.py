@@ -14,6 +14,7 @@ datasets into `<build_root>/lerobot` with lerobot's own aggregation.
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import os
 import sys
@@ -24,9 +25,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
 from mimicam.datasets.labels import label_accuracy_report, report_markdown
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, atomic_write_json, load_npz
-from tqdm import tqdm
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -257,8 +259,9 @@ def _print_table(summary: dict[str, Any]) -> None:
 def run_from_config(cfg) -> dict[str, Any]:
     """The body of `mimicam-build` for a composed config (usable from tests)."""
     from hydra.utils import instantiate
-    from mimicam.datasets.write import assign_splits, clip_styles, task_string
     from omegaconf import OmegaConf
+
+    from mimicam.datasets.write import assign_splits, clip_styles, task_string
 
     build_root = Path(cfg.build_root)
     ds = cfg.dataset

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import STYLE_IDS, intrinsics, look_at, project, upper_body_orientation
 
 # keypoints in body coordinates (forward, left, up), metres, for a 1.75 m person (docs §1 order)

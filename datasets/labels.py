@@ -18,6 +18,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from mimicam.datasets.geometry import STYLE_NAMES, camera_in_subject_frame, rotation_log
 
 REST_EPS = 1e-3          # speed (pose units / s) below which the camera counts as at rest
@@ -196,7 +197,7 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
         g = np.asarray(c["camera_motion_gt"], float)
         ok = np.all(np.isfinite(g), 1)
         row = {
-            "clip_id": c["clip_id"], "style": c["style"], "frames": len(w_err),
+            "clip_id": c["clip_id"], "style": c["style"], "frames": int(len(w_err)),
             "omega_err": float(np.median(w_err)), "dir_err_deg": float(np.median(d_err)),
             "omega_err_p90": float(np.percentile(w_err, 90)), "dir_err_p90": float(np.percentile(d_err, 90)),
             "gt_omega_median": float(np.median(np.linalg.norm(g[ok, :3], axis=1))),
@@ -218,7 +219,7 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
     for name, s in per_style.items():
         w = np.concatenate(s["w"])
         d = np.concatenate(s["d"])
-        styles[name] = {"clips": s["clips"], "clips_within": s["within"], "frames": len(w),
+        styles[name] = {"clips": s["clips"], "clips_within": s["within"], "frames": int(len(w)),
                         "omega_err": float(np.median(w)), "dir_err_deg": float(np.median(d))}
         styles[name]["pass"] = bool(styles[name]["omega_err"] <= OMEGA_TOL
                                     and styles[name]["dir_err_deg"] <= DIRECTION_TOL_DEG

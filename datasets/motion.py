@@ -25,9 +25,10 @@ from typing import Any
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
-from tqdm import tqdm
 
 MAP_W, MAP_H = 40, 20        # flow and keypoint map grid (width x height)
 GRID = 8                     # KLT motion field grid (GRID x GRID)

@@ -28,10 +28,11 @@ from typing import Any
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
-from tqdm import tqdm
 
 # camera axes (x right, y down, z forward) → a z-up frame (x, z_c, -y_c), so that the world-frame
 # helpers (subject_frame, upper_body_orientation) apply to camera-frame skeletons of a level camera

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from mimicam.datasets.geometry import rotation_exp, rotation_log
 from mimicam.datasets.labels import REST_EPS, camera_motion_labels, shot_features, velocity_direction
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz

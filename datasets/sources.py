@@ -25,6 +25,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import intrinsics
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, look_at, project
 from mimicam.datasets.pipeline import atomic_save_npz
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
+
 from mimicam.datasets.geometry import FLIP_PERM, STYLE_NAMES
 
 SNIPPET_LEN, SNIPPET_STRIDE = 8, 4  # thesis §4.4: snippets of 8 frames, stride 4
@@ -219,7 +219,7 @@ class ViewpointData(StageData):
             shot = ep.data["observation.shot"].astype(np.float32)              # (T, 5)
             valid = ep.data.get("frame_valid", np.ones(len(shot), bool))
             T = len(shot)
-            tuples = [(s, n) for n in range(min(min_window, T), T + 1) for s in range(T - n + 1)
+            tuples = [(s, n) for n in range(min(min_window, T), T + 1) for s in range(0, T - n + 1)
                       if n > k and valid[s:s + n].all()]
             if max_tuples_per_clip and len(tuples) > max_tuples_per_clip:
                 tuples = [tuples[i] for i in rng.choice(len(tuples), max_tuples_per_clip, replace=False)]

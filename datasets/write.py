@@ -17,9 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
 from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
 from mimicam.datasets.pipeline import ClipRef, atomic_write_json, load_npz
-from tqdm import tqdm
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never touch the hub: local roots only
 
@@ -130,7 +131,7 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
         n = len(ids)
         n_test = int(round(n * test_fraction))
         n_val = int(round(n * val_fraction))
-        if n_test + n_val >= n > 0:  # keep at least one training clip per task
+        if n_test + n_val >= n and n > 0:  # keep at least one training clip per task
             n_val = max(0, min(n_val, n - 1 - n_test))
             n_test = max(0, min(n_test, n - 1))
         for k, cid in enumerate(order):

@@ -29,25 +29,32 @@ from __future__ import annotations
 
 import json
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
-
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, project, skeleton_centre
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.synthetic.errors import TrajectoryError
-from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, SubjectMotion, procedural_motion
+from mimicam.datasets.synthetic.motion import SubjectMotion, procedural_motion
 from mimicam.datasets.synthetic.render import random_look, render_frame
 from mimicam.datasets.synthetic.styles import CameraTrajectory, Limits, make_trajectory, subject_ref
 from mimicam.datasets.synthetic.world import make_world
-from mimicam.eval.flight_sim import (BestViewBaseline, FeatureTracker, FlightError, FlightRecord, FollowBaseline,
-                                     GtPerception, SimDrone)
+from mimicam.eval.flight_sim import (
+    BestViewBaseline,
+    FeatureTracker,
+    FlightError,
+    FlightRecord,
+    FollowBaseline,
+    GtPerception,
+    SimDrone,
+)
 from mimicam.export.runtime.camera_motion import yaw_pitch
 from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
+from tqdm import tqdm
 
 MOVING = ("follow", "super-dolly")
 LEARNED = ("proposed", "duan")
@@ -368,7 +375,6 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     from mimicam.eval.plots import grouped_bars
 
     plots = {}

@@ -25,10 +25,15 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
-from mimicam.datasets.motion import (dense_flow, flow_cells, foreground_feature, grid_motion_field, klt_tracks,
-                                     make_dis)
+from mimicam.datasets.motion import (
+    dense_flow,
+    flow_cells,
+    foreground_feature,
+    grid_motion_field,
+    klt_tracks,
+    make_dis,
+)
 from mimicam.export.runtime.camera_motion import Waypoint, level_rotation, localize_subject, yaw_pitch
 from mimicam.export.runtime.gimbal import GimbalCommand, PDGimbal
 from mimicam.export.runtime.kalman import ConstantVelocityKalman

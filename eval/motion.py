@@ -97,25 +97,61 @@ def _ckpt_root_of(path: str) -> str | None:
         return None
 
 
+def _resolve_style_ckpt(used: str | None, ckpt_root: str | None) -> str | None:
+    """The extractor a motion run was trained on: its stored `style_ckpt`, absolute, relative to the
+    working directory, or relative to `ckpt_root` or a folder above it (runs started elsewhere)."""
+    if not used:
+        return None
+    p = Path(used)
+    bases = [Path.cwd()] + ([Path(ckpt_root).resolve(), *Path(ckpt_root).resolve().parents] if ckpt_root else [])
+    for cand in [p] if p.is_absolute() else [b / p for b in bases]:
+        if _ckpt_root_of(str(cand)):
+            return str(cand)
+    return None
+
+
+def find_motion_run(method: str, seed: int, ckpt_root: str | None, run_dir: Path) -> tuple[str, str] | None:
+    """(motion checkpoint, its style extractor) of a five-style `method` run with `seed`, if any."""
+    for run in find_runs(ckpt_root, "motion") + find_runs(run_dir / "checkpoints", "motion"):
+        if run["model"].get("loss") == method and int(run["seed"] or 0) == seed and not excluded_styles(run):
+            style = _resolve_style_ckpt(run["config"].get("stage", {}).get("data", {}).get("style_ckpt"), ckpt_root)
+            if style:
+                return run["path"], style
+    return None
+
+
 def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None = None, seeds: int = 3,
         methods: Sequence[str] = ("proposed", "duan"), split: str = "test", pairs_per_clip: int = 3,
         train_missing: bool = True) -> dict[str, Any]:
-    """Table 4.8: per-style ω / direction / scale errors of proposed, Duan et al. and constant motion."""
+    """Table 4.8: per-style ω / direction / scale errors of proposed, Duan et al. and constant motion.
+
+    A found motion run is tested with the extractor it was trained on; otherwise the FG+BG+Att extractor
+    of the seed is found or trained, and the predictor trained on it."""
     run_dir = Path(run_dir)
     (run_dir / "motion").mkdir(parents=True, exist_ok=True)
     seed_list = list(range(int(seeds)))
-    style_ckpts = style_checkpoints(["fg_bg_att"], seed_list, ckpt_root=ckpt_root, run_dir=run_dir,
-                                    dataset=dataset, size=size, train_missing=train_missing)["fg_bg_att"]
     episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
     runs: dict[str, list[dict]] = {m: [] for m in list(methods) + ["constant"]}
+    used: dict[str, list[dict[str, str]]] = {m: [] for m in methods}
+    pairs_cache: dict[str, W.MotionData] = {}
     for seed in tqdm(seed_list, desc="motion seeds"):
-        pairs = test_pairs(style_ckpts[seed], episodes, pairs_per_clip, seed)
+        first_style = None
         for m in methods:
-            path = motion_checkpoint(m, seed, style_ckpts[seed], ckpt_root=ckpt_root, run_dir=run_dir,
-                                     dataset=dataset, size=size, train_missing=train_missing)
-            runs[m].append(per_style(pair_errors(ck.load_model(path), pairs)))
-        runs["constant"].append(per_style(pair_errors(ConstantMotionBaseline(), pairs)))
-    result = {"split": used_split, "requested_split": split, "seeds": seed_list,
+            hit = find_motion_run(m, seed, ckpt_root, run_dir)
+            if hit is None:
+                style = style_checkpoints(["fg_bg_att"], [seed], ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
+                                          size=size, train_missing=train_missing)["fg_bg_att"][seed]
+                hit = (motion_checkpoint(m, seed, style, ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
+                                         size=size, train_missing=train_missing), style)
+            path, style = hit
+            key = _ckpt_root_of(style)
+            if key not in pairs_cache:
+                pairs_cache[key] = test_pairs(style, episodes, pairs_per_clip, seed)
+            first_style = first_style or key
+            runs[m].append(per_style(pair_errors(ck.load_model(path), pairs_cache[key])))
+            used[m].append({"motion": str(ck.resolve_checkpoint(path)), "style": str(ck.resolve_checkpoint(style))})
+        runs["constant"].append(per_style(pair_errors(ConstantMotionBaseline(), pairs_cache[first_style])))
+    result = {"split": used_split, "requested_split": split, "seeds": seed_list, "checkpoints": used,
               "methods": {m: {"label": LABELS[m], "per_seed": r, "mean_std": M.aggregate_seeds(r)}
                           for m, r in runs.items()}, "plots": {}}
     for m, r in result["methods"].items():

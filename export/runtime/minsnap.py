@@ -10,7 +10,8 @@ handles them all (the thesis couples the axes into one cost; they separate becau
 Feasibility: velocity and acceleration (of x, y, z) are sampled; when they exceed the limits the time
 allocation is stretched by 1.2 and the QP re-solved, at most `max_iters` checks in all. A waypoint
 inside the safety sphere around the subject is skipped; a NaN, an infeasible plan or a trajectory that
-enters the sphere gives the safe fallback: hover (hold the current pose, zero velocity).
+enters the sphere gives the safe fallback: hover (hold the current pose, zero velocity). Target
+waypoints below the minimum height (0.3 m) are raised to it.
 """
 
 from __future__ import annotations
@@ -180,6 +181,7 @@ class MinSnapPlanner:
     extend: float = 1.2  # time stretch per failed feasibility check
     max_iters: int = 5  # feasibility checks in all
     safety_radius: float = 2.0  # m, sphere around the subject
+    min_height: float = 0.3  # m above the ground (thesis ch. 3): lower target waypoints are raised to it
     samples_per_segment: int = 20
     tolerance: float = 1e-6
 
@@ -215,6 +217,7 @@ class MinSnapPlanner:
                 traj = hover(current, "safety")
                 traj.skipped = skipped
                 return traj
+        wp[1:, 2] = np.maximum(wp[1:, 2], self.min_height)
         wp[:, 3] = np.unwrap(wp[:, 3])
         if durations is None:
             T = allocate_times(wp, self.v_max, self.a_max, self.yaw_rate_max)

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+
 from mimicam.datasets.fixture_clips import make_synthetic_dataset, skeleton_world
 from mimicam.datasets.geometry import project, subject_frame
 from mimicam.datasets.pipeline import load_npz

@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+
 from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas
 from mimicam.datasets.motion import (
     MotionStage,

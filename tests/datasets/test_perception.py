@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from mimicam.datasets.fixture_clips import make_synthetic_dataset
 from mimicam.datasets.geometry import KEYPOINT_NAMES, look_at, upper_body_orientation
 from mimicam.datasets.perception import (

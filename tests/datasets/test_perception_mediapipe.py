@@ -5,6 +5,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from mimicam.datasets.fixture_clips import textured_canvas, write_video
 from mimicam.datasets.geometry import KEYPOINT_NAMES
 from mimicam.datasets.motion import MotionStage

@@ -5,6 +5,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas, write_video
 from mimicam.datasets.geometry import intrinsics
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz

@@ -3,25 +3,29 @@ TorchScript models exported through the real exporter and loaded by the onboard 
 
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from torch import nn
-
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
 from mimicam.eval import flight as F
-from mimicam.eval.flight_sim import (BestViewBaseline, DroneLimits, FlightRecord, FollowBaseline, SimDrone,
-                                     best_view_direction)
+from mimicam.eval.flight_sim import (
+    BestViewBaseline,
+    DroneLimits,
+    FlightRecord,
+    FollowBaseline,
+    SimDrone,
+    best_view_direction,
+)
 from mimicam.eval.main import CONFIG_DIR
 from mimicam.eval.report import write_report
-from mimicam.export.runtime.minsnap import MinSnapPlanner, hover
+from mimicam.export.runtime.minsnap import hover
 from mimicam.export.runtime.policy import OneShotPolicy
 from mimicam.export.torchscript import export_model
 from mimicam.train.run_log import RunLogger
+from torch import nn
 
 W, H = 160, 120
 SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits

@@ -105,7 +105,7 @@ def test_flow_waypoints_follow_a_known_path():
     step_c = np.array([0.3, 0.0, 0.05])
     flows = np.stack([synthetic_flow(step_R, step_c, seed=20 + i) for i in range(5)])
     R0 = np.eye(3)
-    p0 = np.zeros(3)
+    p0 = np.array([0.0, 0.0, 2.0])  # above the planner's minimum height
     pos, rot, ok = flow_waypoints(flows, K, (W, H), p0, R0, scale=float(np.linalg.norm(step_c)))
     assert all(ok)
     p_true, R_true = p0.copy(), R0.copy()

@@ -109,3 +109,8 @@ def test_time_allocation_trapezoid():
     T = allocate_times(wp, v_max=1.5, a_max=2.5)
     assert T[0] == pytest.approx(2 * np.sqrt(0.9 / 2.5))  # exactly the ramp distance v^2/a
     assert T[1] == pytest.approx(10 / 1.5 + 1.5 / 2.5)
+
+
+def test_low_waypoints_are_raised_to_min_height():
+    traj = MinSnapPlanner(min_height=0.3).plan(np.array([[0, 0, 1.0, 0], [1.0, 0, -0.5, 0]]))
+    assert traj.evaluate(traj.duration)[0, 2] == pytest.approx(0.3)
