@@ -150,6 +150,11 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             first_style = first_style or key
             runs[m].append(per_style(pair_errors(ck.load_model(path), pairs_cache[key])))
             used[m].append({"motion": str(ck.resolve_checkpoint(path)), "style": str(ck.resolve_checkpoint(style))})
+        if first_style is None:  # no learned method: the constant baseline still needs the matched pairs
+            style = style_checkpoints(["fg_bg_att"], [seed], ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
+                                      size=size, train_missing=train_missing)["fg_bg_att"][seed]
+            first_style = _ckpt_root_of(style)
+            pairs_cache[first_style] = test_pairs(style, episodes, pairs_per_clip, seed)
         runs["constant"].append(per_style(pair_errors(ConstantMotionBaseline(), pairs_cache[first_style])))
     result = {"split": used_split, "requested_split": split, "seeds": seed_list, "checkpoints": used,
               "methods": {m: {"label": LABELS[m], "per_seed": r, "mean_std": M.aggregate_seeds(r)}

@@ -116,6 +116,19 @@ def test_report_and_recording(eval_run):
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+def test_ckpt_finds_the_trained_runs(eval_run, eval_datasets, tmp_path):
+    """ckpt=<folder of trained runs>: nothing is retrained and the numbers are the same."""
+    run_dir = eval_run[0]
+    over = ["debug=default", "task=motion", f"dataset.root={eval_datasets['main']}",
+            f"dataset.repo_id={eval_datasets['repo_id']}", f"ckpt={run_dir / 'checkpoints'}", "torch_threads=1"]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        run_eval(compose(config_name="eval", overrides=over), tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+    again, first = _load(tmp_path, "motion"), _load(run_dir, "motion")
+    assert again["checkpoints"] == first["checkpoints"]
+    assert again["methods"]["proposed"]["mean_std"] == first["methods"]["proposed"]["mean_std"]
+
+
 def test_cli_rewrites_the_report(eval_run, tmp_path):
     run_dir = eval_run[0]
     (run_dir / "report.md").unlink()

@@ -103,7 +103,7 @@ def _numbers(x):
 
 
 def test_every_style_flies_with_sane_numbers(flown):
-    run_dir, m = flown
+    _, m = flown
     assert set(m["demos"]) == set(STYLE_NAMES) | {"follow+orbiting"}
     half_diag = 0.5 * math.hypot(W, H)
     for demo, per in m["demos"].items():
