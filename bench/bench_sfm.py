@@ -28,6 +28,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2, help="SfM threads per clip")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--min-detect", type=float, default=0.0,
+                    help="perception min_detect_ratio (0: keep clips where the subject leaves the frame)")
     ap.add_argument("--out", type=str, default=None, help="work folder (default: a temp dir)")
     args = ap.parse_args()
 
@@ -49,7 +51,7 @@ def main() -> None:
     spec.generate(work / "synthetic", seed=args.seed, progress=True)
     t_render = time.perf_counter() - t0
     clips = discover_clips(work / "synthetic")
-    stages = [IngestStage(fps=4.0, width=args.width, height=args.height), PerceptionStage(backend="gt"),
+    stages = [IngestStage(fps=4.0, width=args.width, height=args.height), PerceptionStage(backend="gt", min_detect_ratio=args.min_detect),
               MotionStage(), CameraStage(num_threads=args.threads, seed=args.seed)]
     summary = build(clips, stages, None, work / "built", {}, workers=args.workers, progress=True)
 

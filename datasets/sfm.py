@@ -41,7 +41,7 @@ class SfMResult:
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
             overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 2048,
-            first_octave: int = 0, ransac_max_error: float = 1.5, max_H_inlier_ratio: float = 0.95,
+            first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
             num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
             quiet: bool = True, work_dir: Path | None = None) -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K."""
@@ -78,8 +78,10 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         matching = pycolmap.FeatureMatchingOptions()
         matching.num_threads = num_threads
         verify = pycolmap.TwoViewGeometryOptions()
-        # aerial views are dominated by the ground plane: with the defaults (4 px, H ratio 0.8) many
-        # pairs are classified planar-or-panoramic and the mapper can mistake translation for rotation
+        # aerial views are dominated by the ground plane: with colmap's defaults (4 px, H ratio 0.8)
+        # pairs get classified PLANAR, the homography decomposition picks the wrong translation sign
+        # and the mapper explains forward motion by rotation (measured: dolly and fly-through clips
+        # with 80-90 deg direction errors). 1 px and ratio 1.0 keep every pair CALIBRATED (E-based).
         verify.ransac.max_error = ransac_max_error
         verify.max_H_inlier_ratio = max_H_inlier_ratio
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
@@ -244,7 +246,7 @@ class CameraStage(Stage):
 
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
                  overlap: int = 6, max_num_features: int = 2048, max_image_size: int = 1024,
-                 first_octave: int = 0, ransac_max_error: float = 1.5, max_H_inlier_ratio: float = 0.95,
+                 first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
             num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
                  height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
         if pose_source not in ("sfm", "gt"):
@@ -252,6 +254,8 @@ class CameraStage(Stage):
         self.pose_source, self.max_gap, self.min_frames = pose_source, int(max_gap), int(min_frames)
         self.sfm_options = dict(overlap=int(overlap), max_num_features=int(max_num_features),
                                 max_image_size=int(max_image_size), first_octave=int(first_octave),
+                                ransac_max_error=float(ransac_max_error),
+                                max_H_inlier_ratio=float(max_H_inlier_ratio),
                                 num_threads=int(num_threads), refine_focal=bool(refine_focal), seed=int(seed))
         self.height_prior, self.rest_eps = float(height_prior), float(rest_eps)
         self.real_scene_depth = float(real_scene_depth)

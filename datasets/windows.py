@@ -90,8 +90,15 @@ def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Se
     if not wanted:
         raise DatasetError(f"dataset {root} has no episodes in splits {list(splits or [])}")
     rows = np.nonzero(np.isin(ep_index, wanted))[0]
-    sub = hf.select(rows.tolist()).with_format("numpy")
-    cols = {k: _stack(sub[k][:]) for k in keys}
+    sub = hf.select(rows.tolist())
+    table = sub.with_format("arrow")[:]
+    cols = {}
+    for k in keys:
+        feat = ds.meta.features[k]
+        if feat["dtype"] in ("image", "video"):
+            cols[k] = _stack(sub.with_format("numpy")[k][:])
+        else:  # numeric columns: straight from arrow, ~100x faster than per-row conversion
+            cols[k] = _arrow_to_numpy(table.column(k), tuple(feat["shape"]))
     eps = ep_index[rows]
     episodes = []
     for e in wanted:
@@ -107,6 +114,22 @@ def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Se
                                 str(meta.get("split", "train")), list(meta.get("styles", [])), data,
                                 list(meta.get("segments", []))))
     return episodes
+
+
+def _arrow_to_numpy(col: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """A (possibly nested-list or Array-extension) arrow column → (N, *shape) array."""
+    import pyarrow as pa
+
+    arr = col.combine_chunks() if hasattr(col, "combine_chunks") else col
+    n = len(arr)
+    while True:
+        if isinstance(arr.type, pa.ExtensionType):
+            arr = arr.storage
+        elif pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type) or pa.types.is_fixed_size_list(arr.type):
+            arr = arr.flatten()
+        else:
+            break
+    return arr.to_numpy(zero_copy_only=False).reshape((n,) + shape)
 
 
 def _stack(col: Any) -> np.ndarray:

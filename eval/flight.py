@@ -619,8 +619,8 @@ def write_training_set(root: str | Path, n_per_style: int = 6, seconds: float = 
                        height: int = 240, fps: float = 12.0, stride: int = 3, n_mixed: int = 2, seed: int = 100,
                        repo_id: str = "mimicam/flightsim", progress: bool = True) -> Path:
     """A small LeRobot dataset (style + motion features only) of scripted-style clips rendered by the
-    flight simulator's scenes: `n_per_style` clips per style split 4:1:1-ish into train/val/test, plus
-    `n_mixed` mixed test clips. For training tiny policies to fly when no built dataset is at hand."""
+    flight simulator's scenes: `n_per_style` clips per style (the last two of each style in val when
+    n_per_style >= 4, the rest train), plus `n_mixed` mixed test clips. For training tiny policies to fly when no built dataset is at hand."""
     import os
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -636,7 +636,8 @@ def write_training_set(root: str | Path, n_per_style: int = 6, seconds: float = 
     plan = []
     for s in STYLE_NAMES:
         for k in range(n_per_style):
-            split = "test" if k == n_per_style - 1 else ("val" if k == n_per_style - 2 and n_per_style > 2 else "train")
+            # the motion pairs need two clips of a style per split: the last two of each style validate
+            split = "val" if k >= n_per_style - 2 and n_per_style >= 4 else "train"
             plan.append(([s], split))
     mixes = [["follow", "orbiting"], ["super-dolly", "orbiting"], ["fly-through", "follow"]]
     plan += [(mixes[k % len(mixes)], "test") for k in range(n_mixed)]

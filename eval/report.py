@@ -187,27 +187,39 @@ def section_planner(r: dict[str, Any], run_dir: Path) -> str:
 
 
 def section_flight(r: dict[str, Any], run_dir: Path) -> str:
-    """Generic rendering of the closed-loop flight results (eval/flight.py writes them)."""
+    """Closed-loop flight results (eval/flight.py writes them): its own `table_md` if given, else the
+    `summary` as a policy x metric table, else every number; plus its plots and any flight/*.png."""
     out = ["## Closed-loop flight (thesis Fig. 4.18-4.21)"]
-    flat = []
+    summary = r.get("summary")
+    if isinstance(r.get("table_md"), str) and r["table_md"].strip():
+        out.append(r["table_md"].strip())
+    elif isinstance(summary, dict) and summary and all(isinstance(v, dict) for v in summary.values()):
+        cols = list(dict.fromkeys(k for v in summary.values() for k in v))
+        cell = lambda x: _ms(x) if isinstance(x, dict) else (f"{x:.4g}" if isinstance(x, (int, float)) else str(x))  # noqa: E731
+        out.append(_table(["policy"] + cols, [[p] + [cell(v.get(c, "")) for c in cols] for p, v in summary.items()]))
+    else:
+        flat = []
 
-    def walk(prefix: str, d: Any) -> None:
-        if isinstance(d, dict):
-            if set(d) >= {"mean", "std"}:
-                flat.append([prefix, _ms(d)])
-                return
-            for k, v in d.items():
-                if k != "plots":
-                    walk(f"{prefix}.{k}" if prefix else k, v)
-        elif isinstance(d, (int, float)) and not isinstance(d, bool):
-            flat.append([prefix, f"{d:.4g}"])
+        def walk(prefix: str, d: Any) -> None:
+            if isinstance(d, dict):
+                if set(d) >= {"mean", "std"}:
+                    flat.append([prefix, _ms(d)])
+                    return
+                for k, v in d.items():
+                    if k not in ("plots", "config"):
+                        walk(f"{prefix}.{k}" if prefix else k, v)
+            elif isinstance(d, (int, float)) and not isinstance(d, bool):
+                flat.append([prefix, f"{d:.4g}"])
 
-    walk("", r)
-    if flat:
-        out.append(_table(["metric", "value"], flat[:60]))
-    plots = dict(r.get("plots", {}))
+        walk("", r)
+        if flat:
+            out.append(_table(["metric", "value"], flat[:60]))
+    plots = {k: v for k, v in dict(r.get("plots", {})).items() if isinstance(v, str)}
+    listed = {str(Path(v)) for v in plots.values()}
     for png in sorted((run_dir / "flight").glob("*.png")):
-        plots.setdefault(png.stem, str(png.relative_to(run_dir)))
+        rel = str(png.relative_to(run_dir))
+        if rel not in listed:
+            plots[png.stem] = rel
     out.append(_images(run_dir, plots))
     return "\n\n".join(out)
 

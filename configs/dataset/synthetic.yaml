@@ -29,7 +29,7 @@ limits:
   fly_through_distance: null   # null: the safety distance; smaller lets fly-through pass closer
   min_height: 0.5
 world:
-  n_objects: 24
+  n_objects: 40
   area: 40.0                   # metres: side of the square where objects are scattered (grown to fit the path)
   texture_size: 2048
   texel: 0.03                  # metres per ground texel (the texture tiles)

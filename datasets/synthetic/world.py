@@ -218,7 +218,7 @@ def _object_texture(rng, kind, size=256) -> np.ndarray:
 
 
 def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]] | None = None,
-               n_objects: int = 24, area: float = 40.0, texture_size: int = 2048, texel: float = 0.03,
+               n_objects: int = 40, area: float = 40.0, texture_size: int = 2048, texel: float = 0.03,
                material: str | None = None, centre: np.ndarray | None = None,
                texture_variants: int = 3) -> World:
     """Random world. `keep_out` lists (points (N, 2), radius) that objects must not come closer to

@@ -37,7 +37,8 @@ def eval_run(eval_datasets, tmp_path_factory):
             f"dataset.repo_id={eval_datasets['repo_id']}",
             f"tasks.viewpoint.random_root={eval_datasets['random']}", "tasks.viewpoint.max_tuples_per_clip=40",
             f"tasks.planner.root={eval_datasets['maps']}", "tasks.planner.mn=[[2,2],[4,3]]",
-            "tasks.heldout.styles=[orbiting]", "tasks.style.seeds=2", "torch_threads=1"]
+            "tasks.heldout.styles=[orbiting]", "tasks.style.seeds=2", "torch_threads=1",
+            "~tasks.flight"]  # flight has its own tests (test_flight.py)
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=over)
         results = run_eval(cfg, run_dir)

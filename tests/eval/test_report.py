@@ -43,7 +43,8 @@ def _fake_run(root: Path) -> Path:
                                      "mean_over_steps": {"flow_epe": 0.15, "keypoint_mse": 0.1, "keypoint_peak_cells": 1.5},
                                      "copy_last_mean_over_steps": {"flow_epe": 0.3, "keypoint_mse": 0.2,
                                                                    "keypoint_peak_cells": 2.5}}}}
-    flight = {"position_error_px": ms(42.0), "plots": {}}
+    flight = {"summary": {"proposed": {"position_error_px": 42.0, "lost": ms(0.25, 0.05, 2)},
+                          "expert": {"position_error_px": 18.5}}, "plots": {}}
     for task, r in (("style", style), ("motion", motion), ("viewpoint", viewpoint), ("planner", planner),
                     ("flight", flight)):
         (root / task).mkdir()
@@ -65,7 +66,8 @@ def test_report_tables_and_links(tmp_path):
     assert "lower ω error in 5 of 5 styles" in text
     assert "| 12.5 |" in text and "| 11 | 0.33 |" in text
     assert "0.1500" in text and "0.3000" in text      # planner model vs copy-last
-    assert "position_error_px" in text and "42.000" in text
+    assert "| policy | position_error_px | lost |" in text
+    assert "| proposed | 42 | 0.250 ± 0.050 |" in text and "| expert | 18.5 |  |" in text
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert len(links) == 5 and all((run / link).exists() for link in links), links
     assert "plots/not_there.png is missing" in text

@@ -7,6 +7,8 @@ overlap: 6              # sequential matching: each frame is matched with the ne
 max_num_features: 2048  # SIFT features per frame
 max_image_size: 1024
 first_octave: 0         # colmap default -1 upsamples 2x: ~3x slower extraction
+ransac_max_error: 1.0   # two-view RANSAC px (colmap 4): with max_H_inlier_ratio 1.0 keeps ground-plane
+max_H_inlier_ratio: 1.0 # pairs CALIBRATED; colmap's 0.8 → PLANAR → forward motion mistaken for rotation
 num_threads: -1         # per SfM run (-1: all cores); with workers > 1 processes share the cores
 refine_focal: false     # K is known (ingest); true lets bundle adjustment refine the focal length
 seed: ${seed}
