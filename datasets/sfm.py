@@ -40,8 +40,8 @@ class SfMResult:
 
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
-            overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 2048,
-            first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
+            overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 4096,
+            first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
             num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
             quiet: bool = True, work_dir: Path | None = None) -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K."""
@@ -66,7 +66,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         extraction.max_image_size = max_image_size
         extraction.num_threads = num_threads
         extraction.sift.max_num_features = max_num_features
-        extraction.sift.first_octave = first_octave  # -1 (default) upsamples 2x: slow, little gain here
+        extraction.sift.first_octave = first_octave  # -1 upsamples 2x: finds the fine texture (grass)
         pycolmap.extract_features(db, image_dir, image_names=list(image_names),
                                   camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                                   extraction_options=extraction, device=pycolmap.Device.cpu)
@@ -245,8 +245,8 @@ class CameraStage(Stage):
     name = "camera"
 
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
-                 overlap: int = 6, max_num_features: int = 2048, max_image_size: int = 1024,
-                 first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
+                 overlap: int = 6, max_num_features: int = 4096, max_image_size: int = 1024,
+                 first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
             num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
                  height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
         if pose_source not in ("sfm", "gt"):

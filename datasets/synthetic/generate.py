@@ -235,7 +235,8 @@ def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool =
         extent = np.ptp(motion.root[:, :2], axis=0).max()
         area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
         world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (traj.positions[:, :2], 1.8)], area=area,
-                           centre=motion.root[:, :2].mean(0), material=material, **wcfg)
+                           centre=motion.root[:, :2].mean(0), material=material,
+                           near=traj.positions[:, :2], **wcfg)
     K = intrinsics(spec.width, spec.height, spec.hfov_deg)
     return ClipScene(clip, times, motion, look, traj, world, K, (spec.width, spec.height), rng)
 

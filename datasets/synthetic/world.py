@@ -220,9 +220,12 @@ def _object_texture(rng, kind, size=256) -> np.ndarray:
 def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]] | None = None,
                n_objects: int = 40, area: float = 40.0, texture_size: int = 2048, texel: float = 0.03,
                material: str | None = None, centre: np.ndarray | None = None,
-               texture_variants: int = 3) -> World:
+               texture_variants: int = 3, near: np.ndarray | None = None, near_fraction: float = 0.5,
+               near_range: tuple[float, float] = (3.0, 12.0)) -> World:
     """Random world. `keep_out` lists (points (N, 2), radius) that objects must not come closer to
-    (the subject path, the camera path); `centre` (2,) is where objects are scattered around."""
+    (the subject path, the camera path); `centre` (2,) is where objects are scattered around.
+    A share `near_fraction` of the objects is placed `near_range` metres from the points `near`
+    (N, 2) (the camera path): close objects give structure from motion parallax off the ground plane."""
     material = material or str(rng.choice(GROUND_MATERIALS))
     if material not in GROUND_MATERIALS:
         raise ValueError(f"unknown ground material {material!r}; known: {', '.join(GROUND_MATERIALS)}")
@@ -241,7 +244,11 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
     while len(objects) < n_objects and tries < 20 * n_objects:
         tries += 1
         kind = str(rng.choice(OBJECT_KINDS, p=[0.35, 0.25, 0.25, 0.15]))
-        xy = centre + rng.uniform(-area / 2, area / 2, 2)
+        if near is not None and len(near) and rng.uniform() < near_fraction:
+            a = rng.uniform(0, 2 * np.pi)
+            xy = near[rng.integers(len(near))] + rng.uniform(*near_range) * np.array([np.cos(a), np.sin(a)])
+        else:
+            xy = centre + rng.uniform(-area / 2, area / 2, 2)
         radius = {"tree": 1.6, "rock": 1.0, "box": 2.5, "pole": 0.3}[kind]
         if any(np.min(np.linalg.norm(pts - xy, axis=1)) < r + radius for pts, r in keep_out if len(pts)):
             continue

@@ -127,6 +127,7 @@ def _cli(build_root, extra=()):
     return [sys.executable, "-m", "mimicam.datasets.build", "dataset=build_cached",
             f"dataset.source={build_root}", f"build_root={build_root}", "workers=1", "progress=false",
             "dataset.write.progress=false", "dataset.stages.camera.num_threads=1",
+            "dataset.stages.camera.first_octave=0", "dataset.stages.camera.max_num_features=2048",
             "dataset.stages.camera.min_frames=6", f"hydra.run.dir={build_root}/hydra", *extra]
 
 

@@ -124,7 +124,8 @@ def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch):
 def test_sfm_on_short_rendered_clip(tmp_path):
     clip = _clip(tmp_path, "orbiting", 16, seed=3)
     t0 = time.perf_counter()
-    CameraStage(num_threads=2).run(clip, tmp_path)
+    # the toy texture is coarse: octave 0 and 2048 features suffice and are ~3x faster than the defaults
+    CameraStage(num_threads=2, first_octave=0, max_num_features=2048).run(clip, tmp_path)
     secs = time.perf_counter() - t0
     z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
     ratio = z["registered"].mean()

@@ -4,9 +4,9 @@ pose_source: sfm        # sfm | gt (GT poses of synthetic clips: quick builds, n
 max_gap: 2              # unregistered gaps up to this many frames are interpolated (slerp R, lerp centre)
 min_frames: 12          # longest valid run shorter than this → clip rejected
 overlap: 6              # sequential matching: each frame is matched with the next `overlap` frames
-max_num_features: 2048  # SIFT features per frame
+max_num_features: 4096  # SIFT features per frame
 max_image_size: 1024
-first_octave: 0         # colmap default -1 upsamples 2x: ~3x slower extraction
+first_octave: -1        # -1 upsamples 2x: 5x more matches on rendered grass (1030 vs 183 inliers per pair); 0 is ~3x faster
 ransac_max_error: 1.0   # two-view RANSAC px (colmap 4): with max_H_inlier_ratio 1.0 keeps ground-plane
 max_H_inlier_ratio: 1.0 # pairs CALIBRATED; colmap's 0.8 → PLANAR → forward motion mistaken for rotation
 num_threads: -1         # per SfM run (-1: all cores); with workers > 1 processes share the cores

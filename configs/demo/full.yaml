@@ -1,0 +1,24 @@
+# @package _global_
+# A thesis-sized run (146 clips, 97 train / 49 test in the thesis; here 150 synthetic clips of 20 s):
+# hours on a CPU, minutes on a GPU machine.
+size:
+  n_clips: 150
+  clip_seconds: 20.0
+  workers: 2
+  epochs: 60
+  max_steps: null
+  batch_size: 32
+  eval_seeds: 3
+  flight_seconds: 20.0
+demo:
+  data_dir: data/demo_full
+  ckpt_dir: checkpoints/demo_full
+  random_clips: 50
+  only: null
+  build_overrides: []
+  train:
+    style: [train.epochs=100]
+    motion: [train.epochs=60]
+    viewpoint: [train.epochs=10]
+    planner: [train.epochs=10, train.batch_size=8]
+  eval_overrides: []

@@ -1,0 +1,166 @@
+"""`make demo` / `mimicam-demo`: the whole pipeline on synthetic data, one report folder at the end.
+
+render clips → build LeRobot datasets (SfM labels) → train every stage → evaluate on held-out clips and
+styles → export to TorchScript → fly the closed-loop test → report. Each step is the same console
+command a user would type (its log goes to `<run>/logs/<step>.log`), and each one skips work already
+done, so a rerun after an interruption continues instead of starting over. `demo=full` sizes the run
+like the thesis; `debug=default` shrinks it to a smoke run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+class DemoError(Exception):
+    """A pipeline step failed; the message names the step and its log."""
+
+
+def _bin(name: str) -> str:
+    exe = Path(sys.executable).parent / name
+    return str(exe) if exe.exists() else name
+
+
+def _size_overrides(size: DictConfig) -> list[str]:
+    out = []
+    for k, v in OmegaConf.to_container(size, resolve=True).items():
+        out.append(f"size.{k}={'null' if v is None else v}")
+    return out
+
+
+def run_step(name: str, argv: list[str], log_dir: Path, env: dict[str, str]) -> float:
+    """Run one console command, its output into `<log_dir>/<name>.log`; raise DemoError on failure."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{name}.log"
+    print(f"[demo] {name}: {' '.join(shlex.quote(a) for a in argv)}", flush=True)
+    t0 = time.time()
+    with open(log_path, "w") as log:
+        proc = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, env=env)
+    seconds = time.time() - t0
+    if proc.returncode != 0:
+        tail = log_path.read_text(errors="replace").splitlines()[-25:]
+        raise DemoError(f"step {name!r} failed (exit {proc.returncode}) after {seconds:.0f}s; "
+                        f"log: {log_path}\n" + "\n".join(tail))
+    print(f"[demo] {name}: done in {seconds:.0f}s", flush=True)
+    return seconds
+
+
+def _train_argv(stage: str, ckpt_dir: Path, extra: list[str], common: list[str]) -> list[str]:
+    argv = [_bin("mimicam-train"), f"stage={stage}", f"ckpt_dir={ckpt_dir}"] + common + extra
+    if (ckpt_dir / "last").exists():
+        argv.append("resume=true")  # continue (or no-op when the run already reached its end)
+    return argv
+
+
+def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
+    """The demo's steps as (name, argv) pairs."""
+    d = cfg.demo
+    data, ckpts = Path(str(d.data_dir)), Path(str(d.ckpt_dir))
+    size = _size_overrides(cfg.size)
+    seed = [f"seed={cfg.seed}"]
+    hyd = lambda step: [f"hydra.run.dir={run_dir / 'runs' / step}"]  # noqa: E731
+    synth, synth_rand = data / "synthetic", data / "synthetic_random"
+    built, built_rand = data / "built", data / "built_random"
+    lerobot = built / "lerobot"
+    ds = [f"dataset.root={lerobot}"]
+    steps: list[tuple[str, list[str]]] = [
+        ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + size + seed + hyd("synth")),
+        ("synth_random", [_bin("mimicam-synth"), "dataset=synthetic_random", f"out_dir={synth_rand}",
+                          f"size.n_clips={int(d.random_clips)}"]
+         + [o for o in size if not o.startswith("size.n_clips=")] + seed + hyd("synth_random")),
+        ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}"]
+         + list(d.build_overrides) + size + seed + hyd("build")),
+        ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}",
+                          "dataset.stages.camera.pose_source=gt"] + list(d.build_overrides) + size + seed
+         + hyd("build_random")),
+    ]
+    common = size + seed + ds
+    train = d.train
+    steps += [
+        ("train_style", _train_argv("style", ckpts / "style", list(train.style) + hyd("train_style"), common)),
+        ("train_motion", _train_argv("motion", ckpts / "motion", [f"stage.data.style_ckpt={ckpts / 'style'}"]
+                                     + list(train.motion) + hyd("train_motion"), common)),
+        ("train_motion_duan", _train_argv("motion", ckpts / "motion_duan",
+                                          ["model=motion_predictor_duan", f"stage.data.style_ckpt={ckpts / 'style'}"]
+                                          + list(train.motion) + hyd("train_motion_duan"), common)),
+        ("train_viewpoint", _train_argv("viewpoint", ckpts / "viewpoint", list(train.viewpoint)
+                                        + hyd("train_viewpoint"), common)),
+        ("train_planner", _train_argv("planner", ckpts / "planner", list(train.planner) + hyd("train_planner"),
+                                      common)),
+    ]
+    for stage in ("style", "motion", "motion_duan", "viewpoint", "planner"):
+        steps.append((f"export_{stage}", [_bin("mimicam-export"), f"ckpt={ckpts / stage}"] + hyd(f"export_{stage}")))
+    report_dir = run_dir / "report"
+    steps.append(("eval", [_bin("mimicam-eval"), "task=all", f"ckpt={ckpts}",
+                           f"tasks.viewpoint.random_root={built_rand / 'lerobot'}",
+                           f"tasks.flight.style_ckpt={ckpts / 'style'}", f"tasks.flight.motion_ckpt={ckpts / 'motion'}",
+                           f"tasks.flight.duan_ckpt={ckpts / 'motion_duan'}"]
+                  + list(d.eval_overrides) + common + [f"hydra.run.dir={report_dir}"]))
+    return steps
+
+
+def headline(report_dir: Path) -> dict[str, Any]:
+    """A few numbers worth printing, read from the evaluation's metrics files (whatever exists)."""
+    out: dict[str, Any] = {}
+    for task in ("style", "motion", "heldout", "viewpoint", "planner", "flight"):
+        path = report_dir / task / "metrics.json"
+        if path.exists():
+            m = json.loads(path.read_text())
+            out[task] = m.get("headline", {k: v for k, v in m.items() if isinstance(v, (int, float))})
+        elif (report_dir / task / "error.json").exists():
+            out[task] = json.loads((report_dir / task / "error.json").read_text())
+    return out
+
+
+def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1", MPLBACKEND="Agg")
+    steps = plan(cfg, run_dir)
+    only = set(cfg.demo.only or [])
+    times: dict[str, float] = {}
+    t0 = time.time()
+    for name, argv in steps:
+        if only and name not in only:
+            continue
+        times[name] = run_step(name, argv, run_dir / "logs", env)
+    report_dir = run_dir / "report"
+    summary = {"run_dir": str(run_dir), "report": str(report_dir / "report.md"), "seconds": times,
+               "total_seconds": time.time() - t0, "headline": headline(report_dir)}
+    (run_dir / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="demo")
+def _main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        summary = run_demo(cfg, run_dir)
+    except DemoError as e:
+        print(f"[demo] error: {e}", file=sys.stderr)
+        sys.exit(1)
+    print("[demo] step times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in summary["seconds"].items()))
+    print(f"[demo] total {summary['total_seconds'] / 60:.1f} min")
+    print("[demo] headline numbers:")
+    print(json.dumps(summary["headline"], indent=2, default=str))
+    print(f"[demo] report: {summary['report']}")
+    print(f"[demo] run folder: {run_dir}")
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()
