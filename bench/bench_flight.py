@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from mimicam.eval import flight as F
 from mimicam.eval.flight_sim import BestViewBaseline, FeatureTracker, FollowBaseline, GtPerception
 from mimicam.export.runtime.policy import OneShotPolicy

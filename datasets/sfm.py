@@ -42,9 +42,15 @@ class SfMResult:
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
             overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 4096,
             first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
-            num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
-            quiet: bool = True, work_dir: Path | None = None) -> SfMResult:
-    """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K."""
+            quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1,
+            refine_focal: bool = False, seed: int = 0, quiet: bool = True, work_dir: Path | None = None,
+            subject_boxes: np.ndarray | None = None, box_margin: float = 0.25,
+            init_pair: tuple[int, int] | None = None, mapper: str = "incremental") -> SfMResult:
+    """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K.
+
+    `subject_boxes` (T, 4) xywh: the moving subject is masked out of feature extraction (its box
+    grown by `box_margin` per side); features on it move with the camera, not with the scene.
+    """
     import pycolmap
 
     if quiet:
@@ -62,6 +68,8 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         reader = pycolmap.ImageReaderOptions()
         reader.camera_model = "PINHOLE"
         reader.camera_params = ",".join(str(float(x)) for x in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        if subject_boxes is not None:
+            reader.mask_path = str(_write_masks(tmp / "masks", image_names, subject_boxes, W, H, box_margin))
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.max_image_size = max_image_size
         extraction.num_threads = num_threads
@@ -74,6 +82,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         t1 = time.perf_counter()
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = overlap
+        pairing.quadratic_overlap = quadratic_overlap
         pairing.num_threads = num_threads
         matching = pycolmap.FeatureMatchingOptions()
         matching.num_threads = num_threads
@@ -88,14 +97,25 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
                                   verification_options=verify, device=pycolmap.Device.cpu)
         secs["match"] = time.perf_counter() - t1
         t2 = time.perf_counter()
-        opts = pycolmap.IncrementalPipelineOptions()
-        opts.num_threads = num_threads
-        opts.random_seed = seed
-        opts.ba_refine_focal_length = refine_focal
-        opts.ba_refine_principal_point = False
-        opts.ba_refine_extra_params = False
         (tmp / "sparse").mkdir()
-        models = pycolmap.incremental_mapping(db, image_dir, tmp / "sparse", options=opts)
+        if mapper == "global":  # GLOMAP: rotation averaging + global positioning, no initial pair
+            gopts = pycolmap.GlobalPipelineOptions()
+            gopts.num_threads = num_threads
+            gopts.random_seed = seed
+            models = pycolmap.global_mapping(db, image_dir, tmp / "sparse", options=gopts)
+        elif mapper == "incremental":
+            opts = pycolmap.IncrementalPipelineOptions()
+            opts.num_threads = num_threads
+            opts.random_seed = seed
+            opts.mapper.init_min_tri_angle = init_min_tri_angle
+            if init_pair is not None:  # frame indices → database image ids (1-based, in name order)
+                opts.init_image_id1, opts.init_image_id2 = int(init_pair[0]) + 1, int(init_pair[1]) + 1
+            opts.ba_refine_focal_length = refine_focal
+            opts.ba_refine_principal_point = False
+            opts.ba_refine_extra_params = False
+            models = pycolmap.incremental_mapping(db, image_dir, tmp / "sparse", options=opts)
+        else:
+            raise ValueError(f"mapper must be 'incremental' or 'global', got {mapper!r}")
         secs["map"] = time.perf_counter() - t2
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -126,6 +146,21 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         depth = float(np.median(z[z > 0])) if (z > 0).any() else float("nan")
     return SfMResult(R, t, reg, int(best.num_points3D()), float(best.compute_mean_reprojection_error()),
                      len(models), secs, depth)
+
+
+def _write_masks(folder: Path, names: list[str], boxes: np.ndarray, W: int, H: int, margin: float) -> Path:
+    """colmap feature masks `<name>.png`: 0 (no features) inside the grown subject box, 255 elsewhere."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, (x, y, w, h) in zip(names, np.asarray(boxes, float)):
+        m = np.full((H, W), 255, np.uint8)
+        if w > 0 and h > 0:
+            x0, y0 = int(max(0, x - margin * w)), int(max(0, y - margin * h))
+            x1, y1 = int(min(W, x + w * (1 + margin))), int(min(H, y + h * (1 + margin)))
+            m[y0:y1, x0:x1] = 0
+        cv2.imwrite(str(folder / f"{name}.png"), m)
+    return folder
 
 
 def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -247,7 +282,7 @@ class CameraStage(Stage):
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
                  overlap: int = 6, max_num_features: int = 4096, max_image_size: int = 1024,
                  first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
-            num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
+            quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
                  height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
         if pose_source not in ("sfm", "gt"):
             raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")

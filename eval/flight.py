@@ -31,11 +31,14 @@ import json
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, project, skeleton_centre
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.synthetic.errors import TrajectoryError
@@ -49,12 +52,12 @@ from mimicam.eval.flight_sim import (
     FlightError,
     FlightRecord,
     FollowBaseline,
+    FrameGimbal,
     GtPerception,
     SimDrone,
 )
 from mimicam.export.runtime.camera_motion import yaw_pitch
 from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
-from tqdm import tqdm
 
 MOVING = ("follow", "super-dolly")
 LEARNED = ("proposed", "duan")
@@ -98,7 +101,7 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
         if s not in STYLE_NAMES:
             raise FlightError(f"unknown style {s!r}; known: {', '.join(STYLE_NAMES)}")
     rng = np.random.default_rng([int(seed), 7])
-    T = max(int(round(seconds * fps)) + 1, 8)
+    T = max(round(seconds * fps) + 1, 8)
     times = np.arange(T) / fps
     height_m = float(rng.uniform(1.6, 1.9))
     look = random_look(rng, height_m)
@@ -186,6 +189,7 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
     kp3 = scene.motion.keypoints3d  # (N, 13, 3)
     R0 = scene.expert.R_c2w[0]
     drone = SimDrone(scene.expert.positions[0], *yaw_pitch(R0))
+    gimbal = FrameGimbal(scene.K)
     fg_hist: deque = deque(maxlen=8)
     bg_hist: deque = deque(maxlen=8)
     poses: list[tuple[np.ndarray, np.ndarray]] = []
@@ -233,8 +237,13 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
                 rec.status.append(cmd.status)
                 rec.step_ms.append(float(cmd.timings_ms.get("total", np.nan)))
                 t_traj = 0.0
+                drone.yaw_offset = 0.0
+                gimbal.new_segment(cmd, drone.pitch, dt_dec)
         if policy is not None and k < N - 1:
-            drone.advance(cmd.trajectory, t_traj, dt_frame, cmd.gimbal, gimbal_t0=t_traj)
+            x, y, w, h = gt.bbox_xywh  # the subject's box in this frame (the gimbal runs at the frame rate)
+            uv = np.array([x + w / 2, y + h / 2]) if w > 0 and h > 0 else np.full(2, np.nan)
+            g = gimbal.step(uv, cmd.trajectory, t_traj + dt_frame, drone.pitch, dt_frame)
+            drone.advance(cmd.trajectory, t_traj, dt_frame, g)
             t_traj += dt_frame
     return rec
 
@@ -375,6 +384,7 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from mimicam.eval.plots import grouped_bars
 
     plots = {}
@@ -415,7 +425,8 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
 
 # ---------------------------------------------------------------------------------------- models
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
-    """An exported `.pt` as is; a checkpoint folder exported (with the parity check) into out_dir."""
+    """An exported `.pt` as is; a checkpoint (or training root: its `best`, else `last`) exported with the
+    parity check into out_dir."""
     if path is None:
         return None
     p = Path(path)
@@ -426,7 +437,8 @@ def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
     from mimicam.export.main import export_checkpoint
     from mimicam.export.torchscript import TorchScriptExporter
 
-    return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name))
+    which = "best" if (p / "best").is_file() else "last"  # a training root: its best-validation checkpoint
+    return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name, which=which))
 
 
 def resolve_models(style_ckpt, motion_ckpt, duan_ckpt, *, ckpt_root, run_dir: Path, dataset: dict | None, size,
@@ -518,7 +530,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
     out_dir.mkdir(parents=True, exist_ok=True)
-    stride = int(round(fps / dataset_fps))
+    stride = round(fps / dataset_fps)
     if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
         raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
     dt = stride / fps
@@ -651,7 +663,7 @@ def write_training_set(root: str | Path, n_per_style: int = 6, seconds: float = 
         sids = data["style"][:, 0]
         cut = [0] + [j for j in range(1, len(sids)) if sids[j] != sids[j - 1]] + [len(sids)]
         segs = [{"style": STYLE_NAMES[int(sids[a])], "style_id": int(sids[a]), "start": a, "end": b}
-                for a, b in zip(cut[:-1], cut[1:])]
+                for a, b in pairwise(cut)]
         extra.append({"episode_index": i, "clip_id": f"sim_{i:04d}", "source": "flight-sim", "split": split,
                       "styles": styles, "segments": segs, "fps": fps / stride})
     if hasattr(ds, "finalize"):

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
 from mimicam.datasets.motion import (
     dense_flow,
@@ -67,6 +68,7 @@ class SimDrone:
         self.p = np.asarray(position, float).copy()  # (3,)
         self.v = np.zeros(3)
         self.a = np.zeros(3)
+        self.yaw_offset = 0.0
         self.yaw = float(yaw)
         self.pitch = float(np.clip(pitch, self.limits.pitch_min, self.limits.pitch_max))
         self.kp, self.kd, self.k_yaw, self.substeps = float(kp), float(kd), float(k_yaw), int(substeps)
@@ -75,14 +77,14 @@ class SimDrone:
     def R_c2w(self) -> np.ndarray:
         return level_rotation(self.yaw, self.pitch)
 
-    def advance(self, traj: Trajectory, t0: float, dt: float, gimbal: GimbalCommand | None,
-                gimbal_t0: float = 0.0) -> None:
-        """Fly from local time t0 to t0 + dt of `traj`. `gimbal` rates apply since the decision
-        (`gimbal_t0` = time since it was given, for the accumulated yaw correction)."""
+    def advance(self, traj: Trajectory, t0: float, dt: float, gimbal: GimbalCommand | None = None) -> None:
+        """Fly from local time t0 to t0 + dt of `traj`, the gimbal's (yaw, pitch) rates held over dt.
+        The heading tracks the planned yaw plus `yaw_offset`, the gimbal's yaw correction accumulated
+        since the segment began (set `yaw_offset = 0` when a new segment starts)."""
         lim = self.limits
         h = dt / self.substeps
-        yaw_rate_cmd = 0.0 if gimbal is None else float(gimbal.yaw_rate)
-        pitch_rate = 0.0 if gimbal is None else float(gimbal.pitch_rate)
+        yaw_rate_cmd = 0.0 if gimbal is None or not np.isfinite(gimbal.yaw_rate) else float(gimbal.yaw_rate)
+        pitch_rate = 0.0 if gimbal is None or not np.isfinite(gimbal.pitch_rate) else float(gimbal.pitch_rate)
         for i in range(self.substeps):
             t = t0 + (i + 1) * h
             ref = np.concatenate([traj.evaluate(t, 0), traj.evaluate(t, 1), traj.evaluate(t, 2)])  # (3, 4)
@@ -102,12 +104,47 @@ class SimDrone:
             if self.p[2] < lim.min_height:
                 self.p[2] = lim.min_height
                 self.v[2] = max(self.v[2], 0.0)
-            # heading: planned yaw + the gimbal's yaw correction accumulated since the decision
-            yaw_ref = ref[0, 3] + yaw_rate_cmd * (gimbal_t0 + t - t0)
-            err = float(np.angle(np.exp(1j * (yaw_ref - self.yaw))))
+            self.yaw_offset += yaw_rate_cmd * h
+            err = float(np.angle(np.exp(1j * (ref[0, 3] + self.yaw_offset - self.yaw))))
             rate = ref[1, 3] + yaw_rate_cmd + self.k_yaw * err if np.isfinite(err) else 0.0
             self.yaw += float(np.clip(rate, -lim.yaw_rate_max, lim.yaw_rate_max)) * h
             self.pitch = float(np.clip(self.pitch + pitch_rate * h, lim.pitch_min, lim.pitch_max))
+
+
+class FrameGimbal:
+    """The runtime's PD gimbal (export/runtime/gimbal.py, same gains) run at the render rate: it keeps
+    the subject where the plan puts it at that moment (the projection of the predicted subject position
+    from the planned pose), so it corrects only what the planned yaw / pitch leave."""
+
+    def __init__(self, K: np.ndarray, gimbal: PDGimbal | None = None):
+        self.K = np.asarray(K, float)
+        g = gimbal or PDGimbal()
+        self.pd = PDGimbal(g.kp, g.kd, g.pitch_min, g.pitch_max, g.max_rate)
+        self.pitch0 = 0.0
+        self.pitch1 = 0.0
+        self.subject = np.full(3, np.nan)
+
+    def new_segment(self, cmd: Command, pitch: float, dt: float) -> None:
+        """Targets of the decision: the predicted subject and the planned pitch at the segment's end."""
+        self.subject = np.asarray(cmd.subject_next, float)
+        self.pitch0 = float(pitch)
+        wp = cmd.waypoint
+        self.pitch1 = float(pitch) if wp is None or cmd.trajectory.is_hover or not np.isfinite(wp.pitch) \
+            else float(np.clip(wp.pitch, self.pd.pitch_min, self.pd.pitch_max))
+        self.duration = float(dt)
+
+    def desired_uv(self, traj: Trajectory, t: float) -> np.ndarray:
+        pose = traj.evaluate(t, 0)[0]  # (4,)
+        pitch = self.pitch0 + (self.pitch1 - self.pitch0) * min(max(t / self.duration, 0.0), 1.0)
+        R = level_rotation(float(pose[3]), pitch)
+        xc = R.T @ (self.subject - pose[:3])
+        return (self.K @ (xc / xc[2]))[:2] if np.all(np.isfinite(xc)) and xc[2] > 1e-6 else np.full(2, np.nan)
+
+    def step(self, subject_uv: np.ndarray, traj: Trajectory, t_next: float, pitch: float, dt: float) -> GimbalCommand:
+        """Rates for the next frame interval from the subject's pixel now and where the plan wants it."""
+        self.pd.pitch = float(pitch)
+        desired = self.desired_uv(traj, t_next)
+        return self.pd.step(subject_uv, desired, self.K, dt)
 
 
 # ------------------------------------------------------------------------------------- perception

@@ -10,7 +10,8 @@ boundary error (frames).
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +53,7 @@ def classification_scores(y_true: Sequence[int], y_pred: Sequence[int], n_classe
     return {
         "accuracy": float((y_true == y_pred).mean()),
         "macro_f1": float(f[present].mean()) if present.any() else 0.0,
-        "n": int(len(y_true)),
+        "n": len(y_true),
         "per_class": {names[c]: {"precision": float(p[c]), "recall": float(r[c]), "f1": float(f[c]),
                                  "support": int(s[c])} for c in range(n_classes)},
     }
@@ -65,7 +66,7 @@ def mean_std(values: Iterable[float]) -> dict[str, float]:
     v = v[np.isfinite(v)]
     if len(v) == 0:
         return {"mean": float("nan"), "std": float("nan"), "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "n": int(len(v))}
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "n": len(v)}
 
 
 def aggregate_seeds(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -16,8 +16,9 @@ then tested on every style's test pairs; the unseen style's error is reported ne
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -58,11 +59,11 @@ def per_style(err: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     for sid in sorted(np.unique(err["style_id"]).tolist()):
         sel = err["style_id"] == sid
         out[STYLE_NAMES[sid]] = {k: float(err[k][sel].mean()) for k in ERRORS} | {"n_pairs": int(sel.sum())}
-    out["all"] = {k: float(err[k].mean()) for k in ERRORS} | {"n_pairs": int(len(err["style_id"]))}
+    out["all"] = {k: float(err[k].mean()) for k in ERRORS} | {"n_pairs": len(err["style_id"])}
     return out
 
 
-def test_pairs(style_ckpt: str, episodes: Sequence[W.Episode], pairs_per_clip: int, seed: int) -> W.MotionData:
+def eval_pairs(style_ckpt: str, episodes: Sequence[W.Episode], pairs_per_clip: int, seed: int) -> W.MotionData:
     """DTW-matched content/demo pairs of the evaluation clips, embedded by the given extractor."""
     style_model = ck.load_model(style_ckpt)
     return W.MotionData(list(episodes), style_model, pairs_per_clip, flip=False, seed=seed)
@@ -82,10 +83,9 @@ def motion_checkpoint(method: str, seed: int, style_ckpt: str, *, ckpt_root, run
     if not train_missing:
         raise EvalError(f"no {method} motion checkpoint for seed {seed} trained on {style_ckpt}")
     over = ["stage=motion", f"model={METHODS[method]}", f"seed={seed}", f"dataset.root={dataset['root']}",
-            f"dataset.repo_id={dataset['repo_id']}", f"stage.data.style_ckpt={style_ckpt}"]
-    if exclude:
-        over += ["stage.data._target_=mimicam.eval.runs.motion_data",
-                 f"+stage.data.exclude_styles=[{','.join(str(int(s)) for s in exclude)}]"]
+            f"dataset.repo_id={dataset['repo_id']}", f"stage.data.style_ckpt={style_ckpt}",
+            "stage.data._target_=mimicam.eval.runs.motion_data",
+            f"+stage.data.exclude_styles=[{','.join(str(int(s)) for s in exclude)}]"]
     name = f"{tag}{method}/seed_{seed}"
     return train_stage(over, run_dir / "checkpoints" / "motion" / name, run_dir / "train_logs" / f"motion_{tag}{method}_{seed}".replace("/", "_"), size)
 
@@ -146,7 +146,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             path, style = hit
             key = _ckpt_root_of(style)
             if key not in pairs_cache:
-                pairs_cache[key] = test_pairs(style, episodes, pairs_per_clip, seed)
+                pairs_cache[key] = eval_pairs(style, episodes, pairs_per_clip, seed)
             first_style = first_style or key
             runs[m].append(per_style(pair_errors(ck.load_model(path), pairs_cache[key])))
             used[m].append({"motion": str(ck.resolve_checkpoint(path)), "style": str(ck.resolve_checkpoint(style))})
@@ -154,7 +154,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             style = style_checkpoints(["fg_bg_att"], [seed], ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
                                       size=size, train_missing=train_missing)["fg_bg_att"][seed]
             first_style = _ckpt_root_of(style)
-            pairs_cache[first_style] = test_pairs(style, episodes, pairs_per_clip, seed)
+            pairs_cache[first_style] = eval_pairs(style, episodes, pairs_per_clip, seed)
         runs["constant"].append(per_style(pair_errors(ConstantMotionBaseline(), pairs_cache[first_style])))
     result = {"split": used_split, "requested_split": split, "seeds": seed_list, "checkpoints": used,
               "methods": {m: {"label": LABELS[m], "per_seed": r, "mean_std": M.aggregate_seeds(r)}
@@ -188,7 +188,7 @@ def run_heldout(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str
         for seed in range(int(seeds)):
             style_ckpt = _heldout_style_ckpt(h, seed, ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
                                              size=size, train_missing=train_missing)
-            pairs = test_pairs(style_ckpt, episodes, pairs_per_clip, seed)
+            pairs = eval_pairs(style_ckpt, episodes, pairs_per_clip, seed)
             for m in methods:
                 path = motion_checkpoint(m, seed, style_ckpt, ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
                                          size=size, exclude=[h], train_missing=train_missing,

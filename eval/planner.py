@@ -10,8 +10,9 @@ peaks of the present keypoints; per (M, N) the mean per step, then mean ± std o
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch

@@ -7,16 +7,16 @@ per-horizon-step curves and mixed-clip segmentation timelines.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
 
-from mimicam.datasets.geometry import STYLE_NAMES  # noqa: E402
+from mimicam.datasets.geometry import STYLE_NAMES
 
 SNIPPET_LEN, SNIPPET_STRIDE = 8, 4
 

@@ -61,7 +61,7 @@ def section_style(r: dict[str, Any], run_dir: Path) -> str:
            f"Held-out `{r['split']}` clips: {r['n_clips']} single-style clips, seeds {r['seeds']} "
            "(mean ± std over seeds; a single number where there is one seed)."]
     rows, mixed_rows = [], []
-    for v, x in r["variants"].items():
+    for x in r["variants"].values():
         ms = x["mean_std"]
         rows.append([x["label"], _ms(ms["accuracy"]), _ms(ms["macro_f1"])]
                     + [_ms(ms["per_class"][n]["f1"], 2) for n in STYLE_NAMES])
@@ -170,7 +170,7 @@ def section_planner(r: dict[str, Any], run_dir: Path) -> str:
            f"Per-horizon-step errors on `{r['split']}` windows; flow EPE in cells per frame interval, keypoint "
            "errors as map MSE and peak distance (cells); copy-last-frame baseline on the same windows."]
     rows = []
-    for key, c in r["choices"].items():
+    for c in r["choices"].values():
         if "skipped" in c:
             rows.append([f"M={c['m']}, N={c['n']}", "skipped: " + c["skipped"], "", "", "", ""])
             continue
@@ -188,32 +188,32 @@ def section_planner(r: dict[str, Any], run_dir: Path) -> str:
 
 def section_flight(r: dict[str, Any], run_dir: Path) -> str:
     """Closed-loop flight results (eval/flight.py writes them): its own `table_md` if given, else the
-    `summary` as a policy x metric table, else every number; plus its plots and any flight/*.png."""
+    `summary` as a policy x metric table; every number in a folded list; its plots and any flight/*.png."""
     out = ["## Closed-loop flight (thesis Fig. 4.18-4.21)"]
     summary = r.get("summary")
     if isinstance(r.get("table_md"), str) and r["table_md"].strip():
         out.append(r["table_md"].strip())
     elif isinstance(summary, dict) and summary and all(isinstance(v, dict) for v in summary.values()):
         cols = list(dict.fromkeys(k for v in summary.values() for k in v))
-        cell = lambda x: _ms(x) if isinstance(x, dict) else (f"{x:.4g}" if isinstance(x, (int, float)) else str(x))  # noqa: E731
+        cell = lambda x: _ms(x) if isinstance(x, dict) else (f"{x:.4g}" if isinstance(x, (int, float)) else str(x))
         out.append(_table(["policy"] + cols, [[p] + [cell(v.get(c, "")) for c in cols] for p, v in summary.items()]))
-    else:
-        flat = []
+    flat = []
 
-        def walk(prefix: str, d: Any) -> None:
-            if isinstance(d, dict):
-                if set(d) >= {"mean", "std"}:
-                    flat.append([prefix, _ms(d)])
-                    return
-                for k, v in d.items():
-                    if k not in ("plots", "config"):
-                        walk(f"{prefix}.{k}" if prefix else k, v)
-            elif isinstance(d, (int, float)) and not isinstance(d, bool):
-                flat.append([prefix, f"{d:.4g}"])
+    def walk(prefix: str, d: Any) -> None:
+        if isinstance(d, dict):
+            if set(d) >= {"mean", "std"}:
+                flat.append([prefix, _ms(d)])
+                return
+            for k, v in d.items():
+                if k not in ("plots", "config"):
+                    walk(f"{prefix}.{k}" if prefix else k, v)
+        elif isinstance(d, (int, float)) and not isinstance(d, bool):
+            flat.append([prefix, f"{d:.4g}"])
 
-        walk("", r)
-        if flat:
-            out.append(_table(["metric", "value"], flat[:60]))
+    walk("", r)
+    if flat:
+        out.append("<details><summary>every number of flight/metrics.json</summary>\n\n"
+                   + _table(["metric", "value"], flat) + "\n\n</details>")
     plots = {k: v for k, v in dict(r.get("plots", {})).items() if isinstance(v, str)}
     listed = {str(Path(v)) for v in plots.values()}
     for png in sorted((run_dir / "flight").glob("*.png")):

@@ -9,8 +9,10 @@ pointer is a run, identified by its stored config) or trains what is missing wit
 from __future__ import annotations
 
 import json
+import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -124,12 +126,20 @@ def style_data(root: str, repo_id: str, exclude_styles: Sequence[int] = (), flip
 
 def motion_data(root: str, repo_id: str, style_ckpt: str, exclude_styles: Sequence[int] = (),
                 pairs_per_clip: int = 3, flip: bool = True, seed: int = 0) -> dict[str, W.StageData]:
-    """`mimicam.train.data.motion` without the clips of `exclude_styles`."""
+    """`mimicam.train.data.motion` without the clips of `exclude_styles`; validates on the training pairs
+    (with a warning) when the validation clips give none."""
     style_model = ck.load_model(style_ckpt)
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val = _train_val(root, repo_id, keys, exclude_styles)
-    return {"train": W.MotionData(train, style_model, pairs_per_clip, flip, seed),
-            "val": W.MotionData(val, style_model, pairs_per_clip, False, seed)}
+    train_data = W.MotionData(train, style_model, pairs_per_clip, flip, seed)
+    try:
+        val_data = W.MotionData(val, style_model, pairs_per_clip, False, seed)
+    except W.DatasetError:
+        # small builds often have one validation clip per style: no same-style pair to match
+        warnings.warn(f"dataset {root}: no validation pairs (a style needs two val clips); validating on the "
+                      "training pairs")
+        val_data = W.MotionData(train, style_model, pairs_per_clip, False, seed)
+    return {"train": train_data, "val": val_data}
 
 
 # -- evaluation data -----------------------------------------------------------------------------

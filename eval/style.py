@@ -17,8 +17,9 @@ segment is then classified by the majority of its predicted frame labels.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -194,7 +195,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             cm = M.confusion(cls["y_true"], cls["y_pred"])
             cm_sum += cm
             scores["confusion"] = cm.tolist()
-            scores["checkpoint"] = str(ck.resolve_checkpoint(path))
+            scores["checkpoint"], scores["seed"] = str(ck.resolve_checkpoint(path)), seed
             per_seed.append(scores)
             seg = evaluate_segmentation(model, episodes, **seg_cfg)
             seg_runs.append(seg)

@@ -6,9 +6,10 @@ _target_: mimicam.eval.flight.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
 policies: [proposed, duan, follow, best-view, expert]
-style_ckpt: null
-motion_ckpt: null
-duan_ckpt: null
+# top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
+style_ckpt: ${oc.select:style_ckpt,null}
+motion_ckpt: ${oc.select:motion_ckpt,null}
+duan_ckpt: ${oc.select:duan_ckpt,null}
 train_missing: false
 seconds: ${size.flight_seconds}
 mixed_seconds: 4.0     # a mixed demo lasts max(seconds, mixed_seconds): two styles need >= 2 s each

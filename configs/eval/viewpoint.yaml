@@ -1,5 +1,7 @@
 # Viewpoint prediction (thesis Table 4.2): trained on professional (dataset.root) vs random-camera clips,
-# tested on the professional test clips. random_root: a LeRobot dataset built from random-camera clips.
+# tested on the professional test clips. random_root: a LeRobot dataset built from random-camera clips:
+#   mimicam-synth dataset=synthetic_random out_dir=data/synthetic_random
+#   mimicam-build dataset.source=data/synthetic_random build_root=data/built_random  (-> data/built_random/lerobot)
 _target_: mimicam.eval.viewpoint.run
 random_root: null
 seeds: ${size.eval_seeds}

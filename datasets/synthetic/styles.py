@@ -260,7 +260,7 @@ def fly_through(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     P, u, tc = _pass_line(rng, ref, i0, start, offset, speed, height, v0, limits.v_max)
     yaw = np.arctan2(u[1], u[0])
     # look down at where the subject is half-way to the crossing
-    ahead = float(np.clip(0.7 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), 8.0, 20.0))
+    ahead = float(np.clip(0.5 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), 4.0, 12.0))
     pitch = -np.arctan2(P[i0, 2] - zc, ahead)
     from mimicam.datasets.geometry import yaw_pitch_to_R
     R = np.broadcast_to(yaw_pitch_to_R(yaw, pitch), (len(P), 3, 3)).copy()

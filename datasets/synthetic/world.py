@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 GROUND_MATERIALS = ("grass", "gravel", "tiles", "sand", "asphalt")
+SPOTS_PER_M2 = 12.0          # multi-scale spots on every ground material (features for SfM)
 OBJECT_KINDS = ("tree", "rock", "box", "pole")
 
 
@@ -56,7 +57,7 @@ def material_texture(rng: np.random.Generator, material: str, size: int, texel: 
     fine = rng.standard_normal((size, size)).astype(np.float32)
     if material == "grass":
         img = _colour_map(n, _jitter(rng, (30, 80, 45)), _jitter(rng, (70, 160, 110)))
-        img += 28 * fine[..., None] * np.array([0.6, 1.0, 0.8], np.float32)
+        img += 14 * fine[..., None] * np.array([0.6, 1.0, 0.8], np.float32)
     elif material == "gravel":
         img = _colour_map(n, _jitter(rng, (90, 95, 100)), _jitter(rng, (175, 180, 185)))
         img += 30 * fine[..., None]
@@ -84,14 +85,22 @@ def material_texture(rng: np.random.Generator, material: str, size: int, texel: 
         _stones(rng, img, size, texel, count=int(0.5 * (size * texel) ** 2), r=(0.01, 0.04))
     else:
         raise ValueError(f"unknown ground material {material!r}; known: {', '.join(GROUND_MATERIALS)}")
+    # multi-scale spots in the material's own colours (clover, pebbles, stains)
+    mean = img.reshape(-1, 3).mean(0)
+    _stones(rng, img, size, texel, count=SPOTS_PER_M2 * (size * texel) ** 2, r=(0.02, 0.25), log=True, tint=mean)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _stones(rng, img, size, texel, count, r):
-    count = min(count, 60000)
+def _stones(rng, img, size, texel, count, r, log=False, tint=None):
+    """Scatter filled discs (pebbles, leaves, spots) of radius r = (lo, hi) metres; log-uniform radii
+    give blobs at every scale, which keeps features matchable when the camera approaches."""
+    count = min(int(count), 60000)
     xs, ys = rng.uniform(0, size, count), rng.uniform(0, size, count)
-    rs = rng.uniform(r[0], r[1], count) / texel
-    cols = rng.uniform(40, 230, (count, 1)) * np.ones((1, 3)) + rng.uniform(-15, 15, (count, 3))
+    rs = (np.exp(rng.uniform(np.log(r[0]), np.log(r[1]), count)) if log else rng.uniform(r[0], r[1], count)) / texel
+    if tint is None:
+        cols = rng.uniform(40, 230, (count, 1)) * np.ones((1, 3)) + rng.uniform(-15, 15, (count, 3))
+    else:
+        cols = np.clip(np.asarray(tint, float) * rng.uniform(0.35, 1.6, (count, 1)) + rng.uniform(-25, 25, (count, 3)), 0, 255)
     for x, y, rad, c in zip(xs, ys, rs, cols):
         cv2.circle(img, (int(x), int(y)), max(1, int(rad)), c.tolist(), -1, cv2.LINE_AA)
 

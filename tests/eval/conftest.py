@@ -35,7 +35,7 @@ def make_clip(styles: np.ndarray, rng: np.random.Generator, random_camera: bool 
     t = np.arange(T) / FPS
     s = styles.astype(np.float64)
     phase = rng.uniform(0, 2 * np.pi)
-    noise = lambda *shape, k=0.01: rng.normal(0, k, shape)  # noqa: E731
+    noise = lambda *shape, k=0.01: rng.normal(0, k, shape)
     fg = np.stack([0.5 + 0.1 * np.sin((0.4 + 0.3 * s) * t + phase), 0.45 + 0.04 * s,
                    0.08 + 0.02 * s, 0.15 + 0.05 * s + 0.01 * t * (s == 1),
                    np.cos(0.6 * s + 0.2 * t * (s == 3)), np.sin(0.6 * s + 0.2 * t * (s == 3))], 1) + noise(T, 6)
@@ -73,7 +73,7 @@ def write_dataset(root: Path, clips: list[dict], with_maps: bool = False) -> Pat
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    F = lambda shape: {"dtype": "float32", "shape": shape, "names": None}  # noqa: E731
+    F = lambda shape: {"dtype": "float32", "shape": shape, "names": None}
     feats = {"observation.fg": F((6,)), "observation.bg_motion": F((2, 8, 8)),
              "action.camera_motion": F((7,)), "action.camera_motion_gt": F((7,)), "observation.shot": F((5,)),
              "style": {"dtype": "int64", "shape": (1,), "names": None},

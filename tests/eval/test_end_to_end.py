@@ -91,6 +91,15 @@ def test_constant_motion_error_matches_the_dataset(eval_run, eval_datasets):
         assert r["methods"][m]["mean_std"]["all"]["direction"]["mean"] < math.pi
 
 
+def test_heldout_trainings_never_see_the_held_out_style(eval_run, eval_datasets):
+    from mimicam.eval.runs import excluded_styles, find_runs, style_data
+
+    data = style_data(eval_datasets["main"], eval_datasets["repo_id"], exclude_styles=[3])
+    assert 3 not in data["train"].tensors["style"].tolist() and 3 not in data["val"].tensors["style"].tolist()
+    held = [r for r in find_runs(eval_run[0] / "checkpoints") if excluded_styles(r)]
+    assert {r["stage"] for r in held} == {"style", "motion"} and all(excluded_styles(r) == [3] for r in held)
+
+
 def test_heldout_and_viewpoint_and_planner(eval_run):
     run_dir = eval_run[0]
     h = _load(run_dir, "heldout")["held_out"]["orbiting"]

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from torch import nn
+
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
 from mimicam.eval import flight as F
 from mimicam.eval.flight_sim import (
@@ -25,7 +27,6 @@ from mimicam.export.runtime.minsnap import hover
 from mimicam.export.runtime.policy import OneShotPolicy
 from mimicam.export.torchscript import export_model
 from mimicam.train.run_log import RunLogger
-from torch import nn
 
 W, H = 160, 120
 SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits
@@ -237,3 +238,7 @@ def test_config_composes_with_debug_sizes():
     assert f._target_ == "mimicam.eval.flight.run"
     assert (f.seconds, f.width, f.height, f.fps, f.dataset_fps) == (3.0, 320, 240, 12, 4)
     assert list(f.policies) == list(F.ALL_POLICIES)
+    assert f.style_ckpt is None and f.duan_ckpt is None
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=["task=flight", "+style_ckpt=/m/style.pt", "+motion_ckpt=/m/mp.pt"])
+    assert (cfg.tasks.flight.style_ckpt, cfg.tasks.flight.motion_ckpt) == ("/m/style.pt", "/m/mp.pt")

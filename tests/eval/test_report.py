@@ -20,14 +20,14 @@ def _fake_run(root: Path) -> Path:
     for name in ("style_confusion", "motion_omega", "viewpoint_errors", "planner_flow_epe"):
         (root / "plots" / f"{name}.png").write_bytes(PNG)
     per_class = {n: {"precision": ms(1.0), "recall": ms(1.0), "f1": ms(0.5), "support": ms(2)} for n in STYLE_NAMES}
-    variant = lambda label, acc: {"label": label, "mean_std": {"accuracy": ms(acc, 0.01, 3), "macro_f1": ms(acc),  # noqa: E731
+    variant = lambda label, acc: {"label": label, "mean_std": {"accuracy": ms(acc, 0.01, 3), "macro_f1": ms(acc),
                                                               "per_class": per_class},
                                   "mixed": {"n_clips": 2, "mean_std": {"frame_accuracy": ms(0.8), "boundary_error": ms(3.0),
                                                                        "segment_accuracy": ms(0.75)}}}
     style = {"split": "test", "n_clips": 10, "seeds": [0, 1, 2],
              "variants": {"fg_only": variant("FG-only", 0.4), "fg_bg_att": variant("FG+BG+Att", 0.9123)},
              "plots": {"confusion": "plots/style_confusion.png"}}
-    errs = lambda w: {s: {"omega": ms(w), "direction": ms(0.2), "scale": ms(0.01)} for s in list(STYLE_NAMES) + ["all"]}  # noqa: E731
+    errs = lambda w: {s: {"omega": ms(w), "direction": ms(0.2), "scale": ms(0.01)} for s in list(STYLE_NAMES) + ["all"]}
     motion = {"split": "test", "seeds": [0], "plots": {"omega": "plots/motion_omega.png"},
               "methods": {"proposed": {"label": "proposed", "mean_std": errs(0.0111)},
                           "duan": {"label": "Duan", "mean_std": errs(0.0222)},
