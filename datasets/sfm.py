@@ -45,7 +45,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
             quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1,
             refine_focal: bool = False, seed: int = 0, quiet: bool = True, work_dir: Path | None = None,
             subject_boxes: np.ndarray | None = None, box_margin: float = 0.25,
-            init_pair: tuple[int, int] | None = None, mapper: str = "incremental") -> SfMResult:
+            init_pair: tuple[int, int] | None = None, mapper: str = "global") -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K.
 
     `subject_boxes` (T, 4) xywh: the moving subject is masked out of feature extraction (its box
@@ -102,6 +102,9 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
             gopts = pycolmap.GlobalPipelineOptions()
             gopts.num_threads = num_threads
             gopts.random_seed = seed
+            ba = gopts.mapper.bundle_adjustment
+            ba.refine_focal_length = refine_focal  # K is known: GLOMAP refines it by default
+            ba.refine_extra_params = False
             models = pycolmap.global_mapping(db, image_dir, tmp / "sparse", options=gopts)
         elif mapper == "incremental":
             opts = pycolmap.IncrementalPipelineOptions()
@@ -282,16 +285,18 @@ class CameraStage(Stage):
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
                  overlap: int = 6, max_num_features: int = 4096, max_image_size: int = 1024,
                  first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
-            quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1, refine_focal: bool = False, seed: int = 0,
-                 height_prior: float = 1.8, rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
+                 mapper: str = "global", mask_subject: bool = False, num_threads: int = -1,
+                 refine_focal: bool = False, seed: int = 0, height_prior: float = 1.8,
+                 rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
         if pose_source not in ("sfm", "gt"):
             raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")
         self.pose_source, self.max_gap, self.min_frames = pose_source, int(max_gap), int(min_frames)
         self.sfm_options = dict(overlap=int(overlap), max_num_features=int(max_num_features),
                                 max_image_size=int(max_image_size), first_octave=int(first_octave),
                                 ransac_max_error=float(ransac_max_error),
-                                max_H_inlier_ratio=float(max_H_inlier_ratio),
+                                max_H_inlier_ratio=float(max_H_inlier_ratio), mapper=str(mapper),
                                 num_threads=int(num_threads), refine_focal=bool(refine_focal), seed=int(seed))
+        self.mask_subject = bool(mask_subject)
         self.height_prior, self.rest_eps = float(height_prior), float(rest_eps)
         self.real_scene_depth = float(real_scene_depth)
 
@@ -329,7 +334,8 @@ class CameraStage(Stage):
             work = build_root / "stages" / self.name / ".work"
             work.mkdir(parents=True, exist_ok=True)
             try:
-                res = run_sfm(frame_dir, names, K, (W, H), work_dir=work, **self.sfm_options)
+                boxes = per["bbox_xywh"] if self.mask_subject else None
+                res = run_sfm(frame_dir, names, K, (W, H), work_dir=work, subject_boxes=boxes, **self.sfm_options)
             except SfMError as e:
                 raise self._reject(clip, str(e)) from None
             R, t, reg = res.R_c2w, res.t_c2w, res.registered

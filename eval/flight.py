@@ -326,6 +326,30 @@ def score(flown: FlightRecord, demo: FlightRecord, size: tuple[int, int], fps: f
     return out
 
 
+def open_loop_errors(learned: LearnedPolicy, expert: FlightRecord, fps: float, height: int,
+                     stride: int = 3) -> dict[str, float]:
+    """One-step (ω, v, s) errors of the learned predictor along the scripted expert's flight of the same
+    scene, i.e. without feedback (what thesis Table 4.8 measures), to set beside the closed-loop numbers:
+    window -7..0 of fg / bg, the expert's label at 0 in, its label at +1 as the target."""
+    from mimicam.eval.metrics import camera_motion_errors
+
+    D = len(expert.sampled)
+    if D < 9:
+        return {}
+    R = np.stack([expert.R_c2w[k] for k in expert.sampled])  # (D, 3, 3)
+    t = np.stack([expert.positions[k] for k in expert.sampled])  # (D, 3)
+    fg = np.asarray(expert.fg, np.float32)  # (D, 6)
+    bg = np.asarray(expert.bg_motion, np.float32).reshape(D, 128)
+    labels = camera_motion_labels(R, t, np.arange(D) * stride / fps, fg[:, 3] * height, height)  # (D, 7)
+    pred, true = [], []
+    for i in range(7, D - 1):
+        learned.set_progress(i / (D - 1))
+        pred.append(learned.policy.predict_motion(fg[i - 7:i + 1], bg[i - 7:i + 1], labels[i]))
+        true.append(labels[i + 1])
+    e = camera_motion_errors(np.asarray(pred), np.asarray(true))
+    return {f"open_loop_{k}": float(np.mean(v)) for k, v in e.items()}
+
+
 # ----------------------------------------------------------------------------------------- outputs
 def _label(img: np.ndarray, text: str) -> np.ndarray:
     img = img.copy()
@@ -359,14 +383,30 @@ def _aligned_demo_path(demo: Scene, scene: Scene) -> np.ndarray:
     return (demo.expert.positions - rd.smooth[0]) @ Rz.T + rs.smooth[0]
 
 
-def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]) -> str:
-    """One row per (demo, policy) with the main metrics."""
+def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str],
+                   summary: dict[str, dict[str, float]] | None = None) -> str:
+    """Markdown: the mean over demos per policy (when `summary` is given), then one row per (demo, policy)."""
     cols = [("pos px", "position_error_px", 1), ("size", "size_error", 3), ("orient °", "orientation_error_deg", 1),
             ("flow EPE", "flow_epe", 3), ("bg EPE px", "bg_epe_px", 2), ("lost", "lost_fraction", 2), ("centre px", "centre_offset_px", 1),
             ("min dist m", "min_distance_m", 2), ("in 2 m", "safety_violations", 0), ("jerk rms", "jerk_rms", 1),
             ("hover", "hover_fraction", 2), ("ms/step", "step_ms", 2)]
-    lines = ["| demo | policy | " + " | ".join(c[0] for c in cols) + " |",
-             "| --- | --- | " + " | ".join("---" for _ in cols) + " |"]
+    lines = []
+    if summary:
+        lines += [f"Mean over the {len(results)} demos (min distance: the worst demo; in 2 m: frames, all demos):", "",
+                  "| policy | " + " | ".join(c[0] for c in cols[:-1]) + " |",
+                  "| --- | " + " | ".join("---" for _ in cols[:-1]) + " |"]
+        lines += [f"| {p} | " + " | ".join(f"{summary[p][k]:.{d}f}" for _, k, d in cols[:-1]) + " |"
+                  for p in policies if p in summary]
+        ol = [p for p in policies if p in summary and "open_loop_omega" in summary[p]]
+        if ol:
+            lines += ["", "Learned predictors without feedback, one step along the expert's flight of the same "
+                      "scenes (mean over demos): " + "; ".join(
+                          f"{p}: ω {summary[p]['open_loop_omega']:.3f} rad/s, direction "
+                          f"{summary[p]['open_loop_direction']:.3f} rad, scale {summary[p]['open_loop_scale']:.3f}"
+                          for p in ol)]
+        lines += ["", "Per demo (each flown in a new scene):", ""]
+    lines += ["| demo | policy | " + " | ".join(c[0] for c in cols) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in cols) + " |"]
     for demo, per in results.items():
         for pol in policies:
             r = per.get(pol)
@@ -571,6 +611,10 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
             flights[pol_name] = rec
             per[pol_name] = score(rec, demo_rec, scene.size, fps)
+        if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
+            for pol_name in (p for p in LEARNED if p in flights):
+                pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {})
+                per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
         results[name] = per
         if video and flights:
             write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
@@ -588,14 +632,17 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             summary[p] = {k: float(np.mean([r[k] for r in rows])) for k in SUMMARY_KEYS}
             summary[p]["min_distance_m"] = float(min(r["min_distance_m"] for r in rows))  # worst demo
             summary[p]["safety_violations"] = int(sum(r["safety_violations"] for r in rows))  # all demos
+            for k in ("open_loop_omega", "open_loop_direction", "open_loop_scale"):
+                if all(k in r for r in rows):
+                    summary[p][k] = float(np.mean([r[k] for r in rows]))
     plots = _plots(out_dir, scored, policies, log)
-    table = table_markdown(scored, policies)
+    table = table_markdown(scored, policies, summary)
     (out_dir / "table.md").write_text(table + "\n")
     metrics = {"summary": summary, "demos": results, "plots": plots,
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
                           "policies": list(policies),
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
-               "table_md": "flight/table.md"}
+               "table_md": table}  # eval/report.py puts this markdown in the report (also flight/table.md)
     tmp = out_dir / "metrics.json.tmp"
     tmp.write_text(json.dumps(metrics, indent=1, default=_json_default))
     tmp.replace(out_dir / "metrics.json")

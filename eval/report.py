@@ -72,15 +72,20 @@ def section_style(r: dict[str, Any], run_dir: Path) -> str:
                                _ms(m.get("boundary_error"), 1), _ms(m.get("segment_accuracy"))])
     out.append(_table(["ablation", "accuracy", "macro F1"] + [f"F1 {n}" for n in STYLE_NAMES], rows))
     accs = {x["label"]: x["mean_std"]["accuracy"]["mean"] for x in r["variants"].values()}
-    best = max(accs, key=accs.get) if accs else None
+    top = max(accs.values()) if accs else float("nan")
+    best = [k for k, a in accs.items() if a == top]
+    if best == ["FG+BG+Att"]:
+        verdict = " — FG+BG+Att is best, as in the thesis."
+    elif "FG+BG+Att" in best:
+        verdict = " — FG+BG+Att ties for best (the thesis has it strictly best)."
+    else:
+        verdict = " — not the thesis' ordering (FG+BG+Att best)."
     out.append("**Thesis:** Fig. 4.16 shows the confusion matrices of the four ablations (no numbers in the "
                "text); FG+BG beats the single-branch variants and FG+BG+Att is best; orbiting relies more on the "
-               "background, follow on the foreground. **Here:** best mean accuracy is "
-               f"{best} ({accs.get(best, float('nan')):.3f})" + (" — the thesis' ordering holds at the top."
-                                                                if best == "FG+BG+Att" else
-                                                                " — not the thesis' ordering (FG+BG+Att best).")
-               + " **Gap:** synthetic clips and short trainings sized by `size.*`, not the thesis' 49 real test "
-                 "videos; the thesis does not state its accuracies, so only the ordering can be compared.")
+               f"background, follow on the foreground. **Here:** best mean accuracy {top:.3f} by "
+               f"{', '.join(best)}{verdict} **Gap:** synthetic clips and short trainings sized by `size.*`, not the "
+               "thesis' 49 real test videos; the thesis does not state its accuracies, so only the ordering can be "
+               "compared.")
     if mixed_rows:
         out.append("### Mixed-style clips: segmentation, then per-segment classification")
         out.append(_table(["ablation", "clips", "frame accuracy", "boundary error (frames)", "segment accuracy"],

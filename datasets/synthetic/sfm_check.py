@@ -32,7 +32,8 @@ class SfmResult:
 
 
 def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str | Path,
-            overlap: int = 5, num_threads: int = 2, max_features: int = 4000) -> SfmResult:
+            overlap: int = 5, num_threads: int = 2, max_features: int = 4000,
+            init_max_forward_motion: float | None = None, refine_intrinsics: bool = False) -> SfmResult:
     """Incremental SfM on frames (T, H, W, 3) BGR with known pinhole K; compares the registered
     camera centres to the GT centres t_c2w (T, 3)."""
     import pycolmap
@@ -50,7 +51,8 @@ def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str 
         db.unlink()
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "PINHOLE"
-    reader.camera_params = ",".join(str(x) for x in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+    # COLMAP puts the centre of the top-left pixel at (0.5, 0.5), OpenCV at (0, 0)
+    reader.camera_params = ",".join(str(x) for x in (K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5))
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = num_threads
     extraction.sift.max_num_features = max_features
@@ -61,10 +63,12 @@ def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str 
     pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.cpu)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = num_threads
-    opts.ba_refine_focal_length = False
+    opts.ba_refine_focal_length = refine_intrinsics
     opts.ba_refine_principal_point = False
     opts.ba_refine_extra_params = False
     opts.random_seed = 0
+    if init_max_forward_motion is not None:
+        opts.mapper.init_max_forward_motion = init_max_forward_motion
     out = work / "sparse"
     out.mkdir(exist_ok=True)
     recs = pycolmap.incremental_mapping(db, img_dir, out, options=opts)

@@ -151,7 +151,7 @@ def test_outputs_video_table_report(flown):
         assert (run_dir / rel).stat().st_size > 1000
     assert (run_dir / "eval_flight.rrd").stat().st_size > 10_000  # the 3D paths were logged
     text = write_report(run_dir).read_text()
-    assert "Closed-loop flight" in text and "summary.follow.position_error_px" in text
+    assert "Closed-loop flight" in text and "| orbiting | follow |" in text and "| follow | " in text
 
 
 def _scene(style="follow", seed=11):
@@ -171,6 +171,25 @@ def test_nan_model_output_hovers(models):
     p = np.asarray(rec.positions)
     assert np.abs(p - p[0]).max() < 1e-6  # started at rest and held its pose
     assert F.path_metrics(rec, scene.fps)["hover_fraction"] == 1.0
+
+
+def test_open_loop_errors_match_an_independent_computation(models):
+    """A predictor that always says (0, 0, 0, 0, 0, 1, 0.25): its one-step errors along the expert's
+    flight are |ω_label|, the angle of the label direction to +z and |s_label - 0.25|."""
+    from mimicam.datasets.labels import camera_motion_labels
+
+    scene = _scene("orbiting", seed=3)
+    expert = F.fly(scene, None, keep_frames=False)
+    pol = OneShotPolicy(models["style"], models["motion"], scene.K, scene.size, subject_height=scene.motion.height)
+    fg, bg = np.asarray(expert.fg, np.float32), np.asarray(expert.bg_motion, np.float32).reshape(-1, 128)
+    e = F.open_loop_errors(F.LearnedPolicy(pol, fg, bg), expert, scene.fps, H)
+    k = expert.sampled
+    lab = camera_motion_labels(np.stack([expert.R_c2w[i] for i in k]), np.stack([expert.positions[i] for i in k]),
+                               np.arange(len(k)) * 0.25, fg[:, 3] * H, H)[8:]  # targets of steps 7..D-2
+    assert e["open_loop_omega"] == pytest.approx(np.linalg.norm(lab[:, :3], axis=1).mean(), rel=1e-5)
+    assert e["open_loop_direction"] == pytest.approx(np.arccos(np.clip(lab[:, 5], -1, 1)).mean(), rel=1e-4)
+    assert e["open_loop_scale"] == pytest.approx(np.abs(lab[:, 6] - 0.25).mean(), rel=1e-4)
+    assert e["open_loop_omega"] > 0.05  # an orbit turns: the fixed predictor is measurably wrong
 
 
 def test_safety_sphere_forced_and_counted():

@@ -61,7 +61,7 @@ def test_report_tables_and_links(tmp_path):
     for heading in ("Fig. 4.16", "Table 4.8", "Table 4.2", "§4.3", "Closed-loop flight"):
         assert heading in text, heading
     assert "0.912 ± 0.010" in text                    # style accuracy from the JSON
-    assert "FG+BG+Att (0.912)" in text and "ordering holds" in text
+    assert "best mean accuracy 0.912 by FG+BG+Att — FG+BG+Att is best, as in the thesis." in text
     assert "| 0.011 |" in text and "0.043±0.012" in text   # ours and the thesis' Table 4.8 fly-by ω
     assert "lower ω error in 5 of 5 styles" in text
     assert "| 12.5 |" in text and "| 11 | 0.33 |" in text

@@ -9,6 +9,9 @@ max_image_size: 1024
 first_octave: -1        # -1 upsamples 2x: 5x more matches on rendered grass (1030 vs 183 inliers per pair); 0 is ~3x faster
 ransac_max_error: 1.0   # two-view RANSAC px (colmap 4): with max_H_inlier_ratio 1.0 keeps ground-plane
 max_H_inlier_ratio: 1.0 # pairs CALIBRATED; colmap's 0.8 → PLANAR → forward motion mistaken for rotation
+mapper: global          # global (GLOMAP: rotation averaging) | incremental. Incremental turned dolly and
+                        # fly-through motion into in-place rotation (ω err 0.5 rad/s, direction 85°)
+mask_subject: false     # mask the perception box out of feature extraction (the subject moves)
 num_threads: -1         # per SfM run (-1: all cores); with workers > 1 processes share the cores
 refine_focal: false     # K is known (ingest); true lets bundle adjustment refine the focal length
 seed: ${seed}
