@@ -18,6 +18,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import (
     STYLE_NAMES,
     intrinsics,
@@ -26,7 +27,7 @@ from mimicam.datasets.synthetic import render
 from mimicam.datasets.synthetic.generate import SyntheticDataset, generate_clip
 from mimicam.datasets.synthetic.motion import procedural_motion
 from mimicam.datasets.synthetic.render import random_look, render_frame
-from mimicam.datasets.synthetic.styles import Limits, make_trajectory, subject_ref
+from mimicam.datasets.synthetic.styles import Limits, TrajectoryError, make_trajectory, subject_ref
 from mimicam.datasets.synthetic.world import make_world
 
 

@@ -37,6 +37,7 @@ class SfMResult:
     n_models: int
     seconds: dict            # extract / match / map / total
     median_depth: float = float("nan")  # median depth of the model's points over registered frames
+    points: np.ndarray | None = None    # (N, 3) a subsample of the model's 3D points (world)
 
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
@@ -148,7 +149,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         z = np.einsum("tnk,tk->tn", sub[None] - t[reg][:, None], R[reg][:, :, 2])  # (n_reg, N) depths
         depth = float(np.median(z[z > 0])) if (z > 0).any() else float("nan")
     return SfMResult(R, t, reg, int(best.num_points3D()), float(best.compute_mean_reprojection_error()),
-                     len(models), secs, depth)
+                     len(models), secs, depth, pts[:: max(1, len(pts) // 5000)] if len(pts) else None)
 
 
 def _write_masks(folder: Path, names: list[str], boxes: np.ndarray, W: int, H: int, margin: float) -> Path:
@@ -254,14 +255,37 @@ def apply_similarity(s: float, Rs: np.ndarray, ts: np.ndarray, R_c2w: np.ndarray
     return Rs @ R_c2w, (s * (Rs @ np.asarray(t_c2w).T)).T + ts
 
 
-def gravity_align(R_c2w: np.ndarray, t_c2w: np.ndarray, mask: np.ndarray):
-    """Rotate an SfM frame (no gravity known) so that the mean camera "up" (-y axis) is world +z.
+def ground_normal(points: np.ndarray, centres: np.ndarray, keep: float = 0.7) -> np.ndarray | None:
+    """Up direction (3,) from the dominant plane of the SfM points, oriented towards the cameras.
 
-    Aerial cameras rarely roll, so their average up vector is a fair estimate of gravity for real
-    clips. Returns the rotated (R_c2w, t_c2w) and the rotation applied.
+    Aerial footage sees mostly the ground: the normal of a trimmed least-squares plane through the
+    points (the 70% nearest to a first fit) is gravity. None with fewer than 50 points.
     """
-    up = -np.asarray(R_c2w)[np.asarray(mask, bool)][:, :, 1].mean(0)
-    up = up / max(np.linalg.norm(up), 1e-12)
+    P = np.asarray(points, float)
+    if P is None or len(P) < 50:
+        return None
+    sel = P
+    for _ in range(2):
+        c = np.median(sel, axis=0)
+        _, _, Vt = np.linalg.svd(sel - c, full_matrices=False)
+        n = Vt[2]
+        r = np.abs((P - c) @ n)
+        sel = P[r <= np.quantile(r, keep)]
+    if np.mean((np.asarray(centres, float) - c) @ n) < 0:
+        n = -n
+    return n / np.linalg.norm(n)
+
+
+def gravity_align(R_c2w: np.ndarray, t_c2w: np.ndarray, mask: np.ndarray, up: np.ndarray | None = None):
+    """Rotate an SfM frame (no gravity known) so that `up` becomes world +z.
+
+    `up` defaults to the mean camera "up" (-y axis), right only for level cameras; for aerial clips
+    pass the ground normal (`ground_normal`): a camera pitched down by p has its -y axis p away from
+    gravity. Returns the rotated (R_c2w, t_c2w) and the rotation applied.
+    """
+    if up is None:
+        up = -np.asarray(R_c2w)[np.asarray(mask, bool)][:, :, 1].mean(0)
+    up = np.asarray(up, float) / max(np.linalg.norm(up), 1e-12)
     z = np.array([0.0, 0.0, 1.0])
     axis = np.cross(up, z)
     s, c = np.linalg.norm(axis), float(up @ z)
@@ -353,7 +377,8 @@ class CameraStage(Stage):
             s, Rs, tsim = align_to_reference(R[use], t[use], R_gt[use], t_gt[use])
             R, t = apply_similarity(s, Rs, tsim, R, t)
         elif gt is None:
-            R, t, _ = gravity_align(R, t, use)
+            up = ground_normal(res.points, t[use]) if self.pose_source == "sfm" and res.points is not None else None
+            R, t, _ = gravity_align(R, t, use, up)
             if self.pose_source == "sfm" and np.isfinite(res.median_depth) and res.median_depth > 0:
                 t = t * (self.real_scene_depth / res.median_depth)  # nominal metres, see docs
         R[~valid], t[~valid] = np.eye(3), 0.0

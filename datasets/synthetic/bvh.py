@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from mimicam.datasets.synthetic.errors import BvhError
 
 #: body joints of the synthetic subject: the 13 keypoints, then the hip joints and the neck

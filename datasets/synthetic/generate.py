@@ -22,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
 from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError

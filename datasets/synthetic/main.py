@@ -13,8 +13,9 @@ from pathlib import Path
 import hydra
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
-from mimicam.datasets.synthetic.errors import SynthError
 from omegaconf import DictConfig
+
+from mimicam.datasets.synthetic.errors import SynthError
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "configs")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from mimicam.datasets.synthetic.bvh import BODY_NAMES, L_HIPJ, NECK, R_HIPJ, bvh_body, load_bvh, nose_point
 from mimicam.datasets.synthetic.errors import SynthConfigError
 

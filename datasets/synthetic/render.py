@@ -16,9 +16,11 @@ the drawn silhouette (occluders erase it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import project
 from mimicam.datasets.synthetic.bvh import L_HIPJ, NECK, R_HIPJ
 from mimicam.datasets.synthetic.world import SceneObject, World
@@ -75,7 +77,7 @@ _LOW = 4             # sky colour and fog are smooth: computed at 1/_LOW resolut
 class _Canvas:
     """Per-size constants (normalised pixel rays at low resolution) reused across frames."""
 
-    _cache: dict = {}
+    _cache: ClassVar[dict] = {}
 
     @classmethod
     def get(cls, K: np.ndarray, size: tuple[int, int]):

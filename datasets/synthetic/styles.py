@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from mimicam.datasets.geometry import STYLE_IDS, look_at, rotation_exp, rotation_log
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
@@ -243,7 +244,7 @@ def _pass_line(rng, ref: SubjectRef, i0: int, start, offset: float, speed: float
 def fly_by(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     offset = rng.uniform(max(3.0, limits.safety_distance + 1.0), 8.0)
     speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
-    P, u, _ = _pass_line(rng, ref, i0, start, offset, speed, rng.uniform(1.5, 6.0), v0, limits.v_max)
+    P, _, _ = _pass_line(rng, ref, i0, start, offset, speed, rng.uniform(1.5, 6.0), v0, limits.v_max)
     return P, _look(P, _target(ref))
 
 
@@ -257,7 +258,7 @@ def fly_through(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
     if start is not None and start[2] < h_min:
         start = np.array([start[0], start[1], h_min])
-    P, u, tc = _pass_line(rng, ref, i0, start, offset, speed, height, v0, limits.v_max)
+    P, u, _ = _pass_line(rng, ref, i0, start, offset, speed, height, v0, limits.v_max)
     yaw = np.arctan2(u[1], u[0])
     # look down at where the subject is half-way to the crossing
     ahead = float(np.clip(0.5 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), 4.0, 12.0))

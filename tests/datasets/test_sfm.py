@@ -135,3 +135,18 @@ def test_sfm_on_short_rendered_clip(tmp_path):
           f"median dir err {np.median(d):.2f} deg")
     assert ratio >= 0.9
     assert np.median(w) < 0.02 and np.median(d) < 5.0
+
+
+def test_ground_normal_is_up_for_a_pitched_down_camera():
+    rng = np.random.default_rng(0)
+    tilt = rotation_exp(np.array([0.3, -0.5, 0.2]))  # unknown SfM frame
+    ground = np.c_[rng.uniform(-20, 20, (400, 2)), rng.normal(0, 0.05, 400)]
+    clutter = np.c_[rng.uniform(-20, 20, (60, 2)), rng.uniform(0, 5, 60)]  # walls, trees
+    pts = np.vstack([ground, clutter]) @ tilt.T
+    cams = np.array([[0.0, -5.0, 12.0], [1.0, -5.0, 12.0]]) @ tilt.T
+    n = sfm.ground_normal(pts, cams)
+    np.testing.assert_allclose(n, tilt @ [0, 0, 1], atol=0.01)
+    # a camera pitched down 60°: its -y axis is 60° from gravity, the ground normal is not
+    R = look_at(np.array([0.0, -5.0, 12.0]), np.array([0.0, 2.0, 0.0]))
+    Rg, _, _ = gravity_align(np.stack([tilt @ R] * 2), cams, np.ones(2, bool), n)
+    np.testing.assert_allclose(Rg[0], R, atol=0.02)

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import pytest
+
 from mimicam.datasets.synthetic.generate import SyntheticDataset
 
 MOCAP = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "mocap"

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import subject_frame
 from mimicam.datasets.synthetic.bvh import BODY_NAMES, bvh_body, joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import BvhError
@@ -22,7 +23,7 @@ def test_cmu_files_load_and_scale(mocap_dir):
         kp = body[:, :13]
         assert (kp[:, 0, 2] > kp[:, 2, 2]).all() and (kp[:, 2, 2] > kp[:, 11, 2]).all()  # head > hip > feet
         # the nose is ahead of the head, along the subject frame's forward axis
-        R, o = subject_frame(kp)
+        R, _ = subject_frame(kp)
         nose_fwd = np.einsum("fi,fi->f", kp[:, 1] - kp[:, 0], R[:, :, 0])
         assert (nose_fwd > 0).mean() > 0.99
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
+
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.datasets.synthetic.errors import BvhError, SynthConfigError
 from mimicam.datasets.synthetic.generate import generate_clip, read_video
@@ -104,12 +105,12 @@ def test_console_entry_debug(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "mimicam.datasets.synthetic.main", "debug=default", f"out_dir={tmp_path / 'out'}",
            "size.n_clips=2", "size.clip_seconds=1.0", "progress=false", f"hydra.run.dir={tmp_path / 'h'}"]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().splitlines()[-1] == str((tmp_path / "out").resolve())
     assert len(json.loads((tmp_path / "out" / "manifest.json").read_text())["clips"]) == 2
     bad = subprocess.run(cmd[:3] + [f"out_dir={tmp_path / 'bad'}", "dataset.styles=[fly-by,moonwalk]",
-                                    f"hydra.run.dir={tmp_path / 'h2'}"], capture_output=True, text=True, env=env, timeout=60)
+                                    f"hydra.run.dir={tmp_path / 'h2'}"], capture_output=True, text=True, env=env, timeout=60, check=False)
     assert bad.returncode == 2 and "unknown style 'moonwalk'" in bad.stderr
 
 

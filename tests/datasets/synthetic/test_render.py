@@ -2,6 +2,7 @@
 
 import cv2
 import numpy as np
+
 from mimicam.datasets.geometry import intrinsics, look_at, project, upper_body_orientation
 from mimicam.datasets.synthetic.generate import read_video
 from mimicam.datasets.synthetic.motion import procedural_motion

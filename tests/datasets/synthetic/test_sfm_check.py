@@ -3,6 +3,7 @@ consistent): >= 90% of frames registered, camera centres within 2% of the trajec
 
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.datasets.synthetic.generate import SyntheticDataset, render_clip
 from mimicam.datasets.synthetic.sfm_check import run_sfm

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import STYLE_IDS, camera_in_subject_frame
 from mimicam.datasets.synthetic.errors import SynthConfigError
 from mimicam.datasets.synthetic.motion import procedural_motion
