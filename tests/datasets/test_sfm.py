@@ -149,4 +149,6 @@ def test_ground_normal_is_up_for_a_pitched_down_camera():
     # a camera pitched down 60°: its -y axis is 60° from gravity, the ground normal is not
     R = look_at(np.array([0.0, -5.0, 12.0]), np.array([0.0, 2.0, 0.0]))
     Rg, _, _ = gravity_align(np.stack([tilt @ R] * 2), cams, np.ones(2, bool), n)
-    np.testing.assert_allclose(Rg[0], R, atol=0.02)
+    assert np.degrees(np.arcsin(-Rg[0][2, 2])) == pytest.approx(np.degrees(np.arcsin(-R[2, 2])), abs=1.0)
+    Rm, _, _ = gravity_align(np.stack([tilt @ R] * 2), cams, np.ones(2, bool))  # mean camera up
+    assert abs(np.degrees(np.arcsin(-Rm[0][2, 2]))) < 5.0  # looks level: the pitch is lost

@@ -16,7 +16,7 @@ def nb_data(tmp_path_factory):
     from mimicam.eval.debug_data import ensure_debug_data
 
     root = tmp_path_factory.mktemp("nbdata")
-    ensure_debug_data(root, n_clips=6, clip_seconds=4.0)
+    ensure_debug_data(root, n_clips=10, clip_seconds=4.0)
     return root
 
 
