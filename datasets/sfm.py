@@ -276,6 +276,22 @@ def ground_normal(points: np.ndarray, centres: np.ndarray, keep: float = 0.7) ->
     return n / np.linalg.norm(n)
 
 
+def subject_up(R_c2w: np.ndarray, keypoints3d_cam: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """Up direction (3,) in the SfM frame from a camera-axes 3D pose: the mean feet → head direction.
+
+    A filmed person stands upright on average, so their body axis is gravity, whatever the pitch of
+    the camera. None when no frame is usable.
+    """
+    kp = np.asarray(keypoints3d_cam, float)
+    axis_c = kp[:, 0] - 0.5 * (kp[:, 11] + kp[:, 12])  # (T, 3) head - mid-feet, camera axes
+    n = np.linalg.norm(axis_c, axis=1)
+    ok = np.asarray(mask, bool) & (n > 1e-6)
+    if not ok.any():
+        return None
+    up = np.einsum("tij,tj->ti", np.asarray(R_c2w)[ok], axis_c[ok] / n[ok, None]).mean(0)
+    return up / np.linalg.norm(up) if np.linalg.norm(up) > 1e-6 else None
+
+
 def gravity_align(R_c2w: np.ndarray, t_c2w: np.ndarray, mask: np.ndarray, up: np.ndarray | None = None):
     """Rotate an SfM frame (no gravity known) so that `up` becomes world +z.
 
@@ -294,6 +310,10 @@ def gravity_align(R_c2w: np.ndarray, t_c2w: np.ndarray, mask: np.ndarray, up: np
     else:
         Rg = rotation_exp(axis / s * np.arctan2(s, c))
     return Rg @ R_c2w, (Rg @ np.asarray(t_c2w).T).T, Rg
+
+
+def frame3d_is_camera(per: dict[str, np.ndarray]) -> bool:
+    return str(per["keypoints3d_frame"]) == "camera"
 
 
 class CameraStage(Stage):
@@ -377,7 +397,10 @@ class CameraStage(Stage):
             s, Rs, tsim = align_to_reference(R[use], t[use], R_gt[use], t_gt[use])
             R, t = apply_similarity(s, Rs, tsim, R, t)
         elif gt is None:
-            up = ground_normal(res.points, t[use]) if self.pose_source == "sfm" and res.points is not None else None
+            # gravity: the subject's body axis (mediapipe pose), else the mean camera up. The ground-plane
+            # fit (`ground_normal`) was tried on UAV123 person12: with a small baseline the points smear
+            # along the rays and the fitted "ground" came out vertical.
+            up = subject_up(R, per["keypoints3d"], use) if frame3d_is_camera(per) else None
             R, t, _ = gravity_align(R, t, use, up)
             if self.pose_source == "sfm" and np.isfinite(res.median_depth) and res.median_depth > 0:
                 t = t * (self.real_scene_depth / res.median_depth)  # nominal metres, see docs

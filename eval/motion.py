@@ -87,7 +87,8 @@ def motion_checkpoint(method: str, seed: int, style_ckpt: str, *, ckpt_root, run
             "stage.data._target_=mimicam.eval.runs.motion_data",
             f"+stage.data.exclude_styles=[{','.join(str(int(s)) for s in exclude)}]"]
     name = f"{tag}{method}/seed_{seed}"
-    return train_stage(over, run_dir / "checkpoints" / "motion" / name, run_dir / "train_logs" / f"motion_{tag}{method}_{seed}".replace("/", "_"), size)
+    logs = run_dir / "train_logs" / f"motion_{tag}{method}_{seed}".replace("/", "_")
+    return train_stage(over, run_dir / "checkpoints" / "motion" / name, logs, size)
 
 
 def _ckpt_root_of(path: str) -> str | None:

@@ -115,7 +115,8 @@ def section_motion(r: dict[str, Any], run_dir: Path) -> str:
     if "proposed" in r["methods"] and "duan" in r["methods"]:
         wins = sum(r["methods"]["proposed"]["mean_std"][s]["omega"]["mean"]
                    <= r["methods"]["duan"]["mean_std"][s]["omega"]["mean"] for s in styles if s != "all")
-        beats = {m: r["methods"][m]["mean_std"]["all"]["omega"]["mean"] < r["methods"]["constant"]["mean_std"]["all"]["omega"]["mean"]
+        omega_all = {m: r["methods"][m]["mean_std"]["all"]["omega"]["mean"] for m in methods}
+        beats = {m: omega_all[m] < omega_all["constant"]
                  for m in methods if m != "constant"}
         out.append(f"**Here:** the proposed loss has the lower ω error in {wins} of {len(styles) - 1} styles "
                    f"(thesis: consistently lower); ω below the constant-motion baseline: "

@@ -42,7 +42,8 @@ def test_eval_on_built_synthetic_datasets(tmp_path):
     random = _build(tmp_path, "random", 10, ["dataset=synthetic_random"])
     run_dir = tmp_path / "eval"
     out = _run([str(BIN / "mimicam-eval"), "task=all", *SIZE, f"dataset.root={styles}",
-                f"tasks.viewpoint.random_root={random}", "tasks.planner.mn=[[3,3],[5,5]]", "torch_threads=1", "~tasks.flight",
+                f"tasks.viewpoint.random_root={random}", "tasks.planner.mn=[[3,3],[5,5]]", "torch_threads=1",
+                "~tasks.flight",
                 f"hydra.run.dir={run_dir}"], tmp_path, timeout=3600)
     assert "report:" in out
     style = json.loads((run_dir / "style" / "metrics.json").read_text())

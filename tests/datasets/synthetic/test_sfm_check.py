@@ -25,10 +25,12 @@ def test_sfm_short_clip(tmp_path):
     assert r.relative_error < 0.02, r
 
 
-# Measured (2026-12-13, 640x480, 40 frames, seed 1): fly-by 0.05 %, follow 0.05 %, orbiting 0.05 % of the
-# trajectory length; all frames registered for every style. Styles that move along the optical axis
-# drift in scale in pycolmap's incremental mapping: fly-through 36 %, super-dolly 27 % (7 % when the
-# same super-dolly is sampled at 36 fps). Open problem, see the synthetic-source report.
+# Measured (2026-12-13, 640x480, 40 frames, seed 1, current renderer): fly-by 0.06 %, follow 0.11 %,
+# orbiting 0.05 % of the trajectory length, all frames registered for every style. Styles that move
+# along the optical axis drift in scale in pycolmap's incremental mapping although every frame
+# registers: fly-through 35 %, super-dolly 27 % (24 % at 320x240; 7 % when the same super-dolly is
+# sampled at 36 fps). The renderer is consistent there too (GT re-projection of SIFT-matched ground
+# points: median 0.3 px); open problem, see the synthetic-source report.
 _ALONG_AXIS = pytest.mark.xfail(reason="pycolmap scale drift when the camera moves along its optical axis",
                                 strict=False)
 
