@@ -12,6 +12,11 @@ discover:
   _target_: mimicam.datasets.sources.discover_clips
   root: ${dataset.source}
 stage_order: [ingest, perception, motion, camera]
+stages:
+  perception:
+    # A fly-through passes the subject and leaves it behind: in the renderer's 12 s fly-throughs the
+    # subject is on screen in ~60% of the frames, so the thesis' 80% filter would drop that style.
+    min_detect_ratio: 0.5
 splits:
   val_fraction: 0.15
   test_fraction: 0.15
