@@ -17,4 +17,7 @@ defaults:
 command: eval
 task: all            # one of tasks.* or `all` (every task but report, then the report)
 ckpt: null           # folder with checkpoints of mimicam-train (searched recursively)
+style_ckpt: null     # task=flight: exported .pt or checkpoint of the style extractor (null: found under ckpt)
+motion_ckpt: null    # task=flight: motion predictor (proposed loss)
+duan_ckpt: null      # task=flight: motion predictor trained with the Duan et al. loss
 torch_threads: null  # e.g. 1 on a busy CPU: the small LSTMs ran ~100x faster with 1 thread than 2 (measured)

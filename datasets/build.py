@@ -14,7 +14,6 @@ datasets into `<build_root>/lerobot` with lerobot's own aggregation.
 from __future__ import annotations
 
 import json
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -154,8 +153,8 @@ def accuracy_inputs(build_root: Path, clips: list[ClipRef]) -> list[dict[str, An
 def summary_markdown(summary: dict[str, Any]) -> str:
     """The build summary as markdown tables."""
     lines = ["# Build summary", "", f"Build root: `{summary['build_root']}`", "",
-             f"Clips: {summary['n_clips']}, built {summary['n_built']}, rejected {summary['n_rejected']}, "
-             f"errors {summary['n_errors']}; frames written {summary['frames']}", "",
+             (f"Clips: {summary['n_clips']}, built {summary['n_built']}, rejected {summary['n_rejected']}, "
+             f"errors {summary['n_errors']}; frames written {summary['frames']}"), "",
              "| stage | clips run | seconds total | seconds per clip |", "| --- | --- | --- | --- |"]
     for name, s in summary["stage_seconds"].items():
         lines.append(f"| {name} | {s['clips']} | {s['total']:.2f} | {s['per_clip']:.2f} |")

@@ -197,7 +197,7 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
         g = np.asarray(c["camera_motion_gt"], float)
         ok = np.all(np.isfinite(g), 1)
         row = {
-            "clip_id": c["clip_id"], "style": c["style"], "frames": int(len(w_err)),
+            "clip_id": c["clip_id"], "style": c["style"], "frames": len(w_err),
             "omega_err": float(np.median(w_err)), "dir_err_deg": float(np.median(d_err)),
             "omega_err_p90": float(np.percentile(w_err, 90)), "dir_err_p90": float(np.percentile(d_err, 90)),
             "gt_omega_median": float(np.median(np.linalg.norm(g[ok, :3], axis=1))),
@@ -219,7 +219,7 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
     for name, s in per_style.items():
         w = np.concatenate(s["w"])
         d = np.concatenate(s["d"])
-        styles[name] = {"clips": s["clips"], "clips_within": s["within"], "frames": int(len(w)),
+        styles[name] = {"clips": s["clips"], "clips_within": s["within"], "frames": len(w),
                         "omega_err": float(np.median(w)), "dir_err_deg": float(np.median(d))}
         styles[name]["pass"] = bool(styles[name]["omega_err"] <= OMEGA_TOL
                                     and styles[name]["dir_err_deg"] <= DIRECTION_TOL_DEG
@@ -235,8 +235,8 @@ def report_markdown(report: dict[str, Any]) -> str:
     """The label-accuracy report as a markdown table (per style, then clips beyond the thresholds)."""
     th = report["thresholds"]
     lines = ["# Camera-motion label accuracy (SfM vs GT)", "",
-             f"Thresholds: median ω error ≤ {th['omega_err']} rad/s, median direction error ≤ "
-             f"{th['dir_err_deg']}°, ≥ {th['min_clips_per_style']} clips per style.", "",
+             (f"Thresholds: median ω error ≤ {th['omega_err']} rad/s, median direction error ≤ "
+             f"{th['dir_err_deg']}°, ≥ {th['min_clips_per_style']} clips per style."), "",
              "| style | clips | within | frames | median ω err (rad/s) | median dir err (°) | pass |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     order = [s for s in STYLE_NAMES if s in report["styles"]] + sorted(

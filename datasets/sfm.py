@@ -9,6 +9,7 @@ spurious second model is common), and returns camera-to-world poses (docs/interf
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import tempfile
 import time
@@ -186,7 +187,7 @@ def fill_gaps(registered: np.ndarray, max_gap: int = 2, min_frames: int = 8):
     T = reg.size
     valid = reg.copy()
     idx = np.flatnonzero(reg)
-    for a, b in zip(idx[:-1], idx[1:]):
+    for a, b in itertools.pairwise(idx):
         if 1 < b - a <= max_gap + 1:
             valid[a + 1:b] = True
     runs = runs_of(valid)
@@ -335,11 +336,11 @@ class CameraStage(Stage):
         if pose_source not in ("sfm", "gt"):
             raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")
         self.pose_source, self.max_gap, self.min_frames = pose_source, int(max_gap), int(min_frames)
-        self.sfm_options = dict(overlap=int(overlap), max_num_features=int(max_num_features),
-                                max_image_size=int(max_image_size), first_octave=int(first_octave),
-                                ransac_max_error=float(ransac_max_error),
-                                max_H_inlier_ratio=float(max_H_inlier_ratio), mapper=str(mapper),
-                                num_threads=int(num_threads), refine_focal=bool(refine_focal), seed=int(seed))
+        self.sfm_options = {"overlap": int(overlap), "max_num_features": int(max_num_features),
+                                "max_image_size": int(max_image_size), "first_octave": int(first_octave),
+                                "ransac_max_error": float(ransac_max_error),
+                                "max_H_inlier_ratio": float(max_H_inlier_ratio), "mapper": str(mapper),
+                                "num_threads": int(num_threads), "refine_focal": bool(refine_focal), "seed": int(seed)}
         self.mask_subject = bool(mask_subject)
         self.height_prior, self.rest_eps = float(height_prior), float(rest_eps)
         self.real_scene_depth = float(real_scene_depth)

@@ -267,9 +267,9 @@ def write_fixture_clip(build_root: Path, clip_id: str, style: str = "follow", n_
                     flow=np.zeros((n_frames, 2, 20, 40), np.float32),
                     bg_motion=np.zeros((n_frames, 2, 8, 8), np.float32),
                     keypoint_maps=np.zeros((n_frames, 13, 20, 40), np.float32), image_small=small, fg=fg)
-    gt = dict(K=K, image_size=np.array([W, H], np.int64), fps=np.float64(fps), timestamps=ts, R_c2w=R,
-              t_c2w=tc, keypoints3d=kp3, keypoints2d=kp2, bbox_xywh=bbox, orientation=orient,
-              style=np.full(n_frames, STYLE_NAMES.index(style), np.int64), subject_height=np.float64(1.8))
+    gt = {"K": K, "image_size": np.array([W, H], np.int64), "fps": np.float64(fps), "timestamps": ts, "R_c2w": R,
+              "t_c2w": tc, "keypoints3d": kp3, "keypoints2d": kp2, "bbox_xywh": bbox, "orientation": orient,
+              "style": np.full(n_frames, STYLE_NAMES.index(style), np.int64), "subject_height": np.float64(1.8)}
     if gt_dir is not None:
         atomic_save_npz(Path(gt_dir) / "gt.npz", **gt)
     return gt

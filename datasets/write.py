@@ -129,9 +129,9 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
         rng = np.random.default_rng([seed, zlib.crc32(task.encode())])
         order = [ids[i] for i in rng.permutation(len(ids))]
         n = len(ids)
-        n_test = int(round(n * test_fraction))
-        n_val = int(round(n * val_fraction))
-        if n_test + n_val >= n and n > 0:  # keep at least one training clip per task
+        n_test = round(n * test_fraction)
+        n_val = round(n * val_fraction)
+        if n_test + n_val >= n > 0:  # keep at least one training clip per task
             n_val = max(0, min(n_val, n - 1 - n_test))
             n_test = max(0, min(n_test, n - 1))
         for k, cid in enumerate(order):

@@ -106,8 +106,8 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval"), "task=all", f"ckpt={ckpts}",
                            f"tasks.viewpoint.random_root={built_rand / 'lerobot'}",
-                           f"tasks.flight.style_ckpt={ckpts / 'style'}", f"tasks.flight.motion_ckpt={ckpts / 'motion'}",
-                           f"tasks.flight.duan_ckpt={ckpts / 'motion_duan'}"]
+                           f"style_ckpt={ckpts / 'style'}", f"motion_ckpt={ckpts / 'motion'}",
+                           f"duan_ckpt={ckpts / 'motion_duan'}"]
                   + list(d.eval_overrides) + common + [f"hydra.run.dir={report_dir}"]))
     return steps
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mimicam.datasets.build import build, cached_clips, parse_shard, run_clip_chain, save_clip_list
-from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
+from mimicam.datasets.build import build, parse_shard, run_clip_chain, save_clip_list
+from mimicam.datasets.pipeline import ClipRef, Stage, load_npz
 from mimicam.datasets.sfm import CameraStage
 from mimicam.datasets.toyclip import write_fixture_clip
 from mimicam.datasets.write import WriteStage, read_episodes_extra

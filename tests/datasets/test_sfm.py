@@ -40,7 +40,7 @@ def test_fill_gaps_cuts_at_long_gap_and_keeps_longest_run():
 
 
 def test_fill_gaps_rejects_with_registered_count():
-    valid, keep, reason = fill_gaps(_mask("1100011000111"), max_gap=2, min_frames=5)
+    _valid, keep, reason = fill_gaps(_mask("1100011000111"), max_gap=2, min_frames=5)
     assert keep is None
     assert "registered 7 of 13" in reason and "longest valid run 3" in reason
     _, keep, reason = fill_gaps(np.zeros(6, bool))
