@@ -10,10 +10,10 @@ from hydra.utils import get_object, instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-COMMANDS = ["synth", "build", "train", "eval", "export"]
+COMMANDS = ["synth", "build", "train", "eval", "export", "demo"]
 # nodes whose target reads data from disk when called: checked by signature binding only
 # (eval tasks get run_dir, log, dataset, size, ckpt_root at call time: partial binding)
-BIND_ONLY = ("stage.data", "tasks.")
+BIND_ONLY = ("stage.data", "tasks.", "dataset.discover")
 
 
 def _options(group: str) -> list[str]:
@@ -30,6 +30,11 @@ def _cases():
         cases.append(("train", [f"stage={opt}", "debug=default"]))
     for opt in _options("model"):
         cases.append(("train", [f"model={opt}"]))
+    for opt in _options("dataset"):
+        cmd = "synth" if opt.startswith("synthetic") else "build" if opt.startswith("build") else "train"
+        cases.append((cmd, [f"dataset={opt}"]))
+    for opt in _options("demo"):
+        cases.append(("demo", [f"demo={opt}"]))
     for opt in _options("experiment"):
         cases.append(("train" if "train" in opt else "eval", [f"experiment={opt}"]))
     return cases
