@@ -21,3 +21,8 @@ style_ckpt: null     # task=flight: exported .pt or checkpoint of the style extr
 motion_ckpt: null    # task=flight: motion predictor (proposed loss)
 duan_ckpt: null      # task=flight: motion predictor trained with the Duan et al. loss
 torch_threads: null  # e.g. 1 on a busy CPU: the small LSTMs ran ~100x faster with 1 thread than 2 (measured)
+train_overrides:     # extra mimicam-train overrides for the trainings the evaluations run, per stage
+  style: []
+  motion: []
+  viewpoint: []
+  planner: []

@@ -52,6 +52,10 @@ def lerobot_features() -> dict[str, dict[str, Any]]:
 
 # ------------------------------------------------------------------------------------------ styles
 
+#: style name of synthetic clips filmed with random camera motion (style id -1; thesis Table 4.2 baseline)
+RANDOM_STYLE = "random"
+
+
 def clip_styles(clip: ClipRef, default_styles: list[str] | None = None) -> list[str]:
     """Style names of a clip in order: meta.json styles (synthetic) or a configured default."""
     styles = clip.meta.get("styles") if clip.meta else None
@@ -61,7 +65,7 @@ def clip_styles(clip: ClipRef, default_styles: list[str] | None = None) -> list[
         styles = list(default_styles or [])
     out: list[str] = []
     for s in styles:
-        if s not in STYLE_IDS:
+        if s not in STYLE_IDS and s != RANDOM_STYLE:
             raise ValueError(f"clip {clip.clip_id!r} ({clip.path}): unknown style {s!r}; "
                              f"known: {', '.join(STYLE_NAMES)}")
         if not out or out[-1] != s:
@@ -113,7 +117,7 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
     """
     held = set(held_out_styles or [])
     for s in held:
-        if s not in STYLE_IDS:
+        if s not in STYLE_IDS and s != RANDOM_STYLE:
             raise ValueError(f"held_out_styles: unknown style {s!r}; known: {', '.join(STYLE_NAMES)}")
     if val_fraction < 0 or test_fraction < 0 or val_fraction + test_fraction > 1:
         raise ValueError(f"bad split fractions val={val_fraction} test={test_fraction}")

@@ -72,21 +72,31 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     size = _size_overrides(cfg.size)
     seed = [f"seed={cfg.seed}"]
     hyd = lambda step: [f"hydra.run.dir={run_dir / 'runs' / step}"]  # noqa: E731
-    synth, synth_rand = data / "synthetic", data / "synthetic_random"
-    built, built_rand = data / "built", data / "built_random"
+    synth, synth_rand, synth_sfm = data / "synthetic", data / "synthetic_random", data / "synthetic_sfm"
+    built, built_rand, built_sfm = data / "built", data / "built_random", data / "built_sfm"
     lerobot = built / "lerobot"
     ds = [f"dataset.root={lerobot}"]
+    no_n = [o for o in size if not o.startswith("size.n_clips=")]
+    pose = f"dataset.stages.camera.pose_source={d.pose_source}"
     steps: list[tuple[str, list[str]]] = [
         ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + size + seed + hyd("synth")),
         ("synth_random", [_bin("mimicam-synth"), "dataset=synthetic_random", f"out_dir={synth_rand}",
-                          f"size.n_clips={int(d.random_clips)}"]
-         + [o for o in size if not o.startswith("size.n_clips=")] + seed + hyd("synth_random")),
-        ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}"]
+                          f"size.n_clips={int(d.random_clips)}"] + no_n + seed + hyd("synth_random")),
+        ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}", pose]
          + list(d.build_overrides) + size + seed + hyd("build")),
-        ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}",
-                          "dataset.stages.camera.pose_source=gt"] + list(d.build_overrides) + size + seed
-         + hyd("build_random")),
+        ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}", pose]
+         + list(d.build_overrides) + size + seed + hyd("build_random")),
     ]
+    if d.sfm_check.clips:
+        # Structure from motion on clips of every style: the label-accuracy report (SfM vs GT labels)
+        sfm_size = [f"size.n_clips={int(d.sfm_check.clips)}", f"size.clip_seconds={float(d.sfm_check.seconds)}"]
+        steps += [
+            ("synth_sfm", [_bin("mimicam-synth"), f"out_dir={synth_sfm}", "dataset.mixed_fraction=0"]
+             + [o for o in no_n if not o.startswith("size.clip_seconds=")] + sfm_size + seed + hyd("synth_sfm")),
+            ("build_sfm", [_bin("mimicam-build"), f"paths.synthetic={synth_sfm}", f"build_root={built_sfm}",
+                           "dataset.stages.camera.pose_source=sfm"]
+             + [o for o in no_n if not o.startswith("size.clip_seconds=")] + sfm_size + seed + hyd("build_sfm")),
+        ]
     common = size + seed + ds
     train = d.train
     steps += [
@@ -112,9 +122,12 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     return steps
 
 
-def headline(report_dir: Path) -> dict[str, Any]:
+def headline(report_dir: Path, sfm_root: Path | None = None) -> dict[str, Any]:
     """A few numbers worth printing, read from the evaluation's metrics files (whatever exists)."""
     out: dict[str, Any] = {}
+    if sfm_root is not None and (sfm_root / "label_accuracy.json").exists():
+        acc = json.loads((sfm_root / "label_accuracy.json").read_text())
+        out["sfm_labels"] = {"styles": acc.get("styles"), "clips_beyond_thresholds": len(acc.get("beyond", []))}
     for task in ("style", "motion", "heldout", "viewpoint", "planner", "flight"):
         path = report_dir / task / "metrics.json"
         if path.exists():
@@ -137,7 +150,8 @@ def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         times[name] = run_step(name, argv, run_dir / "logs", env)
     report_dir = run_dir / "report"
     summary = {"run_dir": str(run_dir), "report": str(report_dir / "report.md"), "seconds": times,
-               "total_seconds": time.time() - t0, "headline": headline(report_dir)}
+               "total_seconds": time.time() - t0,
+               "headline": headline(report_dir, Path(str(cfg.demo.data_dir)) / "built_sfm")}
     (run_dir / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
 

@@ -43,6 +43,10 @@ def run_eval(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
         torch.set_num_threads(int(cfg.torch_threads))
     dataset = OmegaConf.to_container(cfg.dataset, resolve=True)
+    from mimicam.eval import runs
+
+    runs.STAGE_OVERRIDES.clear()
+    runs.STAGE_OVERRIDES.update(OmegaConf.to_container(cfg.get("train_overrides", {}), resolve=True) or {})
     log = RunLogger(run_dir, name=f"eval_{task}")
     results: dict[str, Any] = {}
     expected = _expected_errors()

@@ -86,6 +86,10 @@ def compose_train_config(overrides: Sequence[str], size: DictConfig | dict | Non
     return cfg
 
 
+#: extra `mimicam-train` overrides per stage for the trainings evaluations run (eval.yaml `train_overrides`)
+STAGE_OVERRIDES: dict[str, list[str]] = {}
+
+
 def train_stage(overrides: Sequence[str], ckpt_dir: str | Path, run_dir: str | Path,
                 size: DictConfig | dict | None = None, progress: bool = False) -> str:
     """Train one stage (resuming a finished run in `ckpt_dir` is skipped); returns the checkpoint root."""
@@ -94,8 +98,10 @@ def train_stage(overrides: Sequence[str], ckpt_dir: str | Path, run_dir: str | P
     ckpt_dir = Path(ckpt_dir)
     if (ckpt_dir / ck.LAST).exists():
         return str(ckpt_dir)
-    cfg = compose_train_config(list(overrides) + [f"ckpt_dir={ckpt_dir}", f"train.progress={str(progress).lower()}"],
-                               size)
+    stage = next((o.split("=", 1)[1] for o in overrides if o.startswith("stage=")), "")
+    extra = list(STAGE_OVERRIDES.get(stage, []))
+    cfg = compose_train_config(list(overrides) + extra +
+                               [f"ckpt_dir={ckpt_dir}", f"train.progress={str(progress).lower()}"], size)
     train(cfg, run_dir)
     return str(ckpt_dir)
 

@@ -1,7 +1,8 @@
 # @package _global_
-# The default demo: sized to finish in about 20 minutes on 2 CPU cores after the install.
-# Knobs that trade time for quality: size.n_clips / size.clip_seconds (data), demo.random_clips,
-# size.epochs / size.max_steps (training), size.eval_seeds (seeds per ablation), size.flight_seconds.
+# The default demo, sized for about 20 minutes on 2 CPU cores after the install. Knobs that trade time
+# for quality: size.n_clips / size.clip_seconds (data), demo.pose_source (sfm: SfM labels for every
+# clip, ~25-40 s a clip on 2 cores), demo.sfm_check.clips, size.epochs (training), size.eval_seeds,
+# tasks.* of the evaluation (held-out styles, M/N choices, flight demos) and size.flight_seconds.
 size:
   n_clips: 50
   clip_seconds: 12.0
@@ -9,17 +10,31 @@ size:
   epochs: 30
   max_steps: null
   batch_size: 32
-  eval_seeds: 2
-  flight_seconds: 8.0
+  eval_seeds: 1
+  flight_seconds: 6.0
 demo:
   data_dir: data/demo
   ckpt_dir: checkpoints/demo
   random_clips: 12
+  # Training labels from GT poses keeps the demo short; the SfM path runs on `sfm_check` clips (one
+  # per style) and its label-accuracy report lands in <data_dir>/built_sfm/label_accuracy.md.
+  pose_source: gt
+  sfm_check:
+    clips: 5
+    seconds: 8.0
   only: null                # a list of step names to run only those (e.g. [eval])
   build_overrides: []
   train:
     style: [train.epochs=60]
     motion: [train.epochs=40]
-    viewpoint: [train.epochs=3]
-    planner: [train.max_steps=150, train.batch_size=8]
-  eval_overrides: []
+    viewpoint: [train.epochs=3, stage.data.max_tuples_per_clip=100]
+    planner: [train.max_steps=60, train.batch_size=8]
+  eval_overrides:
+    - train_overrides.viewpoint=[train.epochs=2,stage.data.max_tuples_per_clip=100]
+    - train_overrides.planner=[train.max_steps=40,train.batch_size=8]
+    - tasks.heldout.styles=[orbiting,follow]
+    - tasks.planner.mn=[[3,3],[5,5]]
+    - tasks.viewpoint.max_tuples_per_clip=100
+    - tasks.flight.width=320
+    - tasks.flight.height=240
+    - torch_threads=1

@@ -14,6 +14,10 @@ demo:
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
   random_clips: 50
+  pose_source: sfm          # SfM labels for every clip
+  sfm_check:
+    clips: 0                # every clip already goes through SfM
+    seconds: 8.0
   only: null
   build_overrides: []
   train:
