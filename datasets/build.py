@@ -303,7 +303,14 @@ def main() -> None:
 
     @hydra.main(version_base="1.3", config_path=_config_dir(), config_name="build")
     def _main(cfg) -> None:
-        summary = run_from_config(cfg)
+        from hydra.errors import InstantiationException
+
+        try:
+            summary = run_from_config(cfg)
+        except (FileNotFoundError, ValueError, InstantiationException) as e:
+            cause = e.__cause__ if isinstance(e, InstantiationException) and e.__cause__ else e
+            print(f"mimicam-build: error: {cause}", file=sys.stderr)
+            sys.exit(2)
         _print_table(summary)
         w = summary.get("write") or {}
         if "error" in w:
@@ -312,6 +319,9 @@ def main() -> None:
             print(f"dataset: {w.get('root')} ({w.get('episodes')} clips, {w.get('frames')} frames)")
         else:
             print(f"no dataset written: {summary.get('n_built', 0)} clips built")
+        from hydra.core.hydra_config import HydraConfig
+
+        print(f"[build] run folder: {HydraConfig.get().runtime.output_dir}")
 
     _main()
 

@@ -36,8 +36,20 @@ def export_checkpoint(ckpt: str | Path, exporter, out: str | Path | None = None,
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="export")
 def main(cfg: DictConfig) -> None:
+    import sys
+
+    from hydra.core.hydra_config import HydraConfig
+
+    from mimicam.export.torchscript import ExportParityError
+    from mimicam.train.checkpoint import CheckpointError
+
     exporter = instantiate(cfg.export)
-    path = export_checkpoint(cfg.ckpt, exporter, cfg.out, cfg.name, cfg.which)
+    try:
+        path = export_checkpoint(cfg.ckpt, exporter, cfg.out, cfg.name, cfg.which)
+    except (CheckpointError, ExportInputError, ExportParityError) as e:
+        print(f"mimicam-export: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    print(f"[export] run folder: {HydraConfig.get().runtime.output_dir}")
     print(path)
 
 

@@ -39,6 +39,9 @@ def main(cfg: DictConfig) -> None:
     except SynthError as e:
         print(f"mimicam-synth: error: {e}", file=sys.stderr)
         sys.exit(2)
+    from hydra.core.hydra_config import HydraConfig
+
+    print(f"[synth] run folder: {HydraConfig.get().runtime.output_dir}")
     print(out.resolve())
 
 
