@@ -26,7 +26,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/mimicam-demo
+	$(VENV)/bin/mimicam-demo $(ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

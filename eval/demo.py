@@ -59,7 +59,7 @@ def run_step(name: str, argv: list[str], log_dir: Path, env: dict[str, str]) -> 
 
 
 def _train_argv(stage: str, ckpt_dir: Path, extra: list[str], common: list[str]) -> list[str]:
-    argv = [_bin("mimicam-train"), f"stage={stage}", f"ckpt_dir={ckpt_dir}"] + common + extra
+    argv = [_bin("mimicam-train"), f"stage={stage}", f"ckpt_dir={ckpt_dir}", "train.progress=false"] + common + extra
     if (ckpt_dir / "last").exists():
         argv.append("resume=true")  # continue (or no-op when the run already reached its end)
     return argv

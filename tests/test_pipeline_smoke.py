@@ -25,11 +25,11 @@ def _run(args, tmp_path, name, timeout=600):
 def pipeline(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pipeline")
     synth, built, ck = tmp / "synthetic", tmp / "built", tmp / "ck"
-    size = ["size.n_clips=6", "size.clip_seconds=5", "size.width=320", "size.height=240"]
+    size = ["size.n_clips=10", "size.clip_seconds=4", "size.width=320", "size.height=240"]
     _run(["mimicam-synth", "debug=default", f"out_dir={synth}", "progress=false"] + size, tmp, "synth")
     out = _run(["mimicam-build", "debug=default", f"paths.synthetic={synth}", f"build_root={built}",
                 "dataset.stages.camera.pose_source=gt", "progress=false",
-                "dataset.splits.val_fraction=0.2", "dataset.splits.test_fraction=0.2"] + size, tmp, "build")
+                "dataset.splits.val_fraction=0", "dataset.splits.test_fraction=0.5"] + size, tmp, "build")
     return {"tmp": tmp, "lerobot": built / "lerobot", "ck": ck, "build_stdout": out.stdout}
 
 
@@ -43,7 +43,7 @@ def test_build_writes_a_lerobot_dataset(pipeline):
 def test_train_resume_export_load(pipeline):
     tmp, ck = pipeline["tmp"], pipeline["ck"] / "style"
     common = ["stage=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
-              "train.progress=false"]
+              "train.progress=false", "size.epochs=100"]
     _run(["mimicam-train"] + common + ["size.max_steps=3"], tmp, "train1")
     assert (ck / "last").read_text().strip() == "step_000003"
     # a second run without resume=true must refuse to overwrite the checkpoints

@@ -28,10 +28,10 @@ demo:
     style: [train.epochs=60]
     motion: [train.epochs=40]
     viewpoint: [train.epochs=3, stage.data.max_tuples_per_clip=100]
-    planner: [train.max_steps=60, train.batch_size=8]
+    planner: [train.max_steps=40, train.batch_size=8]
   eval_overrides:
-    - train_overrides.viewpoint=[train.epochs=2,stage.data.max_tuples_per_clip=100]
-    - train_overrides.planner=[train.max_steps=40,train.batch_size=8]
+    - "train_overrides.viewpoint=['train.epochs=2','stage.data.max_tuples_per_clip=100']"
+    - "train_overrides.planner=['train.max_steps=25','train.batch_size=8']"
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]
     - tasks.viewpoint.max_tuples_per_clip=100
