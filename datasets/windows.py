@@ -95,7 +95,9 @@ def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Se
     cols = {}
     for k in keys:
         feat = ds.meta.features[k]
-        if feat["dtype"] in ("image", "video"):
+        if feat["dtype"] == "image":
+            cols[k] = _decode_images(table.column(k))
+        elif feat["dtype"] == "video":
             cols[k] = _stack(sub.with_format("numpy")[k][:])
         else:  # numeric columns: straight from arrow, ~100x faster than per-row conversion
             cols[k] = _arrow_to_numpy(table.column(k), tuple(feat["shape"]))
@@ -130,6 +132,21 @@ def _arrow_to_numpy(col: Any, shape: tuple[int, ...]) -> np.ndarray:
         else:
             break
     return arr.to_numpy(zero_copy_only=False).reshape((n,) + shape)
+
+
+def _decode_images(col: Any) -> np.ndarray:
+    """An arrow column of encoded images ({"bytes", "path"} structs) → (N, H, W, 3) uint8 RGB."""
+    import cv2
+
+    arr = col.combine_chunks() if hasattr(col, "combine_chunks") else col
+    blobs = arr.field("bytes").to_pylist()
+    out = []
+    for b in blobs:
+        img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
+        if img is None:
+            raise DatasetError("an image of the dataset cannot be decoded (corrupt PNG/JPEG bytes)")
+        out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+    return np.stack(out)
 
 
 def _stack(col: Any) -> np.ndarray:

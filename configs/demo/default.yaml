@@ -23,7 +23,7 @@ demo:
     clips: 5
     seconds: 8.0
   only: null                # a list of step names to run only those (e.g. [eval])
-  build_overrides: []
+  build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
   train:
     style: [train.epochs=60]
     motion: [train.epochs=40]
