@@ -76,3 +76,15 @@ def test_eval_style_on_the_trained_checkpoint(pipeline):
     assert metrics["n_clips"] >= 1
     report = (run / "report.md").read_text()
     assert "Fig. 4.16" in report and (run / "eval_style.rrd").exists()
+
+
+def test_torchrun_two_cpu_ranks_through_the_cli(pipeline):
+    """The README's scale-out command: torchrun -m mimicam.train.main (gloo on CPU)."""
+    tmp, ck = pipeline["tmp"], pipeline["ck"] / "style_ddp"
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
+    argv = [str(BIN / "torchrun"), "--nproc_per_node=2", "--master_port=29541", "-m", "mimicam.train.main",
+            "stage=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
+            "size.max_steps=3", "size.epochs=100", "train.progress=false", f"hydra.run.dir={tmp / 'runs' / 'ddp'}"]
+    out = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert (ck / "last").read_text().strip() == "step_000003"
