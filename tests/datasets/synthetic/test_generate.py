@@ -51,8 +51,9 @@ def test_clip_files_follow_the_interface(tiny_dataset):
         frames = read_video(d / "video.mp4")
         assert frames.shape == (T, 240, 320, 3)
         assert frames.std() > 10                                                 # textured, not blank
-        # the subject is seen in most frames and its box is inside the frame
-        assert gt["visible"].any(1).mean() > 0.5
+        # the subject is seen in a good share of the frames (a fly-through leaves it behind: ~50 %
+        # of a 4 s clip) and its box is inside the frame
+        assert gt["visible"].any(1).mean() > 0.3
         b = gt["bbox_xywh"]
         assert (b[:, 0] >= 0).all() and (b[:, 0] + b[:, 2] <= 320).all() and (b[:, 1] + b[:, 3] <= 240).all()
 
