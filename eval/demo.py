@@ -122,20 +122,49 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     return steps
 
 
+def _get(d: Any, *path: str) -> Any:
+    for k in path:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
 def headline(report_dir: Path, sfm_root: Path | None = None) -> dict[str, Any]:
-    """A few numbers worth printing, read from the evaluation's metrics files (whatever exists)."""
+    """The numbers worth printing, read from the evaluation's metrics files (whatever exists)."""
     out: dict[str, Any] = {}
     if sfm_root is not None and (sfm_root / "label_accuracy.json").exists():
         acc = json.loads((sfm_root / "label_accuracy.json").read_text())
-        out["sfm_labels"] = {"styles": acc.get("styles"), "clips_beyond_thresholds": len(acc.get("beyond", []))}
+        out["sfm_label_error (median ω rad/s, direction °)"] = {
+            s: [round(v.get("omega_err", float("nan")), 4), round(v.get("dir_err_deg", float("nan")), 2)]
+            for s, v in (acc.get("styles") or {}).items()}
     for task in ("style", "motion", "heldout", "viewpoint", "planner", "flight"):
-        path = report_dir / task / "metrics.json"
-        if path.exists():
-            m = json.loads(path.read_text())
-            out[task] = m.get("headline", {k: v for k, v in m.items() if isinstance(v, (int, float))})
-        elif (report_dir / task / "error.json").exists():
+        if (report_dir / task / "error.json").exists():
             out[task] = json.loads((report_dir / task / "error.json").read_text())
+    m = _load(report_dir / "style" / "metrics.json")
+    if m:
+        out["style_accuracy (held-out clips)"] = {v: _get(r, "mean_std", "accuracy", "mean")
+                                                  for v, r in (m.get("variants") or {}).items()}
+    m = _load(report_dir / "motion" / "metrics.json")
+    if m:
+        out["motion_error_all_styles (ω, v, s)"] = {
+            k: [round(_get(r, "mean_std", "all", e, "mean") or float("nan"), 4) for e in ("omega", "direction", "scale")]
+            for k, r in (m.get("methods") or {}).items()}
+    m = _load(report_dir / "viewpoint" / "metrics.json")
+    if m:
+        out["viewpoint (px, m)"] = {k: [round(_get(r, "mean_std", "screen_px", "mean") or float("nan"), 1),
+                                        round(_get(r, "mean_std", "position_m", "mean") or float("nan"), 2)]
+                                    for k, r in (m.get("sources") or {}).items()}
+    m = _load(report_dir / "flight" / "metrics.json")
+    if m:
+        out["flight (position error px, lost fraction)"] = {
+            k: [round(r.get("position_error_px", float("nan")), 1), round(r.get("lost_fraction", float("nan")), 2)]
+            for k, r in (m.get("summary") or {}).items()}
     return out
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
@@ -167,7 +196,7 @@ def _main(cfg: DictConfig) -> None:
     print("[demo] step times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in summary["seconds"].items()))
     print(f"[demo] total {summary['total_seconds'] / 60:.1f} min")
     print("[demo] headline numbers:")
-    print(json.dumps(summary["headline"], indent=2, default=str))
+    print(json.dumps(summary["headline"], indent=1, default=str, ensure_ascii=False))
     print(f"[demo] report: {summary['report']}")
     print(f"[demo] run folder: {run_dir}")
 
