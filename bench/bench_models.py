@@ -17,6 +17,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch starts its O
 
 import torch
 import torch.nn.functional as F
+
 from mimicam.models.convlstm_planner import ConvLSTMPlanner
 from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor
 from mimicam.models.style_extractor import StyleExtractor

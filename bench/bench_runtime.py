@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from mimicam.export.runtime.camera_motion import screen_height
 from mimicam.export.runtime.essential import motion_from_flow
 from mimicam.export.runtime.minsnap import MinSnapPlanner, solve_minsnap

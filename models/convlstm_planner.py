@@ -34,8 +34,9 @@ from collections.abc import Iterable, Sequence
 
 import torch
 import torch.nn.functional as F
-from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
 from torch import Tensor, nn
+
+from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
 
 N_KEYPOINTS, N_BACKGROUND, N_FLOW = 13, 3, 2
 

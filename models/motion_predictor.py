@@ -37,9 +37,10 @@ from collections.abc import Iterable, Sequence
 
 import torch
 import torch.nn.functional as F
+from torch import Tensor, nn
+
 from mimicam.models.layers import Moments, set_buffers
 from mimicam.models.matching import match_snippets_dtw, matched_index  # noqa: F401  (re-exported)
-from torch import Tensor, nn
 
 MOTION_DIM = 7
 LOSSES = ("proposed", "duan")

@@ -37,8 +37,9 @@ from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from mimicam.models.layers import Moments, masked_mean, set_buffers
 from torch import Tensor, nn
+
+from mimicam.models.layers import Moments, masked_mean, set_buffers
 
 FG_DIM, BG_DIM, N_STYLES = 6, 128, 5
 SNIPPET_LENGTH, SNIPPET_STRIDE = 8, 4

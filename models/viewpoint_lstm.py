@@ -28,8 +28,9 @@ from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
-from mimicam.models.layers import Moments, set_buffers
 from torch import Tensor, nn
+
+from mimicam.models.layers import Moments, set_buffers
 
 SHOT_DIM = 5
 

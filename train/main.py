@@ -15,9 +15,9 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
 def _main(cfg: DictConfig) -> None:
-    from mimicam.train.loop import TrainError, train
     from mimicam.datasets.windows import DatasetError
     from mimicam.train.checkpoint import CheckpointError
+    from mimicam.train.loop import TrainError, train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:

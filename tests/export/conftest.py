@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+
 from mimicam.export.torchscript import export_model, read_extra_files
 
 FRESH = textwrap.dedent("""

@@ -6,6 +6,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
+
 from mimicam.export.main import ExportInputError, export_checkpoint
 from mimicam.export.torchscript import TorchScriptExporter, read_extra_files
 from mimicam.train.checkpoint import save_checkpoint

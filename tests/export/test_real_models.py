@@ -2,6 +2,7 @@
 The models are exported once per session by the `exported_models` fixture (conftest.py)."""
 
 import pytest
+
 from mimicam.export.torchscript import read_extra_files
 
 MODULES = ["viewpoint_lstm", "convlstm_planner", "style_extractor", "motion_predictor"]

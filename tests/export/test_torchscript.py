@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 import torch
-from mimicam.export.torchscript import ExportParityError, export_model, read_extra_files
 from torch import nn
+
+from mimicam.export.torchscript import ExportParityError, export_model, read_extra_files
 
 
 class NormalisedHead(nn.Module):

@@ -1,4 +1,5 @@
 import torch
+
 from mimicam.models.convlstm_planner import BackgroundEncoder, ConvLSTMPlanner
 
 

@@ -1,4 +1,5 @@
 import torch
+
 from mimicam.models.layers import ConvLSTMCell, Moments, masked_mean
 
 

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+
 from mimicam.models.matching import MatchingError, match_snippets_dtw, match_videos, matched_index
 
 

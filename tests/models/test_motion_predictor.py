@@ -3,6 +3,7 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+
 from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor, motion_errors
 
 

@@ -1,6 +1,7 @@
 
 import pytest
 import torch
+
 from mimicam.models.style_extractor import StyleExtractor, snippet_starts
 
 VARIANTS = {

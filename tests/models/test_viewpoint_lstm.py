@@ -1,5 +1,6 @@
 import pytest
 import torch
+
 from mimicam.models.layers import NormalizationError
 from mimicam.models.viewpoint_lstm import ViewpointLSTM
 

@@ -1,6 +1,5 @@
 """Every notebook runs top to bottom (nbclient) on a small debug dataset."""
 
-import os
 from pathlib import Path
 
 import nbformat

@@ -62,7 +62,7 @@ def _cfg(tmp_path: Path, **over):
         "stage": {"name": "toy", "data": {"_target_": f"{MOD}.toy_data", "n": 64}},
         "model": {"_target_": f"{MOD}.ToyModel", "hidden": 8},
         "train": {"optimizer": {"_target_": "torch.optim.Adamax", "lr": 0.02},
-                  "scheduler": {"_target_": "torch.optim.lr_scheduler.StepLR", 
+                  "scheduler": {"_target_": "torch.optim.lr_scheduler.StepLR",
                                 "step_size": 3, "gamma": 0.9},
                   "epochs": None, "max_steps": None, "batch_size": None, "grad_clip": 5.0,
                   "monitor": "val/loss", "monitor_mode": "min", "keep_last": 2, "log_every": 1,

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import intrinsics, project, rotation_exp, yaw_pitch_to_R
 from mimicam.export.runtime.camera_motion import (
     level_rotation,

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import intrinsics, rotation_exp, rotation_log
 from mimicam.export.runtime.essential import (
     ScaleInitializer,
@@ -84,6 +85,7 @@ def test_scale_requires_pairs():
 
 def test_cheirality_choice_matches_recover_pose():
     import cv2
+
     from mimicam.export.runtime.essential import _cheirality
 
     R01 = rotation_exp(np.array([0.01, -0.02, 0.005]))

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mimicam.datasets.geometry import intrinsics, project, yaw_pitch_to_R
 from mimicam.export.runtime.gimbal import PDGimbal
 

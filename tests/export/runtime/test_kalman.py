@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mimicam.export.runtime.kalman import ConstantVelocityKalman
 
 

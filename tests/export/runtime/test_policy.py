@@ -1,11 +1,12 @@
 import numpy as np
 import pytest
 import torch
+from torch import nn
+
 from mimicam.datasets.geometry import intrinsics, look_at, project
 from mimicam.export.runtime.camera_motion import screen_height
 from mimicam.export.runtime.policy import Observation, OneShotPolicy
 from mimicam.export.torchscript import export_model
-from torch import nn
 
 W, H = 640, 480
 K = intrinsics(W, H, 70.0)
