@@ -24,7 +24,7 @@ def test_real_clip_builds_end_to_end(tmp_path):
         cfg = compose("build", overrides=[
             "dataset=build_folder", f"source={REAL}", f"build_root={tmp_path}", "workers=1", "progress=false",
             "dataset.stages.ingest.max_source_frames=40", "dataset.stages.perception.progress=false",
-            "dataset.stages.camera.num_threads=2", "dataset.write.progress=false",
+            "dataset.stages.camera.num_threads=1", "dataset.write.progress=false",
             "dataset.write.default_styles=[follow]"])
     summary = run_from_config(cfg)
     r = summary["clips"][0]
