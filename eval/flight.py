@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, project, skeleton_centre
 from mimicam.datasets.labels import camera_motion_labels
+from mimicam.datasets.pipeline import json_default
 from mimicam.datasets.synthetic.errors import TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, procedural_motion
 from mimicam.datasets.synthetic.render import random_look, render_frame
@@ -644,17 +645,9 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
                "table_md": table}  # eval/report.py puts this markdown in the report (also flight/table.md)
     tmp = out_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=1, default=_json_default))
+    tmp.write_text(json.dumps(metrics, indent=1, default=json_default))
     tmp.replace(out_dir / "metrics.json")
     return metrics
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 # ------------------------------------------------------------------- a small training set from the sim

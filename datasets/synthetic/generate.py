@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
+from mimicam.datasets.pipeline import json_default
 from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
 from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth
@@ -329,7 +330,7 @@ def generate_clip(spec: SyntheticDataset, clip: dict[str, Any], out_dir: str | P
         out = render_clip(spec, clip)
         save_npz_deterministic(tmp / "gt.npz", out["gt"])
         write_video(tmp / "video.mp4", out["frames"], spec.fps)
-        (tmp / "meta.json").write_text(json.dumps(out["meta"], indent=1, default=_json_default))
+        (tmp / "meta.json").write_text(json.dumps(out["meta"], indent=1, default=json_default))
         if final.exists():
             shutil.rmtree(final)
         os.rename(tmp, final)
@@ -337,14 +338,6 @@ def generate_clip(spec: SyntheticDataset, clip: dict[str, Any], out_dir: str | P
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return final
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 def _worker(spec_dict, clip, out_dir):
