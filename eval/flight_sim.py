@@ -35,7 +35,7 @@ from mimicam.datasets.motion import (
     klt_tracks,
     make_dis,
 )
-from mimicam.export.runtime.camera_motion import Waypoint, level_rotation, localize_subject, yaw_pitch
+from mimicam.export.runtime.camera_motion import Waypoint, level_rotation, track_subject, yaw_pitch
 from mimicam.export.runtime.gimbal import GimbalCommand, PDGimbal
 from mimicam.export.runtime.kalman import ConstantVelocityKalman
 from mimicam.export.runtime.minsnap import MinSnapPlanner, Trajectory, hover
@@ -251,11 +251,7 @@ class _TrackingBaseline:
         if not self._gimbal_ready:
             self.gimbal.reset(pitch)
             self._gimbal_ready = True
-        z = np.full(3, np.nan) if obs.bbox_xywh is None else \
-            localize_subject(obs.bbox_xywh, self.K, R, p, self.subject_height)
-        if self.kalman.initialised:
-            self.kalman.predict(self.dt)
-        self.kalman.update(z)
+        track_subject(self.kalman, obs.bbox_xywh, self.K, R, p, self.subject_height, self.dt)
         if not self.kalman.initialised:
             return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan), np.full(3, np.nan),
                            "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})

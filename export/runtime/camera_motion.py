@@ -140,3 +140,13 @@ def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float
         ok = np.flatnonzero(err <= tol * s)
         best = int(ok[np.argmax(lams[ok])])
     return float(lams[best]), float(dist[best])
+
+
+def track_subject(kalman, bbox_xywh: np.ndarray | None, K: np.ndarray, R_c2w: np.ndarray, t_c2w: np.ndarray,
+                  subject_height: float, dt: float) -> None:
+    """One 4 Hz tracking step: localise the subject from its box (None: not detected) and run the
+    Kalman filter's predict (once it has a state) and update (a NaN measurement only predicts)."""
+    z = np.full(3, np.nan) if bbox_xywh is None else localize_subject(bbox_xywh, K, R_c2w, t_c2w, subject_height)
+    if kalman.initialised:
+        kalman.predict(dt)
+    kalman.update(z)

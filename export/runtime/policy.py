@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .camera_motion import Waypoint, localize_subject, next_waypoint, yaw_pitch
+from .camera_motion import Waypoint, next_waypoint, track_subject, yaw_pitch
 from .gimbal import GimbalCommand, PDGimbal
 from .kalman import ConstantVelocityKalman
 from .minsnap import MinSnapPlanner, Trajectory, hover
@@ -137,11 +137,7 @@ class OneShotPolicy:
             self._gimbal_ready = True
 
         # subject: localise, filter, predict one step ahead
-        z = np.full(3, np.nan) if obs.bbox_xywh is None else \
-            localize_subject(obs.bbox_xywh, self.K, R, p, self.subject_height)
-        if self.kalman.initialised:
-            self.kalman.predict(self.dt)
-        self.kalman.update(z)
+        track_subject(self.kalman, obs.bbox_xywh, self.K, R, p, self.subject_height, self.dt)
         t1 = time.perf_counter()
         if not self.kalman.initialised:
             return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan),
