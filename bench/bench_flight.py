@@ -31,7 +31,7 @@ def export_random_models(out: Path) -> tuple[Path, Path]:
     ex = export_model(StyleExtractor().eval(), (torch.randn(1, 5, 8, 6), torch.randn(1, 5, 8, 128),
                                                 torch.ones(1, 5, dtype=torch.bool)), out / "style.pt", {})
     mp = export_model(MotionPredictor().eval(), (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128),
-                                                 torch.randn(2, 7)), out / "motion.pt", {})
+                                                 torch.randn(2, 7), torch.randn(2, 7)), out / "motion.pt", {})
     return ex, mp
 
 

@@ -48,7 +48,7 @@ def model_cases():
                                                torch.ones(1, demo_snippets, dtype=torch.bool)), "forward"),
         ("style_extractor", "StyleExtractor", (torch.randn(1, 1, 8, 6), torch.randn(1, 1, 8, 128)), "embed_snippets"),
         ("motion_predictor", "MotionPredictor", (torch.randn(1, 160), torch.randn(1, 64), torch.randn(1, 128),
-                                                 torch.randn(1, 7)), "forward"),
+                                                 torch.randn(1, 7), torch.randn(1, 7)), "forward"),
     ]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -359,18 +360,27 @@ class StyleData(StageData):
 class MotionData(StageData):
     """Meta-learning pairs of thesis Eq. 4.15: a content clip and a style clip of the same style; each
     content snippet is matched to a style snippet by DTW on the concatenated snippet embeddings of the
-    frozen style extractor. Current motion = label at the snippet's last frame, target = the next one."""
+    frozen style extractor. Current motion = label at the snippet's last frame, previous motion the
+    one before, target the next one."""
 
     def __init__(self, episodes: list[Episode], style_model: torch.nn.Module, pairs_per_clip: int = 2,
-                 flip: bool = True, seed: int = 0, motion_key: str = "action.camera_motion"):
+                 flip: bool = True, seed: int = 0, motion_key: str = "action.camera_motion",
+                 demos: list[Episode] | None = None):
+        """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
+        same episodes; e.g. validation clips as content with training clips as demos)."""
         from mimicam.models.motion_predictor import match_snippets_dtw
 
         rng = np.random.default_rng(seed)
-        eps = [e for e in episodes if e.single_style is not None]
-        eps = eps + ([flip_episode(e) for e in eps] if flip else [])
-        emb = {id(e): embed_episode(style_model, e) for e in eps}
+
+        def single(pool: list[Episode]) -> list[Episode]:
+            pool = [e for e in pool if e.single_style is not None]
+            return pool + ([flip_episode(e) for e in pool] if flip else [])
+
+        eps = single(episodes)
+        demo_eps = eps if demos is None else single(demos)
+        emb = {id(e): embed_episode(style_model, e) for e in {id(e): e for e in eps + demo_eps}.values()}
         by_style: dict[int, list[Episode]] = {}
-        for e in eps:
+        for e in demo_eps:
             by_style.setdefault(e.single_style, []).append(e)
         cols: dict[str, list[np.ndarray]] = {}
 
@@ -379,7 +389,7 @@ class MotionData(StageData):
                 cols.setdefault(k, []).append(v)
 
         for content in eps:
-            partners = [e for e in by_style[content.single_style] if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
+            partners = [e for e in by_style.get(content.single_style, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
             if not partners:
                 continue
             for j in rng.choice(len(partners), min(pairs_per_clip, len(partners)), replace=False):
@@ -395,17 +405,31 @@ class MotionData(StageData):
                     ta, tb = a * SNIPPET_STRIDE + SNIPPET_LEN - 1, b * SNIPPET_STRIDE + SNIPPET_LEN - 1
                     if ta + 1 >= len(mc) or tb + 1 >= len(ms):
                         continue
-                    if not (np.isfinite(mc[ta:ta + 2]).all() and np.isfinite(ms[tb:tb + 2]).all()):
+                    if not (np.isfinite(mc[ta - 1:ta + 2]).all() and np.isfinite(ms[tb - 1:tb + 2]).all()):
                         continue
                     add(style_feature=se["style"], fg_embed=ce["fg"][a], bg_embed=ce["bg"][a],
-                        motion=mc[ta], motion_next=mc[ta + 1],
+                        motion_prev=mc[ta - 1], motion=mc[ta], motion_next=mc[ta + 1],
                         style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
-                        style_motion=ms[tb], style_motion_next=ms[tb + 1],
+                        style_motion_prev=ms[tb - 1], style_motion=ms[tb], style_motion_next=ms[tb + 1],
                         style_id=np.int64(content.single_style))
         if not cols:
             raise DatasetError("no motion-predictor pairs: each style needs at least two clips")
         self.tensors = {k: torch.from_numpy(np.stack(v).astype(np.int64 if k == "style_id" else np.float32))
                         for k, v in cols.items()}
+
+
+def motion_train_val(train: list[Episode], val: list[Episode], style_model: torch.nn.Module,
+                     pairs_per_clip: int, flip: bool, seed: int, root: str | Path = "") -> dict[str, MotionData]:
+    """Training pairs among the training clips; validation pairs with each validation clip as content
+    and the validation + training clips of its style as demos (a style rarely has two val clips).
+    Falls back to validating on the training pairs, with a warning, when there are no val clips."""
+    train_set = MotionData(train, style_model, pairs_per_clip, flip, seed)
+    try:
+        val_set = MotionData(val, style_model, pairs_per_clip, False, seed, demos=val + train)
+    except DatasetError as e:
+        warnings.warn(f"dataset {root}: no validation pairs ({e}); validating on the training pairs")
+        val_set = MotionData(train, style_model, pairs_per_clip, False, seed)
+    return {"train": train_set, "val": val_set}
 
 
 @torch.no_grad()

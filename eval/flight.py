@@ -331,7 +331,7 @@ def open_loop_errors(learned: LearnedPolicy, expert: FlightRecord, fps: float, h
                      stride: int = 3) -> dict[str, float]:
     """One-step (ω, v, s) errors of the learned predictor along the scripted expert's flight of the same
     scene, i.e. without feedback (what thesis Table 4.8 measures), to set beside the closed-loop numbers:
-    window -7..0 of fg / bg, the expert's label at 0 in, its label at +1 as the target."""
+    window -7..0 of fg / bg, the expert's labels at -1 and 0 in, its label at +1 as the target."""
     from mimicam.eval.metrics import camera_motion_errors
 
     D = len(expert.sampled)
@@ -345,7 +345,7 @@ def open_loop_errors(learned: LearnedPolicy, expert: FlightRecord, fps: float, h
     pred, true = [], []
     for i in range(7, D - 1):
         learned.set_progress(i / (D - 1))
-        pred.append(learned.policy.predict_motion(fg[i - 7:i + 1], bg[i - 7:i + 1], labels[i]))
+        pred.append(learned.policy.predict_motion(fg[i - 7:i + 1], bg[i - 7:i + 1], labels[i], labels[i - 1]))
         true.append(labels[i + 1])
     e = camera_motion_errors(np.asarray(pred), np.asarray(true))
     return {f"open_loop_{k}": float(np.mean(v)) for k, v in e.items()}

@@ -9,7 +9,6 @@ pointer is a run, identified by its stored config) or trains what is missing wit
 from __future__ import annotations
 
 import json
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -137,15 +136,7 @@ def motion_data(root: str, repo_id: str, style_ckpt: str, exclude_styles: Sequen
     style_model = ck.load_model(style_ckpt)
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val = _train_val(root, repo_id, keys, exclude_styles)
-    train_data = W.MotionData(train, style_model, pairs_per_clip, flip, seed)
-    try:
-        val_data = W.MotionData(val, style_model, pairs_per_clip, False, seed)
-    except W.DatasetError:
-        # small builds often have one validation clip per style: no same-style pair to match
-        warnings.warn(f"dataset {root}: no validation pairs (a style needs two val clips); validating on the "
-                      "training pairs")
-        val_data = W.MotionData(train, style_model, pairs_per_clip, False, seed)
-    return {"train": train_data, "val": val_data}
+    return W.motion_train_val(train, val, style_model, pairs_per_clip, flip, seed, root)
 
 
 # -- evaluation data -----------------------------------------------------------------------------

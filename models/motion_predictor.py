@@ -21,14 +21,22 @@ training std + ``dir_weight`` · (1 - cos) between predicted and true directions
 scale error in units of its std. Metrics in physical units: ``err_omega`` mean ‖ω̂ - ω‖ (rad/s),
 ``err_dir`` mean angle between directions (rad), ``err_scale`` mean |ŝ - s|.
 
-Choices: ReLU after every hidden layer (and on C_t); residual output (``residual=True``): ω and s are
-predicted as the current value + a correction scaled by the training std, the direction as
-normalise(current direction + correction); the predicted direction is always unit length.
-Normalisation buffers ``motion_mean`` / ``motion_std`` (7,) from ``motion`` of the training split.
+Choices: ReLU after every hidden layer (and on C_t); residual output (``residual=True``): the network
+predicts the CHANGE of the motion, in units of the training std of one-step changes (``delta_std``),
+from a near-zero initialised last layer, so an untrained predictor is the constant-motion baseline and every
+learned correction has to pay for itself; the direction is normalise(current direction + correction)
+and always unit length. ``motion_history=2`` (default) also gives the action network the last change
+a_t - a_{t-1} (in ``delta_std`` units): the thesis feeds "the current camera motion" only
+(``motion_history=1``), but at 4 fps one motion sample carries no trend, and measured on held-out
+synthetic clips the trend is what lets a learned predictor beat constant motion at all (README).
+``context_dropout`` (default 0.5) drops units of C_t while training: with a few dozen training clips
+the context otherwise memorises per-clip scale changes. Normalisation buffers ``motion_mean`` /
+``motion_std`` / ``delta_std`` (7,) from the training split.
 
-Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 128), ``motion`` (B, 7),
-``motion_next`` (B, 7); the DTW-matched style snippet: ``style_fg_embed``, ``style_bg_embed``,
-``style_motion``, ``style_motion_next`` (``style_feature`` v is shared by both terms).
+Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 128), ``motion_prev``,
+``motion``, ``motion_next`` (B, 7) = a_{t-1}, a_t, a_{t+1}; the DTW-matched style snippet:
+``style_fg_embed``, ``style_bg_embed``, ``style_motion_prev``, ``style_motion``, ``style_motion_next``
+(``style_feature`` v is shared by both terms).
 """
 
 from __future__ import annotations
@@ -48,7 +56,7 @@ LOSSES = ("proposed", "duan")
 
 def _context_offsets() -> dict[str, list[int]]:
     snippet = list(range(-7, 1))  # the latest 8 frames, sample frame last
-    return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [0, 1]}
+    return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [-1, 0, 1]}
 
 
 def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0
@@ -71,7 +79,7 @@ def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float =
 class MotionPredictor(nn.Module):
     """f_θ(a_t, v, o_t) -> a_{t+1}: context network (128, 64) + action network (32, 7)."""
 
-    __constants__ = ["residual"]
+    __constants__ = ["residual", "motion_history"]
     temporal_context = _context_offsets()
     #: windows: a content episode and a style episode of the same style; snippets matched by DTW
     window_spec = {"unit": "pair", "snippet_length": 8, "snippet_stride": 4,
@@ -80,40 +88,55 @@ class MotionPredictor(nn.Module):
     def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
-                 residual: bool = True):
+                 residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
+                 error_units: str = "motion"):
         super().__init__()
+        if motion_history not in (1, 2):
+            raise ValueError(f"MotionPredictor: motion_history must be 1 (a_t) or 2 (a_t and a_t - a_t-1), "
+                             f"got {motion_history!r}")
         if loss not in LOSSES:
             raise ValueError(f"MotionPredictor: loss must be one of {LOSSES}, got {loss!r}")
         if style_context not in ("content", "style"):
             raise ValueError(f"MotionPredictor: style_context must be 'content' or 'style', got {style_context!r}")
         self.loss_kind, self.style_weight, self.style_context = loss, style_weight, style_context
-        self.dir_weight, self.residual = dir_weight, residual
+        self.dir_weight, self.residual, self.motion_history = dir_weight, residual, int(motion_history)
+        if error_units not in ("motion", "delta"):
+            raise ValueError(f"MotionPredictor: error_units must be 'motion' or 'delta', got {error_units!r}")
+        self.error_units = error_units
         layers: list[nn.Module] = []
         width = style_dim + fg_dim + bg_dim
         for size in context_sizes:
             layers += [nn.Linear(width, size), nn.ReLU()]
             width = size
         self.context_net = nn.Sequential(*layers)
-        self.action_net = nn.Sequential(nn.Linear(width + MOTION_DIM, action_hidden), nn.ReLU(),
+        self.context_dropout = nn.Dropout(float(context_dropout))
+        self.action_net = nn.Sequential(nn.Linear(width + MOTION_DIM * self.motion_history, action_hidden), nn.ReLU(),
                                         nn.Linear(action_hidden, MOTION_DIM))
+        if residual:  # start (almost) as the constant-motion baseline; not exactly 0, so gradients flow
+            nn.init.normal_(self.action_net[-1].weight, std=1e-2)
+            nn.init.zeros_(self.action_net[-1].bias)
         self.register_buffer("motion_mean", torch.zeros(MOTION_DIM))
         self.register_buffer("motion_std", torch.ones(MOTION_DIM))
+        self.register_buffer("delta_std", torch.ones(MOTION_DIM))
 
     # -- normalisation ---------------------------------------------------------------------------
     @staticmethod
     def normalization_keys() -> list[str]:
-        return ["motion_mean", "motion_std"]
+        return ["motion_mean", "motion_std", "delta_std"]
 
     @staticmethod
     def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
-        """Mean / std of the current motion over the training batches (content and style snippets)."""
-        m = Moments(MOTION_DIM)
+        """Mean / std of the current motion and std of its one-step change a_{t+1} - a_t over the
+        training batches (content and style snippets)."""
+        m, d = Moments(MOTION_DIM), Moments(MOTION_DIM)
         for b in batches:
-            for k in ("motion", "style_motion"):
-                if k in b:
-                    m.update(b[k])
+            for pre in ("", "style_"):
+                if pre + "motion" in b:
+                    m.update(b[pre + "motion"])
+                    if pre + "motion_next" in b:
+                        d.update(b[pre + "motion_next"] - b[pre + "motion"])
         # floor 1e-3: e.g. a clip set that never rolls has a ~0 std of ω_z
-        return {"motion_mean": m.mean(), "motion_std": m.std(eps=1e-3)}
+        return {"motion_mean": m.mean(), "motion_std": m.std(eps=1e-3), "delta_std": d.std(eps=1e-3)}
 
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())
@@ -125,44 +148,52 @@ class MotionPredictor(nn.Module):
         return self.context_net(torch.cat([style_feature, fg_embed, bg_embed], dim=1))
 
     @torch.jit.export
-    def act(self, context: Tensor, motion: Tensor) -> Tensor:
-        """Next motion (B, 7) from C_t (B, 64) and the current motion (B, 7)."""
-        x = torch.cat([context, (motion - self.motion_mean) / self.motion_std], dim=1)
-        raw = self.action_net(x)  # (B, 7)
+    def act(self, context: Tensor, motion: Tensor, motion_prev: Tensor) -> Tensor:
+        """Next motion (B, 7) from C_t (B, 64), the current motion a_t (B, 7) and the previous one
+        a_{t-1} (B, 7; unused when motion_history=1)."""
+        parts = [self.context_dropout(context), (motion - self.motion_mean) / self.motion_std]
+        if self.motion_history == 2:
+            parts.append((motion - motion_prev) / self.delta_std)
+        raw = self.action_net(torch.cat(parts, dim=1))  # (B, 7)
         if self.residual:
-            omega = motion[:, :3] + raw[:, :3] * self.motion_std[:3]
-            direction = motion[:, 3:6] + raw[:, 3:6]
-            scale = motion[:, 6:] + raw[:, 6:] * self.motion_std[6:]
+            omega = motion[:, :3] + raw[:, :3] * self.delta_std[:3]
+            direction = motion[:, 3:6] + raw[:, 3:6] * self.delta_std[3:6]
+            scale = motion[:, 6:] + raw[:, 6:] * self.delta_std[6:]
         else:
             omega = self.motion_mean[:3] + raw[:, :3] * self.motion_std[:3]
             direction = raw[:, 3:6]
             scale = self.motion_mean[6:] + raw[:, 6:] * self.motion_std[6:]
         return torch.cat([omega, F.normalize(direction, dim=1, eps=1e-6), scale], dim=1)
 
-    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor) -> Tensor:
-        """v (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion (B, 7) -> next motion (B, 7)."""
-        return self.act(self.context(style_feature, fg_embed, bg_embed), motion)
+    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor,
+                motion_prev: Tensor) -> Tensor:
+        """v (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion a_t (B, 7), motion_prev a_{t-1} (B, 7)
+        -> next motion a_{t+1} (B, 7)."""
+        return self.act(self.context(style_feature, fg_embed, bg_embed), motion, motion_prev)
 
     # -- training / eval -------------------------------------------------------------------------
-    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"]
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"], batch["motion_prev"]
 
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
         ctx = self.context(batch["style_feature"], batch["fg_embed"], batch["bg_embed"])  # (B, 64)
-        pred = self.act(ctx, batch["motion"])
-        loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
+        pred = self.act(ctx, batch["motion"], batch["motion_prev"])
+        loss_c, metrics = motion_errors(pred, batch["motion_next"], self._error_std(), self.dir_weight)
         loss = loss_c
         metrics["loss_content"] = loss_c.detach()
         if self.loss_kind == "proposed" and self.style_weight > 0:
             if self.style_context == "style":
                 ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
-            pred_s = self.act(ctx, batch["style_motion"])
-            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self.motion_std, self.dir_weight)
+            pred_s = self.act(ctx, batch["style_motion"], batch["style_motion_prev"])
+            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self._error_std(), self.dir_weight)
             loss = loss_c + self.style_weight * loss_s
             metrics["loss_style"] = loss_s.detach()
         metrics["loss"] = loss.detach()
         return loss, metrics
+
+    def _error_std(self) -> Tensor:
+        return self.delta_std if self.error_units == "delta" else self.motion_std
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
@@ -180,6 +211,7 @@ class ConstantMotionBaseline(nn.Module):
         # only so that its `loss` is in the same units as MotionPredictor's; the prediction ignores them
         self.register_buffer("motion_mean", torch.zeros(MOTION_DIM))
         self.register_buffer("motion_std", torch.ones(MOTION_DIM))
+        self.register_buffer("delta_std", torch.ones(MOTION_DIM))
 
     normalization_keys = staticmethod(MotionPredictor.normalization_keys)
     compute_normalization = staticmethod(MotionPredictor.compute_normalization)
@@ -187,11 +219,11 @@ class ConstantMotionBaseline(nn.Module):
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())
 
-    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor) -> Tensor:
+    def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor,
+                motion_prev: Tensor) -> Tensor:
         return motion.clone()
 
-    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"]
+    forward_inputs = MotionPredictor.forward_inputs
 
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """The content-term error of the constant prediction (nothing to train)."""

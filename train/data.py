@@ -62,10 +62,4 @@ def motion(root: str, repo_id: str, style_ckpt: str, pairs_per_clip: int = 3, fl
                              "(it has no embed_snippets)")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val = _episodes(root, repo_id, keys)
-    train_set = W.MotionData(train, style_model, pairs_per_clip, flip, seed)
-    try:
-        val_set = W.MotionData(val, style_model, pairs_per_clip, False, seed)
-    except W.DatasetError as e:  # small builds: no style with two validation clips
-        warnings.warn(f"no validation pairs ({e}); validating on the training pairs")
-        val_set = W.MotionData(train, style_model, pairs_per_clip, False, seed)
-    return {"train": train_set, "val": val_set}
+    return W.motion_train_val(train, val, style_model, pairs_per_clip, flip, seed, root)

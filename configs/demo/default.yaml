@@ -26,7 +26,7 @@ demo:
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
   train:
     style: [train.epochs=60]
-    motion: [train.epochs=40]
+    motion: [train.epochs=20]
     viewpoint: [train.epochs=3, stage.data.max_tuples_per_clip=100]
     planner: [train.max_steps=40, train.batch_size=8]
   eval_overrides:

@@ -9,4 +9,7 @@ loss: duan              # Duan et al. baseline: content action-prediction term o
 style_weight: 0.7       # λ of Eq. 4.15
 style_context: content  # the style term re-uses the content snippet's context embedding
 dir_weight: 1.0
-residual: true
+residual: true          # predict the change of motion (starts as the constant-motion baseline)
+motion_history: 2       # a_t and a_t - a_{t-1} into the action network (1: a_t only, as the thesis writes)
+context_dropout: 0.5    # on C_t while training (small training sets)
+error_units: motion     # loss errors in units of the motion std (delta: of the one-step change std)

@@ -12,7 +12,8 @@ from mimicam's training code), computes the demo's style feature once, then each
 Forward signatures assumed (docs/interface.md §4, models/style_extractor.py, models/motion_predictor.py):
   extractor.embed_snippets(fg (B, S, 8, 6), bg (B, S, 8, 128)) -> (fg_embed (B, S, 64), bg_embed (B, S, 128))
   extractor.style_feature(fg (B, S, 8, 6), bg (B, S, 8, 128), mask (B, S) bool) -> (B, 160)
-  predictor(style_feature (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion (B, 7)) -> (B, 7)
+  predictor(style_feature (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion a_t (B, 7),
+            motion_prev a_{t-1} (B, 7)) -> a_{t+1} (B, 7)
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class Observation:
     bbox_xywh: np.ndarray | None = None  # (4,) subject box in pixels (None: not detected)
     velocity: np.ndarray | None = None  # (3,) current velocity, world (None: zero)
     motion: np.ndarray | None = None  # (7,) current camera motion (None: the policy's last output)
+    motion_prev: np.ndarray | None = None  # (7,) the previous step's motion (None: the last step's input)
 
 
 @dataclass
@@ -88,6 +90,7 @@ class OneShotPolicy:
         self.kalman = kalman or ConstantVelocityKalman()
         self.style: torch.Tensor | None = None  # (1, 160)
         self.last_motion: np.ndarray | None = None
+        self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
         self._gimbal_ready = False
         self._yaw_rate = 0.0  # rad/s at the end of the previous plan
         self._desired_uv: np.ndarray | None = None  # where the last predicted orientation puts the subject
@@ -105,16 +108,19 @@ class OneShotPolicy:
         return self.style[0].numpy().copy()
 
     # -- every step ----------------------------------------------------------------------------
-    def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray) -> np.ndarray:
-        """Next (ω, v, s) (7,) from the latest 8-frame observation and the current motion."""
+    def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray,
+                       motion_prev: np.ndarray | None = None) -> np.ndarray:
+        """Next (ω, v, s) (7,) from the latest 8-frame observation, the current motion a_t and the
+        previous one a_{t-1} (None: a_t, i.e. no change yet)."""
         if self.style is None:
             raise RuntimeError("set_demo() must run before the first step (the style feature is missing)")
         fg = torch.as_tensor(np.asarray(fg_window), dtype=torch.float32)[None, None]  # (1, 1, 8, 6)
         bg = torch.as_tensor(np.asarray(bg_window), dtype=torch.float32)[None, None]  # (1, 1, 8, 128)
         m = torch.as_tensor(np.asarray(motion), dtype=torch.float32)[None]  # (1, 7)
+        m_prev = m if motion_prev is None else torch.as_tensor(np.asarray(motion_prev), dtype=torch.float32)[None]
         with torch.no_grad():
             fg_e, bg_e = self.extractor.embed_snippets(fg, bg)  # (1, 1, 64), (1, 1, 128)
-            out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m)  # (1, 7)
+            out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev)  # (1, 7)
         return out[0].double().numpy()
 
     def _default_motion(self, obs: Observation) -> np.ndarray:
@@ -146,8 +152,10 @@ class OneShotPolicy:
 
         # network
         motion_in = self._default_motion(obs) if obs.motion is None else np.asarray(obs.motion, float)
+        motion_prev = self._motion_in if obs.motion_prev is None else np.asarray(obs.motion_prev, float)
+        self._motion_in = motion_in
         try:
-            motion = self.predict_motion(obs.fg_window, obs.bg_window, motion_in)
+            motion = self.predict_motion(obs.fg_window, obs.bg_window, motion_in, motion_prev)
         except RuntimeError as e:  # a model failing onboard must not crash the flight
             return Command(hover(pose, "model-error", self.dt), None, None, np.full(7, np.nan), subject_next,
                            f"hover:model-error: {e}", {"total": 1e3 * (time.perf_counter() - t0)})

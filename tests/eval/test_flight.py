@@ -63,9 +63,10 @@ class FixedMotion(nn.Module):
         super().__init__()
         self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
 
-    def forward(self, style_feature, fg_embed, bg_embed, motion):
+    def forward(self, style_feature, fg_embed, bg_embed, motion, motion_prev):
         dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
-                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True))  # (B, 1)
+                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True)
+                     + motion_prev.sum(1, keepdim=True))  # (B, 1)
         return self.target.unsqueeze(0) + dep
 
 
@@ -75,7 +76,7 @@ def models(tmp_path_factory):
     torch.manual_seed(0)
     ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
                                            torch.ones(1, 3, dtype=torch.bool)), d / "style.pt", {})
-    args = (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128), torch.randn(2, 7))
+    args = (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128), torch.randn(2, 7), torch.randn(2, 7))
     # keep the camera still, the subject at 1/4 of the frame height
     mp = export_model(FixedMotion([0, 0, 0, 0, 0, 1, 0.25]), args, d / "motion.pt", {})
     nan = export_model(FixedMotion([float("nan")] * 7), args, d / "nan.pt", {})

@@ -129,7 +129,8 @@ MODELS = {
                         ["embed_snippets", "style_feature"]),
     "motion_predictor": ("MotionPredictor", {},
                          lambda g: (torch.randn(B, 160, generator=g), torch.randn(B, 64, generator=g),
-                                    torch.randn(B, 128, generator=g), torch.randn(B, 7, generator=g)), ["context"]),
+                                    torch.randn(B, 128, generator=g), torch.randn(B, 7, generator=g),
+                                    torch.randn(B, 7, generator=g)), ["context"]),
 }
 
 

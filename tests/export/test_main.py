@@ -60,16 +60,16 @@ def test_cli_prints_the_path(tmp_path):
 
 def test_real_model_checkpoint_exports(tmp_path):
     mp = pytest.importorskip("mimicam.models.motion_predictor")
-    model = mp.MotionPredictor()
+    model = mp.MotionPredictor().eval()  # eval: no context dropout
     with torch.no_grad():
         model.motion_mean.uniform_(-0.5, 0.5)
         model.motion_std.uniform_(0.5, 2.0)
-    x = (torch.randn(3, 160), torch.randn(3, 64), torch.randn(3, 128), torch.randn(3, 7))
+    x = (torch.randn(3, 160), torch.randn(3, 64), torch.randn(3, 128), torch.randn(3, 7), torch.randn(3, 7))
     ckpt = save_checkpoint(tmp_path / "ckpts", 1, model, {"_target_": "mimicam.models.motion_predictor.MotionPredictor"},
                            stage="motion_predictor", example_inputs=x)
     path = export_checkpoint(ckpt, TorchScriptExporter())
     spec = read_extra_files(path)["input_spec.json"]
-    assert [i["name"] for i in spec["inputs"]] == ["style_feature", "fg_embed", "bg_embed", "motion"]
+    assert [i["name"] for i in spec["inputs"]] == ["style_feature", "fg_embed", "bg_embed", "motion", "motion_prev"]
     loaded = torch.jit.load(str(path))
     one = tuple(t[:1] for t in x)
     assert torch.allclose(loaded(*one), model(*one), atol=1e-6)  # normalisation buffers travel inside

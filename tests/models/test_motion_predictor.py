@@ -17,32 +17,34 @@ def motion(B, g):
 def make_batch(B=16, seed=0):
     g = torch.Generator().manual_seed(seed)
     b = {"style_feature": torch.randn(B, 160, generator=g), "fg_embed": torch.randn(B, 64, generator=g).tanh(),
-         "bg_embed": torch.randn(B, 128, generator=g).tanh(), "motion": motion(B, g), "motion_next": motion(B, g)}
+         "bg_embed": torch.randn(B, 128, generator=g).tanh(), "motion": motion(B, g), "motion_next": motion(B, g),
+         "motion_prev": motion(B, g)}
     b.update(style_fg_embed=torch.randn(B, 64, generator=g).tanh(), style_bg_embed=torch.randn(B, 128, generator=g).tanh(),
-             style_motion=motion(B, g), style_motion_next=motion(B, g))
+             style_motion=motion(B, g), style_motion_next=motion(B, g), style_motion_prev=motion(B, g))
     return b
 
 
 def inputs(b):
-    return b["style_feature"], b["fg_embed"], b["bg_embed"], b["motion"]
+    return b["style_feature"], b["fg_embed"], b["bg_embed"], b["motion"], b["motion_prev"]
 
 
-@pytest.mark.parametrize("kw", [{}, {"loss": "duan"}, {"style_context": "style", "residual": False}])
+@pytest.mark.parametrize("kw", [{}, {"loss": "duan"}, {"style_context": "style", "residual": False},
+                                {"motion_history": 1}])
 def test_shapes_and_unit_direction(kw):
     m = MotionPredictor(**kw)
     out = m(*inputs(make_batch(B=5)))
     assert out.shape == (5, 7)
     assert torch.allclose(out[:, 3:6].norm(dim=1), torch.ones(5), atol=1e-5)
     assert m.context(*inputs(make_batch(B=5))[:3]).shape == (5, 64)
-    assert m.temporal_context["action.camera_motion"] == [0, 1]
+    assert m.temporal_context["action.camera_motion"] == [-1, 0, 1]
     assert m.temporal_context["observation.fg"] == list(range(-7, 1))
 
 
 def test_loss_terms():
     b = make_batch()
     torch.manual_seed(0)
-    proposed = MotionPredictor()
-    duan = MotionPredictor(loss="duan")
+    proposed = MotionPredictor().eval()  # eval: no context dropout, so the terms compare exactly
+    duan = MotionPredictor(loss="duan").eval()
     duan.load_state_dict(proposed.state_dict())
     lp, mp = proposed.compute_loss(b)
     ld, md = duan.compute_loss(b)
@@ -54,11 +56,25 @@ def test_loss_terms():
     b2 = dict(b, style_fg_embed=torch.zeros(16, 64), style_bg_embed=torch.zeros(16, 128))
     assert torch.allclose(proposed.compute_loss(b2)[0], lp)
     # ...but they do with style_context="style"
-    own = MotionPredictor(style_context="style")
+    own = MotionPredictor(style_context="style").eval()
     own.load_state_dict(proposed.state_dict())
     assert not torch.allclose(own.compute_loss(b2)[0], own.compute_loss(b)[0])
     with pytest.raises(ValueError, match="loss must be one of"):
         MotionPredictor(loss="bc")
+    with pytest.raises(ValueError, match="motion_history"):
+        MotionPredictor(motion_history=3)
+
+
+def test_starts_near_constant_and_uses_history():
+    """Residual mode starts within a hair of a_{t+1} = a_t; motion_history=2 reads a_t - a_{t-1}, 1 ignores it."""
+    b = make_batch()
+    m = MotionPredictor().eval()
+    m.set_normalization(MotionPredictor.compute_normalization([b]))
+    out = m(*inputs(b))
+    assert (out[:, :3] - b["motion"][:, :3]).abs().max() < 0.05 * m.delta_std[:3].max()
+    assert not torch.allclose(m(*inputs(dict(b, motion_prev=b["motion"]))), out)
+    one = MotionPredictor(motion_history=1).eval()
+    assert torch.equal(one(*inputs(dict(b, motion_prev=b["motion"]))), one(*inputs(b)))
 
 
 def test_motion_errors_physical_units():
@@ -91,7 +107,7 @@ def test_script_matches_eager(check_script, tmp_path):
     m.set_normalization(MotionPredictor.compute_normalization([b]))
     loaded = check_script(m, inputs(b), tmp_path)
     ctx = loaded.context(*inputs(b)[:3])
-    assert torch.allclose(loaded.act(ctx, b["motion"]), m(*inputs(b)), atol=1e-5)
+    assert torch.allclose(loaded.act(ctx, b["motion"], b["motion_prev"]), m(*inputs(b)), atol=1e-5)
     check_script(ConstantMotionBaseline(), inputs(b), tmp_path)
 
 
@@ -101,13 +117,16 @@ def test_normalization():
     both = torch.cat([b["motion"], b["style_motion"]])
     assert torch.allclose(stats["motion_mean"], both.mean(0), atol=1e-5)
     assert torch.allclose(stats["motion_std"], both.std(0, unbiased=False), atol=1e-5)
+    delta = torch.cat([b["motion_next"] - b["motion"], b["style_motion_next"] - b["style_motion"]])
+    assert torch.allclose(stats["delta_std"], delta.std(0, unbiased=False), atol=1e-5)
     m = MotionPredictor().eval()
+    torch.nn.init.normal_(m.action_net[-1].weight)  # a trained-looking last layer (init is near zero)
     y1 = m(*inputs(b))
     m.set_normalization(stats)
     y2 = m(*inputs(b))
     assert not torch.allclose(y1, y2, atol=1e-4)
-    # residual mode: the ω / s corrections scale with the std buffer
-    m.set_normalization({"motion_std": stats["motion_std"] * 2})
+    # residual mode: the ω / s corrections are in units of the one-step change std
+    m.set_normalization({"delta_std": stats["delta_std"] * 2, "motion_std": stats["motion_std"]})
     d_small, d_big = y2 - b["motion"], m(*inputs(b)) - b["motion"]
     assert not torch.allclose(d_small[:, :3], d_big[:, :3], atol=1e-4)
 
@@ -140,11 +159,12 @@ def style_dynamics(n, seed):
         return nxt
 
     cur, cur_s = motion(n, g), motion(n, g)
+    prev, prev_s = cur + 0.05 * torch.randn(n, 7, generator=g), cur_s + 0.05 * torch.randn(n, 7, generator=g)
     fg = lambda: torch.randn(n, 64, generator=g).tanh()
     bg = lambda: torch.randn(n, 128, generator=g).tanh()
     return {"style_feature": vs[s] + 0.1 * torch.randn(n, 160, generator=g), "fg_embed": fg(), "bg_embed": bg(),
-            "motion": cur, "motion_next": step(cur), "style_fg_embed": fg(), "style_bg_embed": bg(),
-            "style_motion": cur_s, "style_motion_next": step(cur_s)}
+            "motion": cur, "motion_next": step(cur), "motion_prev": prev, "style_fg_embed": fg(),
+            "style_bg_embed": bg(), "style_motion": cur_s, "style_motion_next": step(cur_s), "style_motion_prev": prev_s}
 
 
 @pytest.mark.parametrize("kw", [{}, {"loss": "duan"}])

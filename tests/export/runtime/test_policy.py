@@ -45,9 +45,10 @@ class ScriptedMotion(nn.Module):
         super().__init__()
         self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
 
-    def forward(self, style_feature, fg_embed, bg_embed, motion):
+    def forward(self, style_feature, fg_embed, bg_embed, motion, motion_prev):
         dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
-                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True))  # (B, 1)
+                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True)
+                     + motion_prev.sum(1, keepdim=True))  # (B, 1)
         return self.target.unsqueeze(0) + dep
 
 
@@ -55,7 +56,7 @@ def _export(tmp_path, motion):
     ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
                                            torch.ones(1, 3, dtype=torch.bool)), tmp_path / "style.pt", {})
     mp = export_model(ScriptedMotion(motion), (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128),
-                                               torch.randn(2, 7)), tmp_path / "motion.pt", {})
+                                               torch.randn(2, 7), torch.randn(2, 7)), tmp_path / "motion.pt", {})
     return ex, mp
 
 
