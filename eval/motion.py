@@ -34,8 +34,19 @@ from mimicam.models.motion_predictor import ConstantMotionBaseline
 from mimicam.train import checkpoint as ck
 
 KEYS = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
-METHODS = {"proposed": "motion_predictor", "duan": "motion_predictor_duan"}
-LABELS = {"proposed": "proposed (Eq. 4.15)", "duan": "Duan et al.", "constant": "constant motion"}
+METHODS = {"proposed": "motion_predictor", "duan": "motion_predictor_duan", "literal": "motion_predictor_literal"}
+LABELS = {"proposed": "proposed (Eq. 4.15)", "duan": "Duan et al.", "literal": "Eq. 4.15, thesis-literal net",
+          "constant": "constant motion"}
+
+
+def method_of(model_cfg: dict[str, Any]) -> str:
+    """Which compared method a motion-predictor run is: `duan` (content term only), `literal` (Eq. 4.15
+    with the network exactly as the thesis writes it: a_t only, absolute output) or `proposed`."""
+    if model_cfg.get("loss") == "duan":
+        return "duan"
+    if int(model_cfg.get("motion_history", 2)) == 1 and not model_cfg.get("residual", True):
+        return "literal"
+    return "proposed"
 ERRORS = ("omega", "direction", "scale")
 
 
@@ -74,7 +85,7 @@ def motion_checkpoint(method: str, seed: int, style_ckpt: str, *, ckpt_root, run
     """A motion-predictor checkpoint of `method` trained on `style_ckpt` (found or trained)."""
     want_style = _ckpt_root_of(style_ckpt)
     for run in find_runs(ckpt_root, "motion") + find_runs(run_dir / "checkpoints", "motion"):
-        if (run["model"].get("loss") != method or int(run["seed"] or 0) != seed
+        if (method_of(run["model"]) != method or int(run["seed"] or 0) != seed
                 or excluded_styles(run) != sorted(int(s) for s in exclude)):
             continue
         used = run["config"].get("stage", {}).get("data", {}).get("style_ckpt")
@@ -114,7 +125,7 @@ def _resolve_style_ckpt(used: str | None, ckpt_root: str | None) -> str | None:
 def find_motion_run(method: str, seed: int, ckpt_root: str | None, run_dir: Path) -> tuple[str, str] | None:
     """(motion checkpoint, its style extractor) of a five-style `method` run with `seed`, if any."""
     for run in find_runs(ckpt_root, "motion") + find_runs(run_dir / "checkpoints", "motion"):
-        if run["model"].get("loss") == method and int(run["seed"] or 0) == seed and not excluded_styles(run):
+        if method_of(run["model"]) == method and int(run["seed"] or 0) == seed and not excluded_styles(run):
             style = _resolve_style_ckpt(run["config"].get("stage", {}).get("data", {}).get("style_ckpt"), ckpt_root)
             if style:
                 return run["path"], style

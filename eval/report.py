@@ -115,14 +115,22 @@ def section_motion(r: dict[str, Any], run_dir: Path) -> str:
     if "proposed" in r["methods"] and "duan" in r["methods"]:
         wins = sum(r["methods"]["proposed"]["mean_std"][s]["omega"]["mean"]
                    <= r["methods"]["duan"]["mean_std"][s]["omega"]["mean"] for s in styles if s != "all")
-        omega_all = {m: r["methods"][m]["mean_std"]["all"]["omega"]["mean"] for m in methods}
-        beats = {m: omega_all[m] < omega_all["constant"]
-                 for m in methods if m != "constant"}
-        out.append(f"**Here:** the proposed loss has the lower ω error in {wins} of {len(styles) - 1} styles "
-                   f"(thesis: consistently lower); ω below the constant-motion baseline: "
-                   + ", ".join(f"{r['methods'][m]['label']} {'yes' if b else 'no'}" for m, b in beats.items())
-                   + ". **Gap:** synthetic clips with motion labels from the builder, short trainings; the thesis "
-                     "reports no constant-motion baseline, so its numbers cannot be judged against one.")
+        out.append(f"**Here:** the proposed loss has the lower ω error than Duan et al.'s in {wins} of "
+                   f"{len(styles) - 1} styles (thesis: consistently lower).")
+    if "constant" in r["methods"]:
+        const = r["methods"]["constant"]["mean_std"]["all"]
+        verdicts = []
+        for m in methods:
+            if m == "constant":
+                continue
+            mine = r["methods"][m]["mean_std"]["all"]
+            rel = {k: mine[k]["mean"] / max(const[k]["mean"], 1e-12) - 1 for k in ("omega", "direction", "scale")}
+            verdicts.append(f"{r['methods'][m]['label']}: " + ", ".join(
+                f"{q} {100 * rel[k]:+.0f} %" for q, k in (("ω", "omega"), ("v", "direction"), ("s", "scale"))))
+        out.append("Against the constant-motion baseline (all styles, negative = lower error): "
+                   + "; ".join(verdicts) + ". **Gap:** synthetic clips with motion labels from the builder, short "
+                   "trainings; the thesis reports no constant-motion baseline, so its numbers cannot be judged "
+                   "against one.")
     out.append(_images(run_dir, r.get("plots", {})))
     return "\n\n".join(out)
 

@@ -32,6 +32,7 @@ demo:
   eval_overrides:
     - "train_overrides.viewpoint=['train.epochs=2','stage.data.max_tuples_per_clip=100']"
     - "train_overrides.planner=['train.max_steps=25','train.batch_size=8']"
+    - "train_overrides.motion=['train.epochs=20']"
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]
     - tasks.viewpoint.max_tuples_per_clip=100

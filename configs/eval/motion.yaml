@@ -1,7 +1,7 @@
 # Camera-motion prediction per style (thesis Table 4.8): proposed loss vs Duan et al. vs constant motion.
 _target_: mimicam.eval.motion.run
 seeds: ${size.eval_seeds}
-methods: [proposed, duan]
+methods: [proposed, duan, literal]   # literal: the thesis-literal network (model=motion_predictor_literal)
 split: test
 pairs_per_clip: 3    # demo clips per content clip
 train_missing: true

@@ -87,7 +87,7 @@ def test_constant_motion_error_matches_the_dataset(eval_run, eval_datasets):
         for t in range(7, e.length - 1, 4):                               # snippet ends: 8 frames, stride 4
             errs.append(np.linalg.norm(a[t + 1, :3] - a[t, :3]))
     assert r["methods"]["constant"]["mean_std"]["all"]["omega"]["mean"] == pytest.approx(np.mean(errs), rel=1e-5)
-    for m in ("proposed", "duan"):
+    for m in ("proposed", "duan", "literal"):
         assert r["methods"][m]["mean_std"]["all"]["direction"]["mean"] < math.pi
 
 

@@ -63,7 +63,8 @@ def test_report_tables_and_links(tmp_path):
     assert "0.912 ± 0.010" in text                    # style accuracy from the JSON
     assert "best mean accuracy 0.912 by FG+BG+Att — FG+BG+Att is best, as in the thesis." in text
     assert "| 0.011 |" in text and "0.043±0.012" in text   # ours and the thesis' Table 4.8 fly-by ω
-    assert "lower ω error in 5 of 5 styles" in text
+    assert "lower ω error than Duan et al.'s in 5 of 5 styles" in text
+    assert "proposed: ω -67 %, v +0 %, s +0 %; Duan: ω -33 %" in text   # relative to constant motion
     assert "| 12.5 |" in text and "| 11 | 0.33 |" in text
     assert "0.1500" in text and "0.3000" in text      # planner model vs copy-last
     assert "| policy | position_error_px | lost |" in text

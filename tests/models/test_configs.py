@@ -15,7 +15,8 @@ EXPECTED = {
     "viewpoint_lstm": "ViewpointLSTM", "convlstm_planner": "ConvLSTMPlanner", "style": "StyleExtractor",
     "style_fg_bg_att": "StyleExtractor", "style_fg_bg": "StyleExtractor", "style_fg_only": "StyleExtractor",
     "style_bg_only": "StyleExtractor", "motion_predictor": "MotionPredictor",
-    "motion_predictor_duan": "MotionPredictor", "constant_motion": "ConstantMotionBaseline",
+    "motion_predictor_duan": "MotionPredictor", "motion_predictor_literal": "MotionPredictor",
+    "constant_motion": "ConstantMotionBaseline",
 }
 
 
