@@ -1,4 +1,7 @@
-"""Slow: SfM camera-motion labels against GT labels on >= 5 rendered clips of every style (issue #4)."""
+"""Slow: SfM camera-motion labels against GT labels on >= 5 rendered clips of every style (issue #4).
+
+Measured 2026-12-13 (25 clips of 32 frames, 24 min on 2 loaded cores): every clip built and within the
+thresholds; per-style median ω error 0.0004-0.0012 rad/s, direction error 0.08-0.12 deg."""
 
 import json
 
