@@ -5,6 +5,10 @@ real stages (ingest → perception gt → motion → camera SfM), and prints SfM
 per 60 frames), registration, and the label-accuracy report (SfM labels vs GT labels).
 
     .venv/bin/python bench/bench_sfm.py --per-style 1 --seconds 15     # 60-frame clips at 4 fps
+    .venv/bin/python bench/bench_sfm.py --variant first_octave=0 --variant "first_octave=0 max_num_features=2048"
+
+Each `--variant` (CameraStage keyword overrides) runs on the same rendered clips after the default
+settings, and a last table puts time and label accuracy of every variant side by side.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ def main() -> None:
     ap.add_argument("--min-detect", type=float, default=0.0,
                     help="perception min_detect_ratio (0: keep clips where the subject leaves the frame)")
     ap.add_argument("--out", type=str, default=None, help="work folder (default: a temp dir)")
+    ap.add_argument("--variant", action="append", default=[],
+                    help="CameraStage overrides 'key=value key=value' compared with the defaults")
     args = ap.parse_args()
 
     from mimicam.datasets.build import build
@@ -51,16 +57,45 @@ def main() -> None:
     spec.generate(work / "synthetic", seed=args.seed, progress=True)
     t_render = time.perf_counter() - t0
     clips = discover_clips(work / "synthetic")
-    stages = [IngestStage(fps=4.0, width=args.width, height=args.height), PerceptionStage(backend="gt", min_detect_ratio=args.min_detect),
-              MotionStage(), CameraStage(num_threads=args.threads, seed=args.seed)]
-    summary = build(clips, stages, None, work / "built", {}, workers=args.workers, progress=True)
+    variants = [("default", {})] + [(v, _parse_variant(v)) for v in args.variant]
+    compared = []
+    for name, over in variants:
+        print(f"\n== camera stage: {name}")
+        stages = [IngestStage(fps=4.0, width=args.width, height=args.height),
+                  PerceptionStage(backend="gt", min_detect_ratio=args.min_detect), MotionStage(),
+                  CameraStage(**{"num_threads": args.threads, "seed": args.seed, **over})]
+        built = work / ("built" if not over else "built_" + "_".join(f"{k}{v}" for k, v in over.items()))
+        compared.append((name, _report(clips, build(clips, stages, None, built, {}, workers=args.workers,
+                                                    progress=True), built, args, t_render, report_markdown)))
+    if len(compared) > 1:
+        print("\n| camera settings | SfM s per 60 frames (median) | ratio to default | worst style median ω err "
+              "(rad/s) | worst style median dir err (°) | clips built |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        base = compared[0][1]["per60"]
+        for name, r in compared:
+            print(f"| {name} | {r['per60']:.1f} | {r['per60'] / base:.2f} | {r['omega']:.4f} | {r['dir']:.2f} | "
+                  f"{r['built']}/{len(clips)} |")
 
-    print(f"\nrendered {len(clips)} clips in {t_render:.1f} s; build folder {work / 'built'}")
+
+def _parse_variant(text: str) -> dict:
+    out = {}
+    for item in text.split():
+        k, _, v = item.partition("=")
+        out[k] = type(_CAMERA_DEFAULTS[k])(v) if k in _CAMERA_DEFAULTS else v
+    return out
+
+
+_CAMERA_DEFAULTS = {"overlap": 6, "max_num_features": 4096, "max_image_size": 1024, "first_octave": -1,
+                    "ransac_max_error": 1.0, "max_H_inlier_ratio": 1.0, "mapper": "global", "num_threads": 2}
+
+
+def _report(clips, summary, built: Path, args, t_render: float, report_markdown) -> dict:
+    print(f"\nrendered {len(clips)} clips in {t_render:.1f} s; build folder {built}")
     print("| clip | style | frames | registered | SfM s | SfM s per 60 frames | reproj px | status |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     per60 = []
     for c, r in zip(clips, summary["clips"]):
-        p = work / "built" / "stages" / "camera" / f"{c.clip_id}.npz"
+        p = built / "stages" / "camera" / f"{c.clip_id}.npz"
         style = "+".join(c.meta.get("styles") or [])
         if not p.is_file():
             print(f"| {c.clip_id} | {style} | - | - | - | - | - | {r['status']} at {r['stage']}: {r['reason']} |")
@@ -76,10 +111,16 @@ def main() -> None:
               f"(min {min(per60):.1f}, max {max(per60):.1f}); target <= 20 s")
     st = summary["stage_seconds"]
     print("stage seconds per clip: " + ", ".join(f"{k} {v['per_clip']:.1f}" for k, v in st.items()))
-    if summary.get("label_accuracy"):
+    acc = summary.get("label_accuracy") or {}
+    if acc:
         print()
-        print(report_markdown(summary["label_accuracy"]))
-        (work / "label_accuracy_bench.json").write_text(json.dumps(summary["label_accuracy"], indent=1))
+        print(report_markdown(acc))
+        (built / "label_accuracy_bench.json").write_text(json.dumps(acc, indent=1))
+    styles = (acc.get("styles") or {}).values()
+    return {"per60": float(np.median(per60)) if per60 else float("nan"),
+            "omega": max((s["omega_err"] for s in styles), default=float("nan")),
+            "dir": max((s["dir_err_deg"] for s in (acc.get("styles") or {}).values()), default=float("nan")),
+            "built": sum(r["status"] == "built" for r in summary["clips"])}
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """Per-clip structure from motion with pycolmap (CPU), and the pose post-processing of stage 4.
 
 `run_sfm` reconstructs the ingested frames of one clip with a known pinhole K (one shared camera),
-sequential matching and incremental mapping, keeps the model that registers the most frames (a
-spurious second model is common), and returns camera-to-world poses (docs/interface.md §1).
+sequential matching and GLOMAP global mapping (default) or colmap's incremental mapping seeded from
+an essential-matrix initial pair (`incremental_mapping`: colmap's own seed takes the wrong homography
+solution on ground-plane views), keeps the model that registers the most frames (a spurious second
+model is common), and returns camera-to-world poses (docs/interface.md §1).
 `fill_gaps` interpolates short unregistered gaps and cuts the clip to its longest valid run;
 `umeyama` similarity-aligns an SfM trajectory to GT camera centres.
 """
@@ -15,7 +17,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -118,7 +120,9 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
             opts.ba_refine_focal_length = refine_focal
             opts.ba_refine_principal_point = False
             opts.ba_refine_extra_params = False
-            models = pycolmap.incremental_mapping(db, image_dir, tmp / "sparse", options=opts)
+            # colmap's own initial-pair geometry takes the wrong homography solution on aerial
+            # (ground-plane) pairs: seed from an essential-matrix pose instead (incremental_mapping)
+            models = incremental_mapping(db, image_dir, options=opts)
         else:
             raise ValueError(f"mapper must be 'incremental' or 'global', got {mapper!r}")
         secs["map"] = time.perf_counter() - t2
@@ -441,3 +445,170 @@ class CameraStage(Stage):
         )
         return {"frames": b - a, "registered": f"{int(reg.sum())}/{T}", "interpolated": int((valid & ~reg).sum()),
                 "sfm_s": round(float(stats["seconds"]), 2)}
+
+
+# -- incremental mapping seeded from an essential-matrix pose -------------------------------------
+# colmap's relaxation schedule (IncrementalPipeline::Run) as factors on (init_min_num_inliers,
+# init_min_tri_angle), then two more steps: a quarter of the angle (forward flights reach only 5-9 deg
+# between sequentially matched frames), and no forward-motion limit (a super-dolly retreating along its
+# optical axis has |t_z| = 0.99 > colmap's 0.95 for every pair; the angle test still applies)
+_INIT_RELAXATIONS = ((1.0, 1.0, False), (0.5, 1.0, False), (0.5, 0.5, False), (0.5, 0.25, False),
+                     (0.5, 0.25, True))
+
+
+def incremental_mapping(database_path: str | Path, image_dir: str | Path, options=None,
+                        max_init_pairs: int = 10, init_max_error: float = 1.0,
+                        cycle_max_deg: float = 1.0) -> dict:
+    """`pycolmap.incremental_mapping` seeded from an essential-matrix pose of the initial pair.
+
+    The initial pair is chosen here: every verified pair gets a pose from its essential matrix
+    (homography test at its loosest, `max_H_inlier_ratio` = 1; RANSAC threshold `init_max_error`
+    px), and the pair with the most inliers whose median triangulation angle, inlier count and
+    forward motion pass colmap's init thresholds (`options.mapper.init_*`, relaxed as colmap does
+    and then further, see `_INIT_RELAXATIONS`) seeds the model. An essential matrix of a near-planar
+    view has the same two-fold ambiguity (measured: 3 of 146 pairs of a super-dolly clip, 36-40 deg
+    off, and their inflated angle made them the favourite), so a pair is used only when its rotation
+    closes a loop through a third image within `cycle_max_deg` (pairs without a third image cannot
+    be checked and come last); a pair given in `options.init_image_id1/2` is the only candidate.
+    The rest is colmap's `reconstruct_sub_model` (registration, triangulation, local and global
+    bundle adjustment).
+
+    Builds one model: the first seed that succeeds (at most `max_init_pairs` tries); returns
+    {0: Reconstruction}, or {} when no pair qualifies (no silent fallback to colmap's
+    homography-based seed). `image_dir` is unused (no colours are extracted); it keeps the call
+    interchangeable with pycolmap's.
+    """
+    import pycolmap
+
+    opts = options if options is not None else pycolmap.IncrementalPipelineOptions()
+    db = pycolmap.Database.open(str(database_path))
+    try:
+        cache = pycolmap.DatabaseCache.create(db, pycolmap.DatabaseCacheOptions())
+    finally:
+        db.close()
+    base = opts.get_mapper()
+    pairs = _cycle_checked(_essential_pairs(cache, init_max_error, opts.random_seed), cycle_max_deg)
+    if opts.is_initial_pair_provided():  # options.init_image_id1/2: only that pair may seed
+        want = {opts.init_image_id1, opts.init_image_id2}
+        pairs = [q for q in pairs if {q.image_id1, q.image_id2} == want]
+    mapper = pycolmap.IncrementalMapper(cache)
+    tried: set[tuple[int, int]] = set()
+    for inlier_f, angle_f, any_direction in _INIT_RELAXATIONS:
+        mopt = opts.get_mapper()
+        mopt.init_min_num_inliers = int(base.init_min_num_inliers * inlier_f)
+        mopt.init_min_tri_angle = base.init_min_tri_angle * angle_f
+        if any_direction:
+            mopt.init_max_forward_motion = 1.0
+        ok = [q for q in pairs if q.n_inliers >= mopt.init_min_num_inliers
+              and q.tri_angle >= mopt.init_min_tri_angle and q.forward <= mopt.init_max_forward_motion
+              and (q.image_id1, q.image_id2) not in tried]
+        for q in sorted(ok, key=lambda q: (not q.checked, -q.n_inliers)):
+            i1, i2, pose = q.image_id1, q.image_id2, q.cam2_from_cam1
+            if len(tried) >= max_init_pairs:
+                return {}
+            tried.add((i1, i2))
+            rec = pycolmap.Reconstruction()
+            mapper.begin_reconstruction(rec)
+            if not _seed(mapper, mopt, opts, rec, i1, i2, pose):
+                mapper.end_reconstruction(True)
+                continue
+            mapper.end_reconstruction(False)
+            pipeline = pycolmap.IncrementalPipeline(opts, cache, pycolmap.ReconstructionManager())
+            status = pipeline.reconstruct_sub_model(mapper, mopt, rec)
+            if status == pycolmap.IncrementalPipelineStatus.SUCCESS and rec.num_reg_images() >= 2:
+                rec.update_point_3d_errors()
+                mapper.end_reconstruction(False)
+                return {0: rec}
+            mapper.end_reconstruction(True)
+    return {}
+
+
+class InitPair(NamedTuple):
+    """A candidate initial pair with its essential-matrix pose."""
+
+    n_inliers: int
+    tri_angle: float          # deg, median triangulation angle of the inliers
+    forward: float            # |t_z| / |t|: 1 = motion along the optical axis
+    image_id1: int
+    image_id2: int
+    cam2_from_cam1: object    # pycolmap.Rigid3d
+    checked: bool = False     # its rotation closed a loop through a third image
+
+
+def _essential_pairs(cache, max_error: float, seed: int) -> list[InitPair]:
+    """`InitPair` of every verified pair whose geometry is CALIBRATED, pose from the essential
+    matrix (never a homography decomposition)."""
+    import pycolmap
+
+    graph = cache.correspondence_graph
+    xy: dict[int, np.ndarray] = {}
+
+    def points(image_id):
+        if image_id not in xy:
+            xy[image_id] = np.array([p.xy for p in cache.image(image_id).points2D], float).reshape(-1, 2)
+        return xy[image_id]
+
+    tv = pycolmap.TwoViewGeometryOptions()
+    tv.ransac.max_error = max_error
+    tv.max_H_inlier_ratio = 1.0  # colmap requires <= 1: PLANAR only when H explains more than E
+    tv.compute_relative_pose = True
+    if seed >= 0:
+        tv.ransac.random_seed = seed
+    out = []
+    for pair_id in graph.image_pairs():
+        i1, i2 = (int(i) for i in pycolmap.pair_id_to_image_pair(pair_id))
+        m = graph.extract_matches_between_images(i1, i2).astype(np.int64)   # (N, 2) point2D ids
+        if len(m) < 15:
+            continue
+        p1, p2 = points(i1)[m[:, 0]], points(i2)[m[:, 1]]                    # (N, 2) pixels
+        idx = np.repeat(np.arange(len(m), dtype=np.uint32)[:, None], 2, axis=1)
+        g = pycolmap.estimate_calibrated_two_view_geometry(
+            cache.camera(cache.image(i1).camera_id), p1, cache.camera(cache.image(i2).camera_id), p2, idx,
+            options=tv)
+        if g.config != pycolmap.TwoViewGeometryConfiguration.CALIBRATED:
+            continue
+        t = np.asarray(g.cam2_from_cam1.translation, float)
+        fwd = abs(t[2]) / max(np.linalg.norm(t), 1e-12)
+        out.append(InitPair(len(g.inlier_matches), float(np.degrees(g.tri_angle)), fwd, i1, i2, g.cam2_from_cam1))
+    return out
+
+
+def _cycle_checked(pairs: list[InitPair], max_deg: float) -> list[InitPair]:
+    """Drop pairs whose relative rotation disagrees with every two-step path through a third image
+    (by more than `max_deg`); the others get `checked` = True when such a path exists."""
+    rot = {}
+    for q in pairs:
+        R = np.asarray(q.cam2_from_cam1.rotation.matrix(), float)
+        rot[(q.image_id1, q.image_id2)] = R
+        rot[(q.image_id2, q.image_id1)] = R.T
+    nbrs: dict[int, set] = {}
+    for a, b in rot:
+        nbrs.setdefault(a, set()).add(b)
+    out = []
+    for q in pairs:
+        a, b = q.image_id1, q.image_id2
+        errs = []
+        for k in nbrs[a] & nbrs[b]:
+            D = rot[(k, b)] @ rot[(a, k)] @ rot[(a, b)].T  # identity when the loop closes
+            errs.append(np.degrees(np.arccos(np.clip((np.trace(D) - 1) / 2, -1, 1))))
+        if errs and min(errs) > max_deg:
+            continue
+        out.append(q._replace(checked=bool(errs)))
+    return out
+
+
+def _seed(mapper, mopt, opts, rec, i1: int, i2: int, pose) -> bool:
+    """colmap's InitializeReconstruction with a given pair pose: register, triangulate the pair at
+    `init_min_tri_angle`, global BA, normalise, filter. False when too few points survive."""
+    import pycolmap
+
+    mapper.register_initial_image_pair(mopt, i1, i2, pose)
+    tri = pycolmap.IncrementalTriangulatorOptions()
+    tri.min_angle = mopt.init_min_tri_angle
+    for image_id in (i1, i2):
+        mapper.triangulate_image(tri, image_id)
+    mapper.adjust_global_bundle(mopt, opts.get_global_bundle_adjustment())
+    rec.normalize()
+    mapper.filter_points(mopt)
+    mapper.filter_frames(mopt)
+    return rec.num_reg_images() > 0 and rec.num_points3D() >= mopt.abs_pose_min_num_inliers

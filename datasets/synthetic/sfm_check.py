@@ -12,8 +12,8 @@ plane-compatible solutions (17-29 deg rotation error where the camera does not r
 frame is registered consistently with that start: the model turns ~6 deg per frame with sub-pixel
 re-projection errors, which looked like a 27-35 % "scale drift". colmap also judges the pair's
 triangulation angle on that wrong pose, so it accepts pairs whose true angle is too small to
-triangulate at `init_min_tri_angle`. `incremental_mapping` keeps colmap's pipeline but chooses and
-seeds the initial pair from essential-matrix poses.
+triangulate at `init_min_tri_angle`. `mimicam.datasets.sfm.incremental_mapping` keeps colmap's
+pipeline but chooses and seeds the initial pair from essential-matrix poses.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from mimicam.datasets.sfm import InitPair, _cycle_checked, incremental_mapping  # noqa: F401  (re-exported)
 
 
 @dataclass
@@ -106,120 +108,6 @@ def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str 
     aligned = similarity_align(est, gt)
     err = float(np.linalg.norm(aligned - gt, axis=1).max())
     return SfmResult(len(frames), len(idx), err, _length(t_c2w), rec.num_points3D())
-
-
-# colmap's relaxation schedule (IncrementalPipeline::Run) as factors on (init_min_num_inliers,
-# init_min_tri_angle), plus a last step at a quarter of the angle: forward flights reach only 8-9 deg
-# over 5 frames of sequential matches
-_INIT_RELAXATIONS = ((1.0, 1.0), (0.5, 1.0), (0.5, 0.5), (0.5, 0.25))
-
-
-def incremental_mapping(database_path: str | Path, image_dir: str | Path, options=None,
-                        max_init_pairs: int = 10, init_max_error: float = 1.0) -> dict:
-    """`pycolmap.incremental_mapping` seeded from an essential-matrix pose of the initial pair.
-
-    The initial pair is chosen here: every verified pair gets a pose from its essential matrix
-    (homography test at its loosest, `max_H_inlier_ratio` = 1; RANSAC threshold `init_max_error` px),
-    and the pair with the most inliers whose median triangulation angle, inlier count and forward
-    motion pass colmap's init thresholds (`options.mapper.init_*`, relaxed as colmap does) seeds the
-    model. The rest is colmap's `reconstruct_sub_model` (registration, triangulation, local and global
-    bundle adjustment). Builds one model: the first seed that succeeds (at most `max_init_pairs`
-    tries); returns {0: Reconstruction}, or {} when no pair qualifies (no silent fallback to colmap's
-    homography-based seed). `image_dir` is unused (no colours are extracted); it keeps the call
-    interchangeable with pycolmap's.
-    """
-    import pycolmap
-
-    opts = options if options is not None else pycolmap.IncrementalPipelineOptions()
-    db = pycolmap.Database.open(str(database_path))
-    try:
-        cache = pycolmap.DatabaseCache.create(db, pycolmap.DatabaseCacheOptions())
-    finally:
-        db.close()
-    base = opts.get_mapper()
-    pairs = _essential_pairs(cache, init_max_error, opts.random_seed)
-    mapper = pycolmap.IncrementalMapper(cache)
-    tried: set[tuple[int, int]] = set()
-    for inlier_f, angle_f in _INIT_RELAXATIONS:
-        mopt = opts.get_mapper()
-        mopt.init_min_num_inliers = int(base.init_min_num_inliers * inlier_f)
-        mopt.init_min_tri_angle = base.init_min_tri_angle * angle_f
-        ok = [q for q in pairs if q[0] >= mopt.init_min_num_inliers and q[1] >= mopt.init_min_tri_angle
-              and q[2] <= mopt.init_max_forward_motion and q[3:5] not in tried]
-        for _, _, _, i1, i2, pose in sorted(ok, key=lambda q: -q[0]):
-            if len(tried) >= max_init_pairs:
-                return {}
-            tried.add((i1, i2))
-            rec = pycolmap.Reconstruction()
-            mapper.begin_reconstruction(rec)
-            if not _seed(mapper, mopt, opts, rec, i1, i2, pose):
-                mapper.end_reconstruction(True)
-                continue
-            mapper.end_reconstruction(False)
-            pipeline = pycolmap.IncrementalPipeline(opts, cache, pycolmap.ReconstructionManager())
-            status = pipeline.reconstruct_sub_model(mapper, mopt, rec)
-            if status == pycolmap.IncrementalPipelineStatus.SUCCESS and rec.num_reg_images() >= 2:
-                rec.update_point_3d_errors()
-                mapper.end_reconstruction(False)
-                return {0: rec}
-            mapper.end_reconstruction(True)
-    return {}
-
-
-def _essential_pairs(cache, max_error: float, seed: int) -> list[tuple]:
-    """(n_inliers, median triangulation angle deg, |forward motion|, image_id1, image_id2,
-    cam2_from_cam1) of every verified pair whose geometry is CALIBRATED, pose from the essential
-    matrix (never a homography decomposition)."""
-    import pycolmap
-
-    graph = cache.correspondence_graph
-    xy: dict[int, np.ndarray] = {}
-
-    def points(image_id):
-        if image_id not in xy:
-            xy[image_id] = np.array([p.xy for p in cache.image(image_id).points2D], float).reshape(-1, 2)
-        return xy[image_id]
-
-    tv = pycolmap.TwoViewGeometryOptions()
-    tv.ransac.max_error = max_error
-    tv.max_H_inlier_ratio = 1.0  # colmap requires <= 1: PLANAR only when H explains more than E
-    tv.compute_relative_pose = True
-    if seed >= 0:
-        tv.ransac.random_seed = seed
-    out = []
-    for pair_id in graph.image_pairs():
-        i1, i2 = (int(i) for i in pycolmap.pair_id_to_image_pair(pair_id))
-        m = graph.extract_matches_between_images(i1, i2).astype(np.int64)   # (N, 2) point2D ids
-        if len(m) < 15:
-            continue
-        p1, p2 = points(i1)[m[:, 0]], points(i2)[m[:, 1]]                    # (N, 2) pixels
-        idx = np.repeat(np.arange(len(m), dtype=np.uint32)[:, None], 2, axis=1)
-        g = pycolmap.estimate_calibrated_two_view_geometry(
-            cache.camera(cache.image(i1).camera_id), p1, cache.camera(cache.image(i2).camera_id), p2, idx,
-            options=tv)
-        if g.config != pycolmap.TwoViewGeometryConfiguration.CALIBRATED:
-            continue
-        t = np.asarray(g.cam2_from_cam1.translation, float)
-        fwd = abs(t[2]) / max(np.linalg.norm(t), 1e-12)
-        out.append((len(g.inlier_matches), float(np.degrees(g.tri_angle)), fwd, i1, i2, g.cam2_from_cam1))
-    return out
-
-
-def _seed(mapper, mopt, opts, rec, i1: int, i2: int, pose) -> bool:
-    """colmap's InitializeReconstruction with a given pair pose: register, triangulate the pair at
-    `init_min_tri_angle`, global BA, normalise, filter. False when too few points survive."""
-    import pycolmap
-
-    mapper.register_initial_image_pair(mopt, i1, i2, pose)
-    tri = pycolmap.IncrementalTriangulatorOptions()
-    tri.min_angle = mopt.init_min_tri_angle
-    for image_id in (i1, i2):
-        mapper.triangulate_image(tri, image_id)
-    mapper.adjust_global_bundle(mopt, opts.get_global_bundle_adjustment())
-    rec.normalize()
-    mapper.filter_points(mopt)
-    mapper.filter_frames(mopt)
-    return rec.num_reg_images() > 0 and rec.num_points3D() >= mopt.abs_pose_min_num_inliers
 
 
 def similarity_align(src: np.ndarray, dst: np.ndarray) -> np.ndarray:

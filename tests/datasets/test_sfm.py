@@ -2,6 +2,7 @@
 
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -135,6 +136,29 @@ def test_sfm_on_short_rendered_clip(tmp_path):
           f"median dir err {np.median(d):.2f} deg")
     assert ratio >= 0.9
     assert np.median(w) < 0.02 and np.median(d) < 5.0
+
+
+def test_incremental_mapper_on_forward_flight(tmp_path):
+    """mapper=incremental seeds from an essential-matrix pair: colmap's own homography-based seed
+    turned fly-through clips by ~6 deg per frame (35 % centre error on 40 frames, issue #3)."""
+    from mimicam.datasets.synthetic.generate import SyntheticDataset, render_clip
+    from mimicam.datasets.synthetic.sfm_check import similarity_align
+
+    spec = SyntheticDataset(n_clips=1, clip_seconds=16 / 12, fps=12, width=320, height=240,
+                            styles=["fly-through"], mixed_fraction=0.0)
+    out = render_clip(spec, spec.plan(0)[0])
+    gt = out["gt"]
+    names = []
+    for i, f in enumerate(out["frames"]):
+        names.append(f"{i:05d}.png")
+        cv2.imwrite(str(tmp_path / names[-1]), f)
+    r = sfm.run_sfm(tmp_path, names, gt["K"], (320, 240), mapper="incremental", num_threads=2,
+                    max_num_features=1500, work_dir=tmp_path)
+    assert r.registered.mean() >= 0.9
+    g = np.asarray(gt["t_c2w"])[r.registered]
+    err = np.linalg.norm(similarity_align(r.t_c2w[r.registered], g) - g, axis=1).max()
+    length = np.linalg.norm(np.diff(np.asarray(gt["t_c2w"]), axis=0), axis=1).sum()
+    assert err < 0.02 * length, (err, length)
 
 
 def test_ground_normal_is_up_for_a_pitched_down_camera():
