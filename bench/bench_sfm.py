@@ -5,7 +5,7 @@ real stages (ingest → perception gt → motion → camera SfM), and prints SfM
 per 60 frames), registration, and the label-accuracy report (SfM labels vs GT labels).
 
     .venv/bin/python bench/bench_sfm.py --per-style 1 --seconds 15     # 60-frame clips at 4 fps
-    .venv/bin/python bench/bench_sfm.py --variant first_octave=0 --variant "first_octave=0 max_num_features=2048"
+    .venv/bin/python bench/bench_sfm.py --variant first_octave=-1 --variant "max_num_features=2048"
 
 Each `--variant` (CameraStage keyword overrides) runs on the same rendered clips after the default
 settings, and a last table puts time and label accuracy of every variant side by side.
@@ -85,7 +85,7 @@ def _parse_variant(text: str) -> dict:
     return out
 
 
-_CAMERA_DEFAULTS = {"overlap": 6, "max_num_features": 4096, "max_image_size": 1024, "first_octave": -1,
+_CAMERA_DEFAULTS = {"overlap": 6, "max_num_features": 4096, "max_image_size": 1024, "first_octave": 0,
                     "ransac_max_error": 1.0, "max_H_inlier_ratio": 1.0, "mapper": "global", "num_threads": 2}
 
 

@@ -45,7 +45,7 @@ class SfMResult:
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
             overlap: int = 6, max_image_size: int = 1024, max_num_features: int = 4096,
-            first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
+            first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
             quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1,
             refine_focal: bool = False, seed: int = 0, quiet: bool = True, work_dir: Path | None = None,
             subject_boxes: np.ndarray | None = None, box_margin: float = 0.25,
@@ -78,7 +78,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         extraction.max_image_size = max_image_size
         extraction.num_threads = num_threads
         extraction.sift.max_num_features = max_num_features
-        extraction.sift.first_octave = first_octave  # -1 upsamples 2x: finds the fine texture (grass)
+        extraction.sift.first_octave = first_octave  # -1 upsamples 2x: more matches on fine texture, ~5x slower
         pycolmap.extract_features(db, image_dir, image_names=list(image_names),
                                   camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                                   extraction_options=extraction, device=pycolmap.Device.cpu)
@@ -333,7 +333,7 @@ class CameraStage(Stage):
 
     def __init__(self, pose_source: str = "sfm", max_gap: int = 2, min_frames: int = 12,
                  overlap: int = 6, max_num_features: int = 4096, max_image_size: int = 1024,
-                 first_octave: int = -1, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
+                 first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
                  mapper: str = "global", mask_subject: bool = False, num_threads: int = -1,
                  refine_focal: bool = False, seed: int = 0, height_prior: float = 1.8,
                  rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):

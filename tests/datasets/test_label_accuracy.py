@@ -1,7 +1,9 @@
 """Slow: SfM camera-motion labels against GT labels on >= 5 rendered clips of every style (issue #4).
 
-Measured 2026-12-13 (25 clips of 32 frames, 24 min on 2 loaded cores): every clip built and within the
-thresholds; per-style median ω error 0.0004-0.0012 rad/s, direction error 0.08-0.12 deg."""
+Measured 2026-12-13 (25 clips of 32 frames, 2 cores): every clip built and within the thresholds.
+SIFT first_octave 0 (default): 3 min 9 s, per-style median ω error 0.0007-0.0020 rad/s, direction
+0.15-0.25 deg (worst clip 0.0039 rad/s, 0.50 deg); first_octave -1: 24 min (loaded machine),
+0.0004-0.0012 rad/s, 0.08-0.12 deg."""
 
 import json
 

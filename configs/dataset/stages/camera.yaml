@@ -6,11 +6,12 @@ min_frames: 12          # longest valid run shorter than this → clip rejected
 overlap: 6              # sequential matching: each frame is matched with the next `overlap` frames
 max_num_features: 4096  # SIFT features per frame
 max_image_size: 1024
-first_octave: -1        # -1 upsamples 2x: 5x more matches on rendered grass (1030 vs 183 inliers per pair); 0 is ~3x faster
+first_octave: 0         # 0: 4.9x faster SfM than -1 (2x upsampled, 5x more matches on rendered grass) at
+                        # 0.0017 vs 0.0010 rad/s label error (bench/bench_sfm.py --variant first_octave=-1)
 ransac_max_error: 1.0   # two-view RANSAC px (colmap 4): with max_H_inlier_ratio 1.0 keeps ground-plane
 max_H_inlier_ratio: 1.0 # pairs CALIBRATED; colmap's 0.8 → PLANAR → forward motion mistaken for rotation
-mapper: global          # global (GLOMAP: rotation averaging) | incremental. Incremental turned dolly and
-                        # fly-through motion into in-place rotation (ω err 0.5 rad/s, direction 85°)
+mapper: global          # global (GLOMAP: rotation averaging) | incremental (colmap, seeded from an
+                        # essential-matrix initial pair; colmap's own seed turned forward flights into rotation)
 mask_subject: false     # mask the perception box out of feature extraction (the subject moves)
 num_threads: -1         # per SfM run (-1: all cores); with workers > 1 processes share the cores
 refine_focal: false     # K is known (ingest); true lets bundle adjustment refine the focal length
