@@ -141,8 +141,13 @@ def motion_data(root: str, repo_id: str, style_ckpt: str, exclude_styles: Sequen
 
 # -- evaluation data -----------------------------------------------------------------------------
 def eval_episodes(root: str, repo_id: str, keys: list[str], split: str = "test") -> tuple[list[W.Episode], str]:
-    """Episodes of the evaluation split; falls back to 'val' (then 'train') when it is empty, and says so."""
+    """Episodes of the evaluation split; falls back to 'val' (then 'train') when it is empty, and says so.
+    `split="all"`: every episode (a dataset built only for testing, none of it seen in training)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
+    if split == "all":
+        if not eps:
+            raise EvalError(f"dataset {root} has no episodes")
+        return eps, "all"
     for s in (split, "val", "train"):
         chosen = [e for e in eps if e.split == s]
         if chosen:

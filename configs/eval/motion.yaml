@@ -2,6 +2,6 @@
 _target_: mimicam.eval.motion.run
 seeds: ${size.eval_seeds}
 methods: [proposed, duan, literal]   # literal: the thesis-literal network (model=motion_predictor_literal)
-split: test
+split: test          # or all: every clip of a dataset built only for testing
 pairs_per_clip: 3    # demo clips per content clip
 train_missing: true
