@@ -152,8 +152,9 @@ def test_incremental_mapper_on_forward_flight(tmp_path):
     for i, f in enumerate(out["frames"]):
         names.append(f"{i:05d}.png")
         cv2.imwrite(str(tmp_path / names[-1]), f)
+    # 320x240 frames are small for SIFT's octave 0: the upsampled octave (-1) finds enough features
     r = sfm.run_sfm(tmp_path, names, gt["K"], (320, 240), mapper="incremental", num_threads=2,
-                    max_num_features=1500, work_dir=tmp_path)
+                    first_octave=-1, max_num_features=1500, work_dir=tmp_path)
     assert r.registered.mean() >= 0.9
     g = np.asarray(gt["t_c2w"])[r.registered]
     err = np.linalg.norm(similarity_align(r.t_c2w[r.registered], g) - g, axis=1).max()
