@@ -7,7 +7,8 @@ overlap: 6              # sequential matching: each frame is matched with the ne
 max_num_features: 4096  # SIFT features per frame
 max_image_size: 1024
 first_octave: 0         # 0: 4.9x faster SfM than -1 (2x upsampled, 5x more matches on rendered grass) at
-                        # 0.0017 vs 0.0010 rad/s label error (bench/bench_sfm.py --variant first_octave=-1)
+                        # 0.0017 vs 0.0010 rad/s label error (bench/bench_sfm.py --variant first_octave=-1);
+                        # frames smaller than 640x480 (e.g. debug=default's 320x240) want -1: too few features at 0
 ransac_max_error: 1.0   # two-view RANSAC px (colmap 4): with max_H_inlier_ratio 1.0 keeps ground-plane
 max_H_inlier_ratio: 1.0 # pairs CALIBRATED; colmap's 0.8 → PLANAR → forward motion mistaken for rotation
 mapper: global          # global (GLOMAP: rotation averaging) | incremental (colmap, seeded from an
