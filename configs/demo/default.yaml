@@ -1,7 +1,7 @@
 # @package _global_
 # The default demo, sized for about 20 minutes on 2 CPU cores after the install. Knobs that trade time
 # for quality: size.n_clips / size.clip_seconds (data), demo.pose_source (sfm: SfM labels for every
-# clip, ~25-40 s a clip on 2 cores), demo.sfm_check.clips, size.epochs (training), size.eval_seeds,
+# clip, ~7 s a 32-frame clip on 2 cores), demo.sfm_check.clips, size.epochs (training), size.eval_seeds,
 # tasks.* of the evaluation (held-out styles, M/N choices, flight demos) and size.flight_seconds.
 size:
   n_clips: 50
