@@ -78,15 +78,21 @@ def main() -> None:
 
 
 def _parse_variant(text: str) -> dict:
+    """'key=value ...' → CameraStage keyword arguments, each value cast to the type of its default."""
+    import inspect
+
+    from mimicam.datasets.sfm import CameraStage
+
+    defaults = {k: p.default for k, p in inspect.signature(CameraStage).parameters.items()}
     out = {}
     for item in text.split():
         k, _, v = item.partition("=")
-        out[k] = type(_CAMERA_DEFAULTS[k])(v) if k in _CAMERA_DEFAULTS else v
+        if k not in defaults:
+            raise SystemExit(f"--variant: CameraStage has no option {k!r}")
+        out[k] = (v.lower() in ("1", "true")) if isinstance(defaults[k], bool) else type(defaults[k])(v)
     return out
 
 
-_CAMERA_DEFAULTS = {"overlap": 6, "max_num_features": 4096, "max_image_size": 1024, "first_octave": 0,
-                    "ransac_max_error": 1.0, "max_H_inlier_ratio": 1.0, "mapper": "global", "num_threads": 2}
 
 
 def _report(clips, summary, built: Path, args, t_render: float, report_markdown) -> dict:
@@ -116,10 +122,10 @@ def _report(clips, summary, built: Path, args, t_render: float, report_markdown)
         print()
         print(report_markdown(acc))
         (built / "label_accuracy_bench.json").write_text(json.dumps(acc, indent=1))
-    styles = (acc.get("styles") or {}).values()
+    styles = list((acc.get("styles") or {}).values())
     return {"per60": float(np.median(per60)) if per60 else float("nan"),
             "omega": max((s["omega_err"] for s in styles), default=float("nan")),
-            "dir": max((s["dir_err_deg"] for s in (acc.get("styles") or {}).values()), default=float("nan")),
+            "dir": max((s["dir_err_deg"] for s in styles), default=float("nan")),
             "built": sum(r["status"] == "built" for r in summary["clips"])}
 
 

@@ -372,9 +372,16 @@ class MotionData(StageData):
 
         rng = np.random.default_rng(seed)
 
+        flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
+
+        def mirror(e: Episode) -> Episode:
+            if id(e) not in flipped:
+                flipped[id(e)] = flip_episode(e)
+            return flipped[id(e)]
+
         def single(pool: list[Episode]) -> list[Episode]:
             pool = [e for e in pool if e.single_style is not None]
-            return pool + ([flip_episode(e) for e in pool] if flip else [])
+            return pool + ([mirror(e) for e in pool] if flip else [])
 
         eps = single(episodes)
         demo_eps = eps if demos is None else single(demos)

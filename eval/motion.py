@@ -37,6 +37,7 @@ KEYS = ["observation.fg", "observation.bg_motion", "action.camera_motion", "styl
 METHODS = {"proposed": "motion_predictor", "duan": "motion_predictor_duan", "literal": "motion_predictor_literal"}
 LABELS = {"proposed": "proposed (Eq. 4.15)", "duan": "Duan et al.", "literal": "Eq. 4.15, thesis-literal net",
           "constant": "constant motion"}
+ERRORS = ("omega", "direction", "scale")
 
 
 def method_of(model_cfg: dict[str, Any]) -> str:
@@ -47,7 +48,6 @@ def method_of(model_cfg: dict[str, Any]) -> str:
     if int(model_cfg.get("motion_history", 2)) == 1 and not model_cfg.get("residual", True):
         return "literal"
     return "proposed"
-ERRORS = ("omega", "direction", "scale")
 
 
 @torch.no_grad()

@@ -88,8 +88,7 @@ class MotionPredictor(nn.Module):
     def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
-                 residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
-                 error_units: str = "motion"):
+                 residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5):
         super().__init__()
         if motion_history not in (1, 2):
             raise ValueError(f"MotionPredictor: motion_history must be 1 (a_t) or 2 (a_t and a_t - a_t-1), "
@@ -100,9 +99,6 @@ class MotionPredictor(nn.Module):
             raise ValueError(f"MotionPredictor: style_context must be 'content' or 'style', got {style_context!r}")
         self.loss_kind, self.style_weight, self.style_context = loss, style_weight, style_context
         self.dir_weight, self.residual, self.motion_history = dir_weight, residual, int(motion_history)
-        if error_units not in ("motion", "delta"):
-            raise ValueError(f"MotionPredictor: error_units must be 'motion' or 'delta', got {error_units!r}")
-        self.error_units = error_units
         layers: list[nn.Module] = []
         width = style_dim + fg_dim + bg_dim
         for size in context_sizes:
@@ -179,21 +175,18 @@ class MotionPredictor(nn.Module):
         """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
         ctx = self.context(batch["style_feature"], batch["fg_embed"], batch["bg_embed"])  # (B, 64)
         pred = self.act(ctx, batch["motion"], batch["motion_prev"])
-        loss_c, metrics = motion_errors(pred, batch["motion_next"], self._error_std(), self.dir_weight)
+        loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
         loss = loss_c
         metrics["loss_content"] = loss_c.detach()
         if self.loss_kind == "proposed" and self.style_weight > 0:
             if self.style_context == "style":
                 ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
             pred_s = self.act(ctx, batch["style_motion"], batch["style_motion_prev"])
-            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self._error_std(), self.dir_weight)
+            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self.motion_std, self.dir_weight)
             loss = loss_c + self.style_weight * loss_s
             metrics["loss_style"] = loss_s.detach()
         metrics["loss"] = loss.detach()
         return loss, metrics
-
-    def _error_std(self) -> Tensor:
-        return self.delta_std if self.error_units == "delta" else self.motion_std
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:

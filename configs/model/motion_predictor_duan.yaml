@@ -12,4 +12,3 @@ dir_weight: 1.0
 residual: true          # predict the change of motion (starts as the constant-motion baseline)
 motion_history: 2       # a_t and a_t - a_{t-1} into the action network (1: a_t only, as the thesis writes)
 context_dropout: 0.5    # on C_t while training (small training sets)
-error_units: motion     # loss errors in units of the motion std (delta: of the one-step change std)

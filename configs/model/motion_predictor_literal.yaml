@@ -14,4 +14,3 @@ dir_weight: 1.0
 residual: false
 motion_history: 1
 context_dropout: 0.0
-error_units: motion
