@@ -18,8 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mimicam.eval import flight as F
-from mimicam.eval.flight_sim import BestViewBaseline, FeatureTracker, FollowBaseline, GtPerception
+from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline
+from mimicam.eval.flight.fly import LearnedPolicy, fly
+from mimicam.eval.flight.scene import make_scene
+from mimicam.eval.flight.sim import FeatureTracker, GtPerception
 from mimicam.export.runtime.policy import OneShotPolicy
 from mimicam.export.torchscript import export_model
 
@@ -38,7 +40,7 @@ def export_random_models(out: Path) -> tuple[Path, Path]:
 def timed_flight(scene, policy) -> dict[str, float]:
     """Wall time of a whole flight split into render+features+physics (total) and the decisions."""
     t0 = time.perf_counter()
-    rec = F.fly(scene, policy, keep_frames=False)
+    rec = fly(scene, policy, keep_frames=False)
     total = (time.perf_counter() - t0) * 1e3
     return {"frames": len(rec.positions), "total_ms_per_frame": total / len(rec.positions),
             "decision_ms": float(np.median(rec.step_ms)) if rec.step_ms else 0.0}
@@ -56,7 +58,7 @@ def main() -> None:
 
     cv2.setNumThreads(1)
     W, H = args.width, args.height
-    scene = F.make_scene([args.style], 3, args.seconds, W, H)
+    scene = make_scene([args.style], 3, args.seconds, W, H)
     print(f"scene {args.style}, {W}x{H}, {scene.n_frames} frames at {scene.fps:g} Hz; 1 thread")
 
     # the parts, on the scripted camera path
@@ -86,7 +88,7 @@ def main() -> None:
         demo_fg = rng.normal(size=(16, 6)).astype(np.float32)
         demo_bg = rng.normal(scale=0.01, size=(16, 128)).astype(np.float32)
         policies = {
-            "proposed (exported, random weights)": F.LearnedPolicy(
+            "proposed (exported, random weights)": LearnedPolicy(
                 OneShotPolicy(ex, mp, scene.K, scene.size, subject_height=scene.motion.height), demo_fg, demo_bg),
             "follow": FollowBaseline(scene.K, scene.size, 0.25, scene.motion.height),
             "best-view": BestViewBaseline(scene.K, scene.size, 0.25, scene.motion.height),

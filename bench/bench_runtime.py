@@ -66,7 +66,7 @@ def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
             full = inputs if method == "forward" else None
             if full is None:  # export needs forward inputs; the style extractor's demo batch
                 full = next(c[2] for c in model_cases() if c[0] == module and c[3] == "forward")
-            path = export_model(model, full, out_dir / f"{module}.pt", {"config": {"stage": module}})
+            path = export_model(model, full, out_dir / f"{module}.pt", {"config": {"recipe": module}})
             exported[module] = path
         scripted = torch.jit.load(str(path))
         e_fn, s_fn = getattr(model, method), getattr(scripted, method)

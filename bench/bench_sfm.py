@@ -42,7 +42,7 @@ def main() -> None:
     from mimicam.datasets.build import build
     from mimicam.datasets.geometry import STYLE_NAMES
     from mimicam.datasets.labels import report_markdown
-    from mimicam.datasets.motion import MotionStage
+    from mimicam.datasets.maps import MapsStage
     from mimicam.datasets.perception import PerceptionStage
     from mimicam.datasets.sfm import CameraStage
     from mimicam.datasets.sources import IngestStage, discover_clips
@@ -62,7 +62,7 @@ def main() -> None:
     for name, over in variants:
         print(f"\n== camera stage: {name}")
         stages = [IngestStage(fps=4.0, width=args.width, height=args.height),
-                  PerceptionStage(backend="gt", min_detect_ratio=args.min_detect), MotionStage(),
+                  PerceptionStage(backend="gt", min_detect_ratio=args.min_detect), MapsStage(),
                   CameraStage(**{"num_threads": args.threads, "seed": args.seed, **over})]
         built = work / ("built" if not over else "built_" + "_".join(f"{k}{v}" for k, v in over.items()))
         compared.append((name, _report(clips, build(clips, stages, None, built, {}, workers=args.workers,

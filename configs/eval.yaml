@@ -1,6 +1,7 @@
-# Top-level config of `mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|report|all> ckpt=...`.
-# Every task config is loaded under tasks.<name> (override e.g. tasks.style.seeds=5); `ckpt` is a folder
-# searched for trained checkpoints (what is missing is trained into the run folder at `size.*`).
+# Top-level config of `mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|report|all|plan> ckpt=...`.
+# Every task config is loaded under tasks.<name> (override e.g. tasks.style.seeds=5); `ckpt` is the folder
+# of the runs mimicam-train made, found by the `run` block of their config.json. Evaluation trains nothing:
+# what is missing is listed with its mimicam-train command (missing_runs.md); `task=plan` prints them all.
 defaults:
   - common
   - dataset: lerobot
@@ -15,14 +16,10 @@ defaults:
   - optional experiment: null
   - optional debug: null
 command: eval
-task: all            # one of tasks.* or `all` (every task but report, then the report)
-ckpt: null           # folder with checkpoints of mimicam-train (searched recursively)
+task: all            # one of tasks.*, `all` (every task but report, then the report) or `plan` (print the
+                     # mimicam-train commands of every run the tasks need; found ones commented out)
+ckpt: null           # folder with checkpoints of mimicam-train (searched recursively; layout: eval/runs.py)
 style_ckpt: null     # task=flight: exported .pt or checkpoint of the style extractor (null: found under ckpt)
 motion_ckpt: null    # task=flight: motion predictor (proposed loss)
 duan_ckpt: null      # task=flight: motion predictor trained with the Duan et al. loss
 torch_threads: null  # e.g. 1 on a busy CPU: the small LSTMs ran ~100x faster with 1 thread than 2 (measured)
-train_overrides:     # extra mimicam-train overrides for the trainings the evaluations run, per stage
-  style: []
-  motion: []
-  viewpoint: []
-  planner: []

@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from mimicam.core.jsonio import atomic_write_json
 from mimicam.datasets.labels import label_accuracy_report, report_markdown
-from mimicam.datasets.pipeline import ClipRef, ClipRejected, atomic_write_json, load_npz
+from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 

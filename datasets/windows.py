@@ -4,6 +4,12 @@ The LeRobot dataset is the format on disk; reading random windows through `LeRob
 is too slow to train from (~50 ms a window), so a split is loaded once into per-episode arrays
 (`load_episodes`) and each stage's `*Data` class slices its samples from them. Horizontal flips, with
 the sign changes of docs/interface.md, are in `flip_frames`, the one implementation.
+
+The model owns its windows (lerobot's delta-index pattern): every `*Data` class has
+`from_spec(episodes, model.window_spec, ...)`, which reads K / min_window, M / N or the snippet length /
+stride from the model's declared spec. Snippets are cut by `mimicam.models.style_extractor.cut_snippets`
+and content → style snippets are matched by `mimicam.models.matching.matched_index`. No network runs
+here: the motion pairs get the frozen style extractor's embeddings as arrays (`MotionData(embeddings=)`).
 """
 
 from __future__ import annotations
@@ -19,12 +25,18 @@ import numpy as np
 import torch
 
 from mimicam.datasets.geometry import FLIP_PERM, STYLE_NAMES
+from mimicam.models.matching import match_videos, matched_index
+from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, clip_snippets, snippet_last_frame
 
-SNIPPET_LEN, SNIPPET_STRIDE = 8, 4  # thesis §4.4: snippets of 8 frames, stride 4
+FLIP_SUFFIX = "~flip"  # clip id of a mirrored copy: clip_id + FLIP_SUFFIX
 
 
 class DatasetError(Exception):
     """A dataset that is missing, empty, or lacks what a stage needs."""
+
+
+class MissingEmbeddings(DatasetError):
+    """MotionData was handed no style embeddings for some of its clips."""
 
 
 @dataclass
@@ -190,9 +202,10 @@ def flip_frames(key: str, x: np.ndarray) -> np.ndarray:
     return x  # style, validity, poses etc. are not used flipped
 
 
-def flip_episode(ep: Episode) -> Episode:
-    return Episode(ep.index, ep.clip_id + "~flip", ep.split, ep.styles,
-                   {k: flip_frames(k, v) for k, v in ep.data.items()}, ep.segments)
+def flip_episode(ep: Episode, keys: Sequence[str] | None = None) -> Episode:
+    """The mirrored copy of a clip (id `clip_id~flip`); `keys` keeps only those features (default all)."""
+    return Episode(ep.index, ep.clip_id + FLIP_SUFFIX, ep.split, ep.styles,
+                   {k: flip_frames(k, v) for k, v in ep.data.items() if keys is None or k in keys}, ep.segments)
 
 
 # -- offset windows (lerobot-style delta indices) ------------------------------------------------
@@ -213,24 +226,28 @@ def valid_starts(ep: Episode, offsets: Sequence[int]) -> np.ndarray:
     return ts
 
 
-# -- snippets -----------------------------------------------------------------------------------
-def snippets(x: np.ndarray, length: int = SNIPPET_LEN, stride: int = SNIPPET_STRIDE) -> np.ndarray:
-    """(T, ...) → (S, length, ...) overlapping snippets; S = 1 + (T - length) // stride."""
-    if len(x) < length:
-        raise DatasetError(f"clip of {len(x)} frames is shorter than one snippet ({length})")
-    starts = range(0, len(x) - length + 1, stride)
-    return np.stack([x[s:s + length] for s in starts])
+# -- snippets (cut by mimicam.models.style_extractor.cut_snippets) ---------------------------------
+def fg_bg_snippets(ep: Episode, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The style extractor's inputs of one clip: fg (S, 8, 6), bg (S, 8, 128), float32."""
+    try:
+        return clip_snippets(ep.data["observation.fg"], ep.data["observation.bg_motion"], length, stride)
+    except ValueError as e:
+        raise DatasetError(f"clip {ep.clip_id}: {e}") from e
 
 
-def fg_bg_snippets(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
-    fg = snippets(ep.data["observation.fg"].astype(np.float32))                 # (S, 8, 6)
-    bg = ep.data["observation.bg_motion"].astype(np.float32)
-    bg = snippets(bg.reshape(len(bg), -1))                                      # (S, 8, 128)
-    return fg, bg
+def _spec(window_spec: dict[str, Any], unit: str, keys: Sequence[str], what: str) -> list[int]:
+    """The integer fields `keys` of a model's window_spec, after checking it declares `unit` windows."""
+    if window_spec.get("unit") != unit:
+        raise DatasetError(f"{what} needs a model whose window_spec has unit {unit!r}; got {dict(window_spec)}")
+    missing = [k for k in keys if k not in window_spec]
+    if missing:
+        raise DatasetError(f"window_spec {dict(window_spec)} lacks {missing} (needed by {what})")
+    return [int(window_spec[k]) for k in keys]
 
 
 # -- stage data -----------------------------------------------------------------------------------
-class StageData:
+class WindowSet:
     """Samples of one training stage as tensors. Subclasses fill `self.tensors` (key → (N, ...))."""
 
     tensors: dict[str, torch.Tensor]
@@ -247,7 +264,7 @@ def _splits(episodes: list[Episode], split: str) -> list[Episode]:
     return out
 
 
-class ViewpointData(StageData):
+class ViewpointData(WindowSet):
     """Thesis §4.2 training tuples: in a window of N frames (N from `min_window` to the clip length),
     the first K shots are s_≤t, shot K+1 is the next shot s_e and shot N the desired shot s_d."""
 
@@ -274,8 +291,14 @@ class ViewpointData(StageData):
                         "shot_desired": torch.from_numpy(np.stack(desired)),    # (N, 5)
                         "shot_next": torch.from_numpy(np.stack(nxt))}           # (N, 5)
 
+    @classmethod
+    def from_spec(cls, episodes: list[Episode], window_spec: dict[str, Any], **kw: Any) -> "ViewpointData":
+        """K = `history` and `min_window` from the model's window_spec (ViewpointLSTM.window_spec)."""
+        k, min_window = _spec(window_spec, "shot_tuple", ("history", "min_window"), cls.__name__)
+        return cls(episodes, k, min_window, **kw)
 
-class PlannerData(StageData):
+
+class PlannerData(WindowSet):
     """ConvLSTM windows: M observed frames (image, keypoint maps, flow) and the next N frames' maps.
 
     Windows are sliced from the episodes on demand (images would not fit in memory as windows)."""
@@ -295,6 +318,12 @@ class PlannerData(StageData):
                       for t in valid_starts(ep, self.past + self.future)]
         if not self.index:
             raise DatasetError(f"no planner windows of {m}+{n} frames in {len(episodes)} clips")
+
+    @classmethod
+    def from_spec(cls, episodes: list[Episode], window_spec: dict[str, Any], **kw: Any) -> "PlannerData":
+        """M = `n_input`, N = `n_output` from the model's window_spec (ConvLSTMPlanner.window_spec)."""
+        m, n = _spec(window_spec, "frame_window", ("n_input", "n_output"), cls.__name__)
+        return cls(episodes, m, n, **kw)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -327,12 +356,13 @@ def _pad_snippets(items: list[tuple[np.ndarray, np.ndarray]]):
     return torch.from_numpy(fg_out), torch.from_numpy(bg_out), torch.from_numpy(mask)
 
 
-class StyleData(StageData):
+class StyleData(WindowSet):
     """Style classification samples: whole single-style clips (and, for training, random temporal
     crops of at least `min_snippets` snippets), as padded snippet sequences with a mask."""
 
     def __init__(self, episodes: list[Episode], flip: bool = True, crops_per_clip: int = 0,
-                 min_snippets: int = 4, seed: int = 0):
+                 min_snippets: int = 4, seed: int = 0, snippet_length: int = SNIPPET_LENGTH,
+                 snippet_stride: int = SNIPPET_STRIDE):
         rng = np.random.default_rng(seed)
         items, labels, clip_ids = [], [], []
         eps = [e for e in episodes if e.single_style is not None]
@@ -340,7 +370,7 @@ class StyleData(StageData):
             raise DatasetError("no single-style clips for style training")
         eps = eps + ([flip_episode(e) for e in eps] if flip else [])
         for ep in eps:
-            fg, bg = fg_bg_snippets(ep)
+            fg, bg = fg_bg_snippets(ep, snippet_length, snippet_stride)
             variants = [(fg, bg)]
             for _ in range(crops_per_clip):
                 if len(fg) > min_snippets:
@@ -356,20 +386,30 @@ class StyleData(StageData):
         self.tensors = {"fg_snippets": fg, "bg_snippets": bg, "snippet_mask": mask,   # (N, S, 8, 6) ...
                         "style": torch.tensor(labels, dtype=torch.int64)}
 
+    @classmethod
+    def from_spec(cls, episodes: list[Episode], window_spec: dict[str, Any], **kw: Any) -> "StyleData":
+        """Snippet length / stride from the model's window_spec (StyleExtractor.window_spec)."""
+        length, stride = _spec(window_spec, "episode", ("snippet_length", "snippet_stride"), cls.__name__)
+        return cls(episodes, snippet_length=length, snippet_stride=stride, **kw)
 
-class MotionData(StageData):
+
+class MotionData(WindowSet):
     """Meta-learning pairs of thesis Eq. 4.15: a content clip and a style clip of the same style; each
     content snippet is matched to a style snippet by DTW on the concatenated snippet embeddings of the
-    frozen style extractor. Current motion = label at the snippet's last frame, previous motion the
-    one before, target the next one."""
+    frozen style extractor (`mimicam.models.matching.matched_index`: the first match on the path).
+    Current motion = label at the snippet's last frame, previous motion the one before, target the next one.
 
-    def __init__(self, episodes: list[Episode], style_model: torch.nn.Module, pairs_per_clip: int = 2,
-                 flip: bool = True, seed: int = 0, motion_key: str = "action.camera_motion",
-                 demos: list[Episode] | None = None):
+    `embeddings` = {clip_id: {"fg": (S, 64), "bg": (S, 128), "style": (160,)}} of every single-style
+    clip (and, with `flip`, of its mirrored copy `clip_id~flip`), computed beforehand by the embedding
+    step (`StyleExtractor.embed_clip`, `mimicam.train.data.style_embeddings`); this class only slices.
+    """
+
+    def __init__(self, episodes: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
+                 pairs_per_clip: int = 2, flip: bool = True, seed: int = 0,
+                 motion_key: str = "action.camera_motion", demos: list[Episode] | None = None,
+                 snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
         same episodes; e.g. validation clips as content with training clips as demos)."""
-        from mimicam.models.motion_predictor import match_snippets_dtw
-
         rng = np.random.default_rng(seed)
 
         flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
@@ -385,7 +425,10 @@ class MotionData(StageData):
 
         eps = single(episodes)
         demo_eps = eps if demos is None else single(demos)
-        emb = {id(e): embed_episode(style_model, e) for e in {id(e): e for e in eps + demo_eps}.values()}
+        missing = sorted({e.clip_id for e in eps + demo_eps} - set(embeddings))
+        if missing:
+            raise MissingEmbeddings(f"no style embeddings for clips {missing[:5]}{' ...' if len(missing) > 5 else ''}: "
+                               "compute them for these episodes (with flip) with mimicam.train.data.style_embeddings")
         by_style: dict[int, list[Episode]] = {}
         for e in demo_eps:
             by_style.setdefault(e.single_style, []).append(e)
@@ -401,15 +444,12 @@ class MotionData(StageData):
                 continue
             for j in rng.choice(len(partners), min(pairs_per_clip, len(partners)), replace=False):
                 style = partners[int(j)]
-                ce, se = emb[id(content)], emb[id(style)]
-                path = match_snippets_dtw(np.concatenate([ce["fg"], ce["bg"]], 1),
-                                          np.concatenate([se["fg"], se["bg"]], 1))
-                match = {}
-                for a, b in path:
-                    match.setdefault(int(a), int(b))
+                ce, se = embeddings[content.clip_id], embeddings[style.clip_id]
+                match = matched_index(match_videos(ce["fg"], ce["bg"], se["fg"], se["bg"]), len(ce["fg"]))
                 mc, ms = content.data[motion_key], style.data[motion_key]
-                for a, b in sorted(match.items()):
-                    ta, tb = a * SNIPPET_STRIDE + SNIPPET_LEN - 1, b * SNIPPET_STRIDE + SNIPPET_LEN - 1
+                for a, b in enumerate(match.tolist()):
+                    ta = snippet_last_frame(a, snippet_length, snippet_stride)
+                    tb = snippet_last_frame(b, snippet_length, snippet_stride)
                     if ta + 1 >= len(mc) or tb + 1 >= len(ms):
                         continue
                     if not (np.isfinite(mc[ta - 1:ta + 2]).all() and np.isfinite(ms[tb - 1:tb + 2]).all()):
@@ -424,33 +464,33 @@ class MotionData(StageData):
         self.tensors = {k: torch.from_numpy(np.stack(v).astype(np.int64 if k == "style_id" else np.float32))
                         for k, v in cols.items()}
 
+    @classmethod
+    def from_spec(cls, episodes: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
+                  window_spec: dict[str, Any], **kw: Any) -> "MotionData":
+        """Snippet length / stride from the model's window_spec (MotionPredictor.window_spec)."""
+        length, stride = _spec(window_spec, "pair", ("snippet_length", "snippet_stride"), cls.__name__)
+        return cls(episodes, embeddings, snippet_length=length, snippet_stride=stride, **kw)
 
-def motion_train_val(train: list[Episode], val: list[Episode], style_model: torch.nn.Module,
-                     pairs_per_clip: int, flip: bool, seed: int, root: str | Path = "") -> dict[str, MotionData]:
+
+def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
+                     window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
+                     root: str | Path = "") -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
     and the validation + training clips of its style as demos (a style rarely has two val clips).
-    Falls back to validating on the training pairs, with a warning, when there are no val clips."""
-    train_set = MotionData(train, style_model, pairs_per_clip, flip, seed)
+    Falls back to validating on the training pairs, with a warning, when there are no val clips.
+    `embeddings` must hold the training clips' mirrored copies when `flip`."""
+    train_set = MotionData.from_spec(train, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=flip,
+                                     seed=seed)
     try:
-        val_set = MotionData(val, style_model, pairs_per_clip, False, seed, demos=val + train)
+        val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
+                                       seed=seed, demos=val + train)
+    except MissingEmbeddings:
+        raise
     except DatasetError as e:
         warnings.warn(f"dataset {root}: no validation pairs ({e}); validating on the training pairs")
-        val_set = MotionData(train, style_model, pairs_per_clip, False, seed)
+        val_set = MotionData.from_spec(train, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
+                                       seed=seed)
     return {"train": train_set, "val": val_set}
-
-
-@torch.no_grad()
-def embed_episode(style_model: torch.nn.Module, ep: Episode) -> dict[str, np.ndarray]:
-    """Snippet embeddings (S, 64), (S, 128) and the style feature (160,) of one clip."""
-    fg, bg = fg_bg_snippets(ep)
-    fg_t, bg_t = torch.from_numpy(fg)[None], torch.from_numpy(bg)[None]         # (1, S, 8, 6), (1, S, 8, 128)
-    mask = torch.ones(1, fg.shape[0], dtype=torch.bool)
-    style_model.eval()
-    fg_e, bg_e = style_model.embed_snippets(fg_t, bg_t)
-    feat = style_model.style_feature(fg_t, bg_t, mask)
-    if isinstance(feat, tuple):
-        feat = feat[0]
-    return {"fg": fg_e[0].numpy(), "bg": bg_e[0].numpy(), "style": feat[0].numpy()}
 
 
 def style_name(i: int) -> str:

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from mimicam.core.jsonio import atomic_write_json
 from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
-from mimicam.datasets.pipeline import ClipRef, atomic_write_json, load_npz
+from mimicam.datasets.pipeline import ClipRef, load_npz
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never touch the hub: local roots only
 
@@ -147,14 +148,14 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
 
 def _cache_paths(build_root: Path, clip_id: str) -> dict[str, Path]:
     st = Path(build_root) / "stages"
-    return {s: st / s / f"{clip_id}.npz" for s in ("ingest", "perception", "motion", "camera")}
+    return {s: st / s / f"{clip_id}.npz" for s in ("ingest", "perception", "maps", "camera")}
 
 
 def clip_frames(build_root: Path, clip: ClipRef, default_styles: list[str] | None = None):
     """The LeRobot frames of one built clip (a generator) plus its episode metadata."""
     paths = _cache_paths(build_root, clip.clip_id)
     ing, per = load_npz(paths["ingest"]), load_npz(paths["perception"])
-    mot, cam = load_npz(paths["motion"]), load_npz(paths["camera"])
+    mot, cam = load_npz(paths["maps"]), load_npz(paths["camera"])
     W, H = (float(v) for v in ing["image_size"])
     a, b = (int(v) for v in cam["keep"])
     styles = clip_styles(clip, default_styles)

@@ -1,10 +1,13 @@
 """`make demo` / `mimicam-demo`: the whole pipeline on synthetic data, one report folder at the end.
 
-render clips → build LeRobot datasets (SfM labels) → train every stage → evaluate on held-out clips and
-styles → export to TorchScript → fly the closed-loop test → report. Each step is the same console
-command a user would type (its log goes to `<run>/logs/<step>.log`), and each one skips work already
-done, so a rerun after an interruption continues instead of starting over. `demo=full` sizes the run
-like the thesis; `debug=default` shrinks it to a smoke run.
+render clips → build LeRobot datasets (SfM labels) → train the pipeline's models and every run the
+evaluation needs (ablations, seeds, held-out styles, M/N choices, random-camera viewpoint: the RunSpec
+list `mimicam.eval.runs` derives from the evaluation's config, one `mimicam-train` per run into
+`<ckpt_dir>/<layout>`) → export to TorchScript → evaluate on held-out clips and styles (the evaluation
+trains nothing) → fly the closed-loop test → report. Each step is the same console command a user would
+type (its log goes to `<run>/logs/<step>.log`), and each one skips work already done, so a rerun after
+an interruption continues instead of starting over. `demo=full` sizes the run like the thesis;
+`debug=default` shrinks it to a smoke run.
 """
 
 from __future__ import annotations
@@ -58,11 +61,50 @@ def run_step(name: str, argv: list[str], log_dir: Path, env: dict[str, str]) -> 
     return seconds
 
 
-def _train_argv(stage: str, ckpt_dir: Path, extra: list[str], common: list[str]) -> list[str]:
-    argv = [_bin("mimicam-train"), f"stage={stage}", f"ckpt_dir={ckpt_dir}", "train.progress=false"] + common + extra
-    if (ckpt_dir / "last").exists():
+def _compose(config_name: str, overrides: list[str]) -> DictConfig:
+    """Compose another command's config (inside this Hydra app, or outside one)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name=config_name, overrides=overrides)
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name=config_name, overrides=overrides)
+
+
+def _train_step(spec, ckpts: Path, lerobot: Path, repo_id: str, extra: list[str], threads: int | None) -> list[str]:
+    """`mimicam-train` of one RunSpec into `<ckpts>/<spec.ckpt_dir>`; resumes (a no-op when finished)
+    a run already there. `threads`: OMP_NUM_THREADS of the process (the evaluation trained these runs
+    in-process with torch_threads before issue #12; the same thread count keeps their numbers)."""
+    argv = spec.argv(ckpts, lerobot, repo_id, ["train.progress=false"] + extra, exe=_bin("mimicam-train"))
+    if (ckpts / spec.ckpt_dir / "last").exists():
         argv.append("resume=true")  # continue (or no-op when the run already reached its end)
-    return argv
+    return (["env", f"OMP_NUM_THREADS={int(threads)}"] if threads else []) + argv
+
+
+def main_runs(cfg: DictConfig) -> dict[str, Any]:
+    """The pipeline's own models (exported, flown, and evaluated where the evaluation needs them):
+    step name -> RunSpec, trained with `demo.train.<recipe>`."""
+    from mimicam.eval.runs import RunSpec
+
+    seed = int(cfg.seed)
+    style = RunSpec("style", "fg_bg_att", seed)
+    planner = _compose("train", ["recipe=planner"]).model
+    return {"train_style": style,
+            "train_motion": RunSpec("motion", "proposed", seed, style=style),
+            "train_motion_duan": RunSpec("motion", "duan", seed, style=style),
+            "train_viewpoint": RunSpec("viewpoint", "default", seed, source="professional"),
+            "train_planner": RunSpec("planner", "default", seed, mn=(int(planner.n_input), int(planner.n_output)))}
+
+
+def eval_runs(eval_overrides: list[str]) -> tuple[list[Any], DictConfig]:
+    """The runs `mimicam-eval` with these overrides needs (the list the evaluation itself derives)."""
+    from mimicam.eval.main import ORDER
+    from mimicam.eval.runs import required_runs
+
+    ecfg = _compose("eval", [o for o in eval_overrides if not o.startswith("hydra.")])
+    tasks = {k: dict(v) for k, v in OmegaConf.to_container(ecfg.tasks, resolve=True).items()}
+    return required_runs(tasks, [t for t in ORDER if t in tasks]), ecfg
 
 
 def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
@@ -98,27 +140,30 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
              + [o for o in no_n if not o.startswith("size.clip_seconds=")] + sfm_size + seed + hyd("build_sfm")),
         ]
     common = size + seed + ds
-    train = d.train
-    steps += [
-        ("train_style", _train_argv("style", ckpts / "style", list(train.style) + hyd("train_style"), common)),
-        ("train_motion", _train_argv("motion", ckpts / "motion", [f"stage.data.style_ckpt={ckpts / 'style'}"]
-                                     + list(train.motion) + hyd("train_motion"), common)),
-        ("train_motion_duan", _train_argv("motion", ckpts / "motion_duan",
-                                          ["model=motion_predictor_duan", f"stage.data.style_ckpt={ckpts / 'style'}"]
-                                          + list(train.motion) + hyd("train_motion_duan"), common)),
-        ("train_viewpoint", _train_argv("viewpoint", ckpts / "viewpoint", list(train.viewpoint)
-                                        + hyd("train_viewpoint"), common)),
-        ("train_planner", _train_argv("planner", ckpts / "planner", list(train.planner) + hyd("train_planner"),
-                                      common)),
-    ]
-    for stage in ("style", "motion", "motion_duan", "viewpoint", "planner"):
-        steps.append((f"export_{stage}", [_bin("mimicam-export"), f"ckpt={ckpts / stage}"] + hyd(f"export_{stage}")))
+    main = main_runs(cfg)
+    eval_over = (["task=all", f"ckpt={ckpts}", f"tasks.viewpoint.random_root={built_rand / 'lerobot'}",
+                  f"style_ckpt={ckpts / main['train_style'].ckpt_dir}",
+                  f"motion_ckpt={ckpts / main['train_motion'].ckpt_dir}",
+                  f"duan_ckpt={ckpts / main['train_motion_duan'].ckpt_dir}"] + list(d.eval_overrides) + common)
+    needed, ecfg = eval_runs(eval_over)
+    repo_id = str(ecfg.dataset.repo_id)
+    # the pipeline's models (sizes of demo.train), then every other run the evaluation needs (demo.train_extra)
+    for name, spec in main.items():
+        steps.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + list(d.train[spec.recipe]) + hyd(name),
+                                        None)))
+    taken = {spec.ckpt_dir for spec in main.values()}
+    threads = ecfg.get("torch_threads")
+    for spec in needed:
+        if spec.ckpt_dir in taken:
+            continue
+        name = "train_" + spec.ckpt_dir.replace("/", "_")
+        extra = list(d.train_extra.get(spec.recipe) or [])
+        steps.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + extra + hyd(name), threads)))
+    for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
+        steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
+                      + hyd(f"export_{name}")))
     report_dir = run_dir / "report"
-    steps.append(("eval", [_bin("mimicam-eval"), "task=all", f"ckpt={ckpts}",
-                           f"tasks.viewpoint.random_root={built_rand / 'lerobot'}",
-                           f"style_ckpt={ckpts / 'style'}", f"motion_ckpt={ckpts / 'motion'}",
-                           f"duan_ckpt={ckpts / 'motion_duan'}"]
-                  + list(d.eval_overrides) + common + [f"hydra.run.dir={report_dir}"]))
+    steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))
     return steps
 
 

@@ -17,12 +17,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from mimicam.core import checkpoint as ck
+from mimicam.core.jsonio import json_default
 from mimicam.datasets import windows as W
 from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
-from mimicam.eval.runs import EvalError, eval_episodes, find_runs, train_stage
-from mimicam.eval.style import _json_default, _save
-from mimicam.train import checkpoint as ck
+from mimicam.eval.runs import EvalError, RunIndex, eval_episodes, planner_specs
+from mimicam.eval.style import _save
 
 KEYS = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
 ERRORS = ("flow_epe", "keypoint_mse", "keypoint_peak_cells")
@@ -57,14 +58,15 @@ def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> 
 
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = None, ckpt_root: str | None = None,
-        mn: Sequence[Sequence[int]] = ((3, 3), (5, 5)), seeds: int = 1, split: str = "test",
-        train_missing: bool = True) -> dict[str, Any]:
-    """Per-step planner errors for every (M, N) in `mn`, with the copy-last-frame baseline."""
+        mn: Sequence[Sequence[int]] = ((3, 3), (5, 5)), seeds: int = 1, split: str = "test") -> dict[str, Any]:
+    """Per-step planner errors for every (M, N) in `mn`, with the copy-last-frame baseline, on the runs
+    found under `ckpt_root` (`planner/M<m>_N<n>/seed_<s>`; the missing ones are listed)."""
     run_dir = Path(run_dir)
     (run_dir / "planner").mkdir(parents=True, exist_ok=True)
     root = root or dataset["root"]
     episodes, used_split = eval_episodes(root, dataset["repo_id"], KEYS, split)
-    found = find_runs(ckpt_root, "planner") + find_runs(run_dir / "checkpoints", "planner")
+    index = RunIndex(ckpt_root, dataset)
+    specs = planner_specs(mn, int(seeds), root if root != dataset["root"] else None)
     result: dict[str, Any] = {"split": used_split, "root": root, "choices": {}, "plots": {}}
     curves: dict[str, dict[str, list[float]]] = {k: {} for k in ERRORS}
     for m, n in [tuple(int(x) for x in c) for c in mn]:
@@ -73,23 +75,21 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = Non
         except W.DatasetError as e:
             result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "skipped": str(e)}
             continue
-        per_seed, base = [], None
-        for seed in range(int(seeds)):
-            path = next((r["path"] for r in found if int(r["seed"] or 0) == seed
-                         and (r["model"].get("n_input"), r["model"].get("n_output")) == (m, n)), None)
-            if path is None:
-                if not train_missing:
-                    raise EvalError(f"no planner checkpoint with M={m}, N={n} (seed {seed}) under {ckpt_root}")
-                path = train_stage(["stage=planner", f"seed={seed}", f"dataset.root={root}",
-                                    f"dataset.repo_id={dataset['repo_id']}", f"model.n_input={m}", f"model.n_output={n}"],
-                                   run_dir / "checkpoints" / "planner" / f"M{m}_N{n}" / f"seed_{seed}",
-                                   run_dir / "train_logs" / f"planner_M{m}_N{n}_{seed}", size)
-            errs = horizon_errors(ck.load_model(path), data, n)
+        per_seed, base, used = [], None, []
+        for spec in (s for s in specs if s.mn == (m, n)):
+            hit = index.need(spec)
+            if hit is None:
+                continue
+            errs = horizon_errors(ck.load_model(hit["path"]), data, n)
             per_seed.append(errs["model"])
+            used.append({"seed": spec.seed, "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"]})
             base = errs["copy_last"]
+        if not per_seed:
+            result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "skipped": "no trained run (see missing_runs)"}
+            continue
         agg = {k: [M.mean_std([s[k][i] for s in per_seed]) for i in range(n)] for k in ERRORS}
         result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "n_windows": len(data), "per_seed": per_seed,
-                                           "mean_std": agg, "copy_last": base,
+                                           "checkpoints": used, "mean_std": agg, "copy_last": base,
                                            "mean_over_steps": {k: float(np.nanmean([s["mean"] for s in agg[k]]))
                                                                for k in ERRORS},
                                            "copy_last_mean_over_steps": {k: float(np.nanmean(base[k])) for k in ERRORS}}
@@ -98,9 +98,12 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = Non
             curves[k][f"copy-last baseline (N={n})"] = base[k]
         log.log_scalar(f"eval/planner/M{m}_N{n}/flow_epe", result["choices"][f"M{m}_N{n}"]["mean_over_steps"]["flow_epe"])
     if not any("mean_std" in c for c in result["choices"].values()):
+        if index.missing:
+            raise index.error("planner")
         raise EvalError(f"no (M, N) choice of {list(mn)} fits the test clips of {root}")
+    result["missing_runs"] = index.missing_list()
     for k, unit in (("flow_epe", "EPE (cells / frame)"), ("keypoint_mse", "keypoint-map MSE"),
                     ("keypoint_peak_cells", "keypoint peak error (cells)")):
         result["plots"][k] = _save(log, f"planner/{k}", P.per_step_curves(curves[k], unit, f"planner: {k} per horizon step"))
-    (run_dir / "planner" / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
+    (run_dir / "planner" / "metrics.json").write_text(json.dumps(result, indent=2, default=json_default))
     return result

@@ -17,8 +17,7 @@ import matplotlib.ticker
 import numpy as np
 
 from mimicam.datasets.geometry import STYLE_NAMES
-
-SNIPPET_LEN, SNIPPET_STRIDE = 8, 4
+from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 
 
 def confusion_matrices(cms: dict[str, np.ndarray], names: Sequence[str] = STYLE_NAMES, title: str = ""):
@@ -51,7 +50,7 @@ def attention_over_time(beta_fg: np.ndarray, beta_bg: np.ndarray, fps: float, ti
     """Temporal attention β_FG, β_BG (S,) per snippet, at the snippet centre times (s); optionally the
     subject's on-screen height per frame on a second axis (the thesis relates the FG peak to it)."""
     S = len(beta_fg)
-    t = (np.arange(S) * SNIPPET_STRIDE + SNIPPET_LEN / 2) / fps
+    t = (np.arange(S) * SNIPPET_STRIDE + SNIPPET_LENGTH / 2) / fps
     fig, ax = plt.subplots(figsize=(7, 3))
     w = SNIPPET_STRIDE / fps * 0.4
     ax.bar(t - w / 2, beta_fg, width=w, label="FG attention", color="tab:orange")

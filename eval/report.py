@@ -15,6 +15,7 @@ from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.eval.metrics import fmt_mean_std
 
 TASK_ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight")
+MISSING_RUNS = "missing_runs.md"
 
 # thesis Table 4.8 (§4.4.3): style -> method -> (ω, v, s) as (mean, std)
 THESIS_TABLE_4_8 = {
@@ -201,7 +202,7 @@ def section_planner(r: dict[str, Any], run_dir: Path) -> str:
 
 
 def section_flight(r: dict[str, Any], run_dir: Path) -> str:
-    """Closed-loop flight results (eval/flight.py writes them): its own `table_md` if given, else the
+    """Closed-loop flight results (eval/flight/task.py writes them): its own `table_md` if given, else the
     `summary` as a policy x metric table; every number in a folded list; its plots and any flight/*.png."""
     out = ["## Closed-loop flight (thesis Fig. 4.18-4.21)"]
     summary = r.get("summary")
@@ -243,10 +244,14 @@ SECTIONS = {"style": section_style, "motion": section_motion, "heldout": section
 
 
 def write_report(run_dir: str | Path, title: str = "Mimicam evaluation") -> Path:
-    """Build `<run_dir>/report.md` from every `<run_dir>/<task>/metrics.json`; returns its path."""
+    """Build `<run_dir>/report.md` from every `<run_dir>/<task>/metrics.json` (and the list of runs the
+    evaluation did not find, `missing_runs.md`); returns its path."""
     run_dir = Path(run_dir)
     parts = [f"# {title}", f"Run folder: `{run_dir}`. Recording(s): "
              + (", ".join(f"`{p.name}`" for p in sorted(run_dir.glob("*.rrd"))) or "none")]
+    missing = run_dir / MISSING_RUNS
+    if missing.exists():  # written by mimicam-eval: runs it needed and did not find, with their commands
+        parts.append(missing.read_text().strip())
     found = []
     for task in TASK_ORDER:
         path = run_dir / task / "metrics.json"

@@ -25,13 +25,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from mimicam.core import checkpoint as ck
+from mimicam.core.jsonio import json_default
+from mimicam.core.runs import read_run
 from mimicam.datasets import windows as W
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
-from mimicam.eval.runs import STYLE_VARIANTS, EvalError, eval_episodes, find_runs, style_variant, train_stage
+from mimicam.eval.runs import STYLE_VARIANTS, EvalError, RunIndex, eval_episodes, style_specs
 from mimicam.models.matching import match_snippets_dtw
-from mimicam.train import checkpoint as ck
+from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 
 KEYS = ["observation.fg", "observation.bg_motion", "style"]
 
@@ -39,8 +42,8 @@ KEYS = ["observation.fg", "observation.bg_motion", "style"]
 # -- classification ------------------------------------------------------------------------------
 def _pad(items: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, torch.Tensor]:
     s_max = max(len(fg) for fg, _ in items)
-    fg = np.zeros((len(items), s_max, W.SNIPPET_LEN, 6), np.float32)       # (B, S, 8, 6)
-    bg = np.zeros((len(items), s_max, W.SNIPPET_LEN, 128), np.float32)     # (B, S, 8, 128)
+    fg = np.zeros((len(items), s_max, SNIPPET_LENGTH, 6), np.float32)       # (B, S, 8, 6)
+    bg = np.zeros((len(items), s_max, SNIPPET_LENGTH, 128), np.float32)     # (B, S, 8, 128)
     mask = np.zeros((len(items), s_max), bool)                             # (B, S)
     for i, (f, b) in enumerate(items):
         fg[i, :len(f)], bg[i, :len(b)], mask[i, :len(f)] = f, b, True
@@ -64,7 +67,7 @@ def predict_snippet_sets(model, items: list[tuple[np.ndarray, np.ndarray]], batc
 
 def classify_clips(model, episodes: Sequence[W.Episode]) -> dict[str, Any]:
     """Predicted style of every single-style clip: y_true, y_pred (N,), probabilities (N, 5)."""
-    eps = [e for e in episodes if e.single_style is not None and e.length >= W.SNIPPET_LEN]
+    eps = [e for e in episodes if e.single_style is not None and e.length >= SNIPPET_LENGTH]
     if not eps:
         raise EvalError("no single-style clips of at least one snippet to classify")
     out = predict_snippet_sets(model, [W.fg_bg_snippets(e) for e in eps])
@@ -90,7 +93,7 @@ def _merge_short_runs(labels: np.ndarray, min_len: int) -> np.ndarray:
 
 def snippet_to_frames(snippet_labels: np.ndarray, n_frames: int) -> np.ndarray:
     """Per-frame labels (T,): each frame takes the label of the snippet whose centre is nearest."""
-    centres = np.arange(len(snippet_labels)) * W.SNIPPET_STRIDE + (W.SNIPPET_LEN - 1) / 2
+    centres = np.arange(len(snippet_labels)) * SNIPPET_STRIDE + (SNIPPET_LENGTH - 1) / 2
     idx = np.abs(np.arange(n_frames)[:, None] - centres[None, :]).argmin(1)
     return np.asarray(snippet_labels)[idx]
 
@@ -122,7 +125,7 @@ def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, mi
 
 def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[str, Any]:
     """Segmentation scores over the mixed clips (per-frame labels of several styles)."""
-    mixed = [e for e in episodes if e.single_style is None and "style" in e.data and e.length >= W.SNIPPET_LEN
+    mixed = [e for e in episodes if e.single_style is None and "style" in e.data and e.length >= SNIPPET_LENGTH
              and len(np.unique(e.data["style"])) > 1 and (e.data["style"] >= 0).all()]  # -1: random camera
     if not mixed:
         return {"n_clips": 0}
@@ -145,45 +148,33 @@ def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[st
 
 
 # -- the task ------------------------------------------------------------------------------------
-def style_checkpoints(variants: Sequence[str], seeds: Sequence[int], *, ckpt_root: str | None, run_dir: Path,
-                      dataset: dict, size, train_missing: bool = True) -> dict[str, dict[int, str]]:
-    """Checkpoint of every (ablation, seed): found under `ckpt_root` / the run folder, or trained."""
-    found: dict[tuple[str, int], str] = {}
-    for run in find_runs(ckpt_root, "style") + find_runs(run_dir / "checkpoints", "style"):
-        if run["config"].get("stage", {}).get("data", {}).get("exclude_styles"):
-            continue  # a held-out-style run is not a five-style classifier
-        found.setdefault((style_variant(run["model"]), int(run["seed"] or 0)), run["path"])
+def style_checkpoints(index: RunIndex, variants: Sequence[str], seeds: Sequence[int]) -> dict[str, dict[int, str]]:
+    """Checkpoint root of every (ablation, seed) found in `index`; the others are recorded missing."""
     out: dict[str, dict[int, str]] = {}
-    for v in variants:
-        if v not in STYLE_VARIANTS:
-            raise EvalError(f"unknown style ablation {v!r}; known: {', '.join(STYLE_VARIANTS)}")
-        for seed in seeds:
-            path = found.get((v, seed))
-            if path is None:
-                if not train_missing:
-                    raise EvalError(f"no style checkpoint for {v} seed {seed} under {ckpt_root}")
-                path = train_stage(["stage=style", f"model={STYLE_VARIANTS[v][0]}", f"seed={seed}",
-                                    f"dataset.root={dataset['root']}", f"dataset.repo_id={dataset['repo_id']}"],
-                                   run_dir / "checkpoints" / "style" / v / f"seed_{seed}",
-                                   run_dir / "train_logs" / f"style_{v}_seed_{seed}", size)
-            out.setdefault(v, {})[seed] = path
+    for spec in style_specs(variants, seeds):
+        hit = index.need(spec)
+        if hit is not None:
+            out.setdefault(spec.variant, {})[spec.seed] = hit["path"]
     return out
 
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None = None,
         variants: Sequence[str] = tuple(STYLE_VARIANTS), seeds: int = 3, split: str = "test",
-        train_missing: bool = True, segmentation: dict | None = None) -> dict[str, Any]:
-    """Style classification (4 ablations x seeds) + mixed-clip segmentation + attention / DTW plots."""
+        segmentation: dict | None = None) -> dict[str, Any]:
+    """Style classification (4 ablations x seeds) + mixed-clip segmentation + attention / DTW plots, on
+    the runs found under `ckpt_root` (`style/<variant>/seed_<s>`); the missing ones are listed."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "style"
     out_dir.mkdir(parents=True, exist_ok=True)
     seed_list = list(range(int(seeds)))
-    ckpts = style_checkpoints(variants, seed_list, ckpt_root=ckpt_root, run_dir=run_dir, dataset=dataset,
-                              size=size, train_missing=train_missing)
+    index = RunIndex(ckpt_root, dataset)
+    ckpts = style_checkpoints(index, variants, seed_list)
+    if not ckpts:
+        raise index.error("style")
     episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
     result: dict[str, Any] = {"split": used_split, "requested_split": split, "seeds": seed_list,
                               "n_clips": int(sum(e.single_style is not None for e in episodes)),
-                              "variants": {}, "plots": {}}
+                              "variants": {}, "plots": {}, "missing_runs": index.missing_list()}
     cms = {}
     seg_cfg = dict(segmentation or {})
     for v in tqdm(list(ckpts), desc="style ablations"):
@@ -196,6 +187,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             cm_sum += cm
             scores["confusion"] = cm.tolist()
             scores["checkpoint"], scores["seed"] = str(ck.resolve_checkpoint(path)), seed
+            scores["run"] = read_run(path)
             per_seed.append(scores)
             seg = evaluate_segmentation(model, episodes, **seg_cfg)
             seg_runs.append(seg)
@@ -203,7 +195,8 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
         seg_agg = M.aggregate_seeds([{k: s[k] for k in ("frame_accuracy", "boundary_error")}
                                      | {"segment_accuracy": s["segment_classification"]["accuracy"]}
                                      for s in seg_runs if s.get("n_clips")])
-        result["variants"][v] = {"label": STYLE_VARIANTS[v][1], "per_seed": per_seed, "mean_std": agg,
+        result["variants"][v] = {"label": STYLE_VARIANTS[v][1], "seeds": list(ckpts[v]), "per_seed": per_seed,
+                                 "mean_std": agg,
                                  "confusion_sum": cm_sum.tolist(),
                                  "mixed": {"n_clips": seg_runs[0].get("n_clips", 0), "mean_std": seg_agg,
                                            "per_seed": [{k: val for k, val in s.items() if not k.startswith("_")}
@@ -226,7 +219,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
     v_att = "fg_bg_att" if "fg_bg_att" in ckpts else list(ckpts)[-1]
     model = ck.load_model(next(iter(ckpts[v_att].values())))
     result["plots"].update(insight_plots(model, episodes, log))
-    (out_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
+    (out_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=json_default))
     return result
 
 
@@ -234,7 +227,7 @@ def insight_plots(model, episodes: Sequence[W.Episode], log, fps: float = 4.0) -
     """Attention weights over time of one clip (Fig. 4.17) and the DTW path of two clips of one style
     (Fig. 4.14); returns {name: png path relative to the run folder}."""
     out = {}
-    single = [e for e in episodes if e.single_style is not None and e.length >= W.SNIPPET_LEN]
+    single = [e for e in episodes if e.single_style is not None and e.length >= SNIPPET_LENGTH]
     if not single:
         return out
     ep = max(single, key=lambda e: e.length)
@@ -251,9 +244,9 @@ def insight_plots(model, episodes: Sequence[W.Episode], log, fps: float = 4.0) -
     if pair is not None:
         embs, pos = [], []
         for e in pair:
-            f, b = W.fg_bg_snippets(e)
-            fe, be = model.embed_snippets(torch.from_numpy(f)[None], torch.from_numpy(b)[None])
-            embs.append(np.concatenate([fe[0].detach().numpy(), be[0].detach().numpy()], 1))  # (S, 192)
+            f, _ = W.fg_bg_snippets(e)
+            emb = model.embed_clip(e.data["observation.fg"], e.data["observation.bg_motion"])
+            embs.append(np.concatenate([emb["fg"], emb["bg"]], 1))                          # (S, 192)
             pos.append(f[:, :, :2].mean(1))                                                 # (S, 2)
         path = match_snippets_dtw(embs[0], embs[1])
         fig = P.dtw_warping(embs[0], embs[1], path, pos[0], pos[1],
@@ -267,13 +260,3 @@ def _save(log, name: str, fig) -> str:
     path = log.log_plot(name, fig)
     P.close(fig)
     return str(Path(path).relative_to(log.run_dir))
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    return str(o)

@@ -16,12 +16,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from mimicam.core import checkpoint as ck
+from mimicam.core.jsonio import json_default
 from mimicam.datasets import windows as W
 from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
-from mimicam.eval.runs import EvalError, eval_episodes, find_runs, train_stage
-from mimicam.eval.style import _json_default, _save
-from mimicam.train import checkpoint as ck
+from mimicam.eval.runs import EvalError, RunIndex, eval_episodes, viewpoint_specs
+from mimicam.eval.style import _save
 
 KEYS = ["observation.shot", "frame_valid", "style"]
 SOURCES = {"professional": "style-conforming clips", "random": "random camera motion"}
@@ -41,56 +42,65 @@ def shot_errors(model, data: W.ViewpointData, width: int, height: int, batch_siz
             "position_m": M.camera_position_error_m(pred[:, 2:], true[:, 2:])}
 
 
-def _same(a: str | None, b: str | None) -> bool:
-    return bool(a) and bool(b) and Path(a).resolve() == Path(b).resolve()
-
-
 def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | None = None,
         ckpt_root: str | None = None, seeds: int = 3, split: str = "test", width: int = 640, height: int = 480,
-        k: int = 5, min_window: int = 20, max_tuples_per_clip: int | None = 400, train_missing: bool = True,
-        ) -> dict[str, Any]:
-    """Table 4.2: screen (px) / relative camera position (m) errors, professional vs random training."""
+        max_tuples_per_clip: int | None = 400) -> dict[str, Any]:
+    """Table 4.2: screen (px) / relative camera position (m) errors, professional vs random training, on
+    the runs found under `ckpt_root` (`viewpoint/<professional|random>/seed_<s>`, matched by the dataset
+    they were trained on; the missing ones are listed). K and the shortest window come from each
+    checkpoint's model config."""
     run_dir = Path(run_dir)
     (run_dir / "viewpoint").mkdir(parents=True, exist_ok=True)
-    roots = {"professional": dataset["root"], "random": random_root}
-    result: dict[str, Any] = {"width": width, "height": height, "k": k, "min_window": min_window,
-                              "sources": {}, "plots": {}}
+    result: dict[str, Any] = {"width": width, "height": height, "sources": {}, "plots": {}}
     if not random_root or not (Path(random_root) / "meta" / "info.json").exists():
         result["missing"] = (f"no random-camera dataset (tasks.viewpoint.random_root={random_root}): "
                              "only the professional predictor is evaluated")
-        roots.pop("random")
+        random_root = None
     episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
     result["split"] = used_split
-    test = W.ViewpointData(episodes, k, min_window, False, max_tuples_per_clip, 0)
-    result["n_tuples"] = len(test)
-    found = find_runs(ckpt_root, "viewpoint") + find_runs(run_dir / "checkpoints", "viewpoint")
-    for src, root in roots.items():
+    index = RunIndex(ckpt_root, dataset)
+    tests: dict[tuple[int, int], W.ViewpointData] = {}
+    specs = viewpoint_specs(int(seeds), random_root)
+    for src in SOURCES:
         per_seed = []
-        for seed in range(int(seeds)):
-            path = next((r["path"] for r in found if int(r["seed"] or 0) == seed
-                         and _same(r["config"].get("dataset", {}).get("root"), root)), None)
-            if path is None:
-                if not train_missing:
-                    raise EvalError(f"no viewpoint checkpoint trained on {root} (seed {seed}) under {ckpt_root}")
-                path = train_stage(["stage=viewpoint", f"seed={seed}", f"dataset.root={root}",
-                                    f"dataset.repo_id={dataset['repo_id']}"],
-                                   run_dir / "checkpoints" / "viewpoint" / src / f"seed_{seed}",
-                                   run_dir / "train_logs" / f"viewpoint_{src}_{seed}", size)
-            model = ck.load_model(path)
-            if getattr(model, "history", k) != k:
-                raise EvalError(f"{path}: viewpoint model has K={model.history} past shots, the evaluation K={k} "
-                                "(set tasks.viewpoint.k)")
-            err = shot_errors(model, test, width, height)
+        for spec in (s for s in specs if s.source == src):
+            hit = index.need(spec)
+            if hit is None:
+                continue
+            k, min_window = _window(hit)
+            if (k, min_window) not in tests:
+                tests[(k, min_window)] = W.ViewpointData(episodes, k, min_window, False, max_tuples_per_clip, 0)
+            result.setdefault("k", k)
+            result.setdefault("min_window", min_window)
+            result.setdefault("n_tuples", len(tests[(k, min_window)]))
+            err = shot_errors(ck.load_model(hit["path"]), tests[(k, min_window)], width, height)
             per_seed.append({"screen_px": float(err["screen_px"].mean()), "position_m": float(err["position_m"].mean()),
-                             "checkpoint": str(ck.resolve_checkpoint(path))})
-        agg = M.aggregate_seeds([{k2: v for k2, v in s.items() if k2 != "checkpoint"} for s in per_seed])
+                             "seed": spec.seed, "k": k, "min_window": min_window,
+                             "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"]})
+        if not per_seed:
+            continue
+        agg = M.aggregate_seeds([{k2: s[k2] for k2 in ("screen_px", "position_m")} for s in per_seed])
+        root = dataset["root"] if src == "professional" else random_root
         result["sources"][src] = {"label": SOURCES[src], "root": root, "per_seed": per_seed, "mean_std": agg}
         log.log_scalar(f"eval/viewpoint/{src}/screen_px", agg["screen_px"]["mean"])
         log.log_scalar(f"eval/viewpoint/{src}/position_m", agg["position_m"]["mean"])
+    if not result["sources"]:
+        raise index.error("viewpoint")
+    result["missing_runs"] = index.missing_list()
     panels = {title: {src: (r["mean_std"][key]["mean"], r["mean_std"][key]["std"]) for src, r in result["sources"].items()}
               for key, title in (("screen_px", "screen position error (px)"),
                                  ("position_m", "relative camera position error (m)"))}
     result["plots"]["errors"] = _save(log, "viewpoint/errors", P.panel_bars(
         panels, f"next-shot error on professional test clips, by training data ({used_split})"))
-    (run_dir / "viewpoint" / "metrics.json").write_text(json.dumps(result, indent=2, default=_json_default))
+    (run_dir / "viewpoint" / "metrics.json").write_text(json.dumps(result, indent=2, default=json_default))
     return result
+
+
+def _window(hit: dict[str, Any]) -> tuple[int, int]:
+    """(K past shots, shortest window) of a viewpoint run: its model config (the windows it trained on)."""
+    model, data = hit["model"], hit["config"].get("recipe", {}).get("data", {})
+    k = model.get("history", data.get("k"))
+    min_window = model.get("min_window", data.get("min_window"))
+    if k is None or min_window is None:
+        raise EvalError(f"{hit['ckpt']}: its model config states no history / min_window")
+    return int(k), int(min_window)

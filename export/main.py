@@ -19,7 +19,7 @@ class ExportInputError(Exception):
 def export_checkpoint(ckpt: str | Path, exporter, out: str | Path | None = None, name: str | None = None,
                       which: str = "last") -> Path:
     """Export the model of a checkpoint folder; parity is checked on its saved example inputs."""
-    from mimicam.train.checkpoint import load_example_inputs, load_model, resolve_checkpoint
+    from mimicam.core.checkpoint import load_example_inputs, load_model, resolve_checkpoint
 
     folder = resolve_checkpoint(ckpt, which)
     meta = json.loads((folder / "config.json").read_text())
@@ -28,9 +28,9 @@ def export_checkpoint(ckpt: str | Path, exporter, out: str | Path | None = None,
     if inputs is None:
         raise ExportInputError(f"{folder}: no example_inputs.safetensors (input_0..input_k, forward-arg order); "
                                "the parity check needs a real batch: re-save the checkpoint with example_inputs")
-    stem = name or meta.get("stage") or type(model).__name__
+    stem = name or meta.get("recipe") or type(model).__name__
     out_dir = Path(out) if out is not None else folder / "export"
-    extra = {"config": meta, "checkpoint": str(folder), "stage": meta.get("stage"), "step": meta.get("step")}
+    extra = {"config": meta, "checkpoint": str(folder), "recipe": meta.get("recipe"), "step": meta.get("step")}
     return exporter(model, inputs, out_dir / f"{stem}.pt", extra)
 
 
@@ -40,8 +40,8 @@ def main(cfg: DictConfig) -> None:
 
     from hydra.core.hydra_config import HydraConfig
 
+    from mimicam.core.checkpoint import CheckpointError
     from mimicam.export.torchscript import ExportParityError
-    from mimicam.train.checkpoint import CheckpointError
 
     exporter = instantiate(cfg.export)
     try:

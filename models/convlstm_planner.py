@@ -58,7 +58,7 @@ class BackgroundEncoder(nn.Module):
 class ConvLSTMPlanner(nn.Module):
     """Seq2Seq ConvLSTM of Fig. 4.7 / Table 4.5; sizes and loss weights from the thesis."""
 
-    __jit_unused_properties__ = ["temporal_context"]
+    __jit_unused_properties__ = ["temporal_context", "window_spec"]
 
     def __init__(self, n_input: int = 5, n_output: int = 5, hidden_channels: int = 4,
                  background_channels: Sequence[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3):
@@ -91,6 +91,11 @@ class ConvLSTMPlanner(nn.Module):
         future = list(range(1, self.n_output + 1))
         return {"observation.image": past, "observation.keypoint_maps": past + future,
                 "observation.flow": past + future}
+
+    @property
+    def window_spec(self) -> dict[str, int | str]:
+        """What the windows read (`mimicam.datasets.windows.PlannerData.from_spec`): M inputs, N targets."""
+        return {"unit": "frame_window", "n_input": self.n_input, "n_output": self.n_output}
 
     # -- normalisation ---------------------------------------------------------------------------
     @staticmethod

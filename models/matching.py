@@ -2,7 +2,8 @@
 
 A video is a sequence of snippet embeddings, each the concatenation [fg_embed; bg_embed] (64 + 128).
 The warping path of multi-dimensional DTW pairs content snippets with style snippets of the same
-"development progress"; the motion predictor's meta-learning term uses these pairs.
+"development progress"; the motion predictor's meta-learning term uses these pairs, each content
+snippet taking the style snippet it meets first on the path (`matched_index`, the one matching rule).
 """
 
 from __future__ import annotations
@@ -41,15 +42,16 @@ def match_snippets_dtw(emb_a, emb_b, window: int | None = None) -> list[tuple[in
 
 
 def matched_index(path: list[tuple[int, int]], n_a: int) -> np.ndarray:
-    """For every index i < n_a of sequence a, one matched index of b (the lowest median of its matches)."""
+    """The one content → style matching rule: for every index i < n_a of sequence a, the index of b
+    that i meets FIRST along the warping path (the lowest one for a monotone DTW path).
+
+    This is the rule the motion-predictor pairs (`mimicam.datasets.windows.MotionData`) are built with;
+    every snippet of a must be on the path.
+    """
     out = np.full(n_a, -1, dtype=np.int64)
-    groups: dict[int, list[int]] = {}
     for i, j in path:
-        groups.setdefault(i, []).append(j)
-    for i, js in groups.items():
-        if 0 <= i < n_a:
-            js = sorted(js)
-            out[i] = js[(len(js) - 1) // 2]
+        if 0 <= i < n_a and out[i] < 0:
+            out[i] = j
     if (out < 0).any():
         raise MatchingError(f"warping path does not cover indices {np.flatnonzero(out < 0).tolist()} of a")
     return out

@@ -48,14 +48,14 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from mimicam.models.layers import Moments, set_buffers
-from mimicam.models.matching import match_snippets_dtw, matched_index  # noqa: F401  (re-exported)
+from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 
 MOTION_DIM = 7
 LOSSES = ("proposed", "duan")
 
 
 def _context_offsets() -> dict[str, list[int]]:
-    snippet = list(range(-7, 1))  # the latest 8 frames, sample frame last
+    snippet = list(range(-SNIPPET_LENGTH + 1, 1))  # the latest snippet (8 frames), sample frame last
     return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [-1, 0, 1]}
 
 
@@ -81,9 +81,10 @@ class MotionPredictor(nn.Module):
 
     __constants__ = ["residual", "motion_history"]
     temporal_context = _context_offsets()
-    #: windows: a content episode and a style episode of the same style; snippets matched by DTW
-    window_spec = {"unit": "pair", "snippet_length": 8, "snippet_stride": 4,
-                   "match": "mimicam.models.matching.match_snippets_dtw on [fg_embed; bg_embed]"}
+    #: windows: a content episode and a style episode of the same style, cut into the style extractor's
+    #: snippets; each content snippet takes the style snippet it meets first on the DTW path
+    window_spec = {"unit": "pair", "snippet_length": SNIPPET_LENGTH, "snippet_stride": SNIPPET_STRIDE,
+                   "match": "mimicam.models.matching.matched_index of match_videos on [fg_embed; bg_embed]"}
 
     def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",

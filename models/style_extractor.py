@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -96,7 +97,8 @@ class StyleExtractor(nn.Module):
     __constants__ = ["use_fg", "use_bg", "use_attention"]  # disabled branches are compiled out
     temporal_context = {"observation.fg": list(range(SNIPPET_LENGTH)),
                         "observation.bg_motion": list(range(SNIPPET_LENGTH))}
-    #: windows: one sample = one whole episode cut into snippets (offsets above are within a snippet)
+    #: windows: one sample = one whole episode cut into snippets (offsets above are within a snippet);
+    #: the one snippet definition, read by the windows (`mimicam.datasets.windows.StyleData.from_spec`)
     window_spec = {"unit": "episode", "snippet_length": SNIPPET_LENGTH, "snippet_stride": SNIPPET_STRIDE}
 
     def __init__(self, use_fg: bool = True, use_bg: bool = True, use_attention: bool = True,
@@ -233,6 +235,22 @@ class StyleExtractor(nn.Module):
                       "mean_attention": mean_beta}
 
     @torch.no_grad()
+    def embed_clip(self, fg, bg) -> dict[str, np.ndarray]:
+        """Embeddings of one whole clip (numpy in, numpy out; puts the model in eval mode).
+
+        fg (T, 6) ``observation.fg``, bg (T, 2, 8, 8) ``observation.bg_motion`` (or (T, 128)) ->
+        {"fg": (S, 64) and "bg": (S, 128) snippet embeddings, "style": (160,) style feature v}, S snippets
+        of ``window_spec`` (zero-width arrays for a disabled branch). The motion stage's embedding step.
+        """
+        fg_s, bg_s = clip_snippets(fg, bg, self.window_spec["snippet_length"], self.window_spec["snippet_stride"])
+        fg_t, bg_t = torch.from_numpy(fg_s)[None], torch.from_numpy(bg_s)[None]  # (1, S, 8, 6), (1, S, 8, 128)
+        mask = torch.ones(1, fg_s.shape[0], dtype=torch.bool)
+        self.eval()
+        fg_e, bg_e = self.embed_snippets(fg_t, bg_t)
+        feat = self.style_feature(fg_t, bg_t, mask)
+        return {"fg": fg_e[0].numpy(), "bg": bg_e[0].numpy(), "style": feat[0].numpy()}
+
+    @torch.no_grad()
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """Class probabilities (B, 5), predicted style (B,), style feature (B, 160), attention (B, S)."""
         v, beta_fg, beta_bg, fg_embed, bg_embed = self.encode(*self.forward_inputs(batch))
@@ -244,3 +262,24 @@ class StyleExtractor(nn.Module):
 def snippet_starts(n_frames: int, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE) -> list[int]:
     """First frame of every full snippet of a video of `n_frames` frames (thesis: length 8, stride 4)."""
     return list(range(0, n_frames - length + 1, stride))
+
+
+def cut_snippets(x, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE):
+    """(T, ...) array → (S, length, ...) overlapping snippets, S = 1 + (T - length) // stride (the one cutter)."""
+    starts = snippet_starts(len(x), length, stride)
+    if not starts:
+        raise ValueError(f"a clip of {len(x)} frames is shorter than one snippet ({length} frames)")
+    return np.stack([x[s:s + length] for s in starts])
+
+
+def clip_snippets(fg, bg, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE):
+    """The extractor's inputs of one clip: fg (T, 6), bg (T, 2, 8, 8) or (T, 128) -> float32
+    fg_snippets (S, length, 6), bg_snippets (S, length, 128) (bg flattened: 64 u then 64 v)."""
+    fg = np.asarray(fg).astype(np.float32)
+    bg = np.asarray(bg).astype(np.float32)
+    return cut_snippets(fg, length, stride), cut_snippets(bg.reshape(len(bg), -1), length, stride)
+
+
+def snippet_last_frame(s, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE):
+    """Frame index of the last frame of snippet s (int or array): s * stride + length - 1."""
+    return s * stride + length - 1

@@ -19,7 +19,8 @@ Batch (docs/interface.md §4): ``shot_past`` (B, K, 5), ``shot_desired`` (B, 5),
 Windows: ``temporal_context`` gives ``observation.shot`` at offsets -K+1..0 (shot_past) and +1
 (shot_next); ``shot_desired`` is ``observation.shot`` at a variable offset d >= ``desired_offset_min``
 (the thesis' sliding windows of length L >= 20 frames: first K frames = past, frame K+1 = next, last
-frame = desired, so d = L - K), drawn by the windows code up to the episode end.
+frame = desired, so d = L - K), drawn by the windows code up to the episode end. ``window_spec``
+({"unit": "shot_tuple", "history": K, "min_window": 20}) is what the windows read.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ SHOT_DIM = 5
 class ViewpointLSTM(nn.Module):
     """Seq2seq LSTM with Luong general attention predicting the next 5-dim shot (thesis Fig. 4.3)."""
 
-    __jit_unused_properties__ = ["temporal_context", "desired_offset_min"]
+    __jit_unused_properties__ = ["temporal_context", "desired_offset_min", "window_spec"]
 
     def __init__(self, hidden_size: int = 512, history: int = 5, num_layers: int = 1,
                  min_window: int = 20):
@@ -62,6 +63,12 @@ class ViewpointLSTM(nn.Module):
     def desired_offset_min(self) -> int:
         """Smallest offset of ``shot_desired`` (window length ``min_window`` minus K)."""
         return self.min_window - self.history
+
+    @property
+    def window_spec(self) -> dict[str, int | str]:
+        """What the windows read (`mimicam.datasets.windows.ViewpointData.from_spec`): K past shots and the
+        shortest sliding window, in frames."""
+        return {"unit": "shot_tuple", "history": self.history, "min_window": self.min_window}
 
     # -- normalisation ---------------------------------------------------------------------------
     @staticmethod

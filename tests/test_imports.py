@@ -20,14 +20,14 @@ def test_datasets_is_huggingface_from_repo_root():
 
 
 def test_no_init_files_in_top_level_folders():
-    for folder in ("configs", "datasets", "models", "train", "eval", "export", "tests"):
+    for folder in ("configs", "core", "datasets", "models", "train", "eval", "export", "tests"):
         found = list((REPO / folder).rglob("__init__.py"))
         assert not found, f"namespace folders must not hold __init__.py: {found}"
 
 
 def test_mimicam_subpackages_map_to_folders():
+    import mimicam.core.checkpoint as checkpoint
     import mimicam.datasets.geometry as geometry
-    import mimicam.train.checkpoint as checkpoint
 
     assert Path(geometry.__file__).resolve() == REPO / "datasets" / "geometry.py"
-    assert Path(checkpoint.__file__).resolve() == REPO / "train" / "checkpoint.py"
+    assert Path(checkpoint.__file__).resolve() == REPO / "core" / "checkpoint.py"

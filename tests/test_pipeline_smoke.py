@@ -42,7 +42,7 @@ def test_build_writes_a_lerobot_dataset(pipeline):
 
 def test_train_resume_export_load(pipeline):
     tmp, ck = pipeline["tmp"], pipeline["ck"] / "style"
-    common = ["stage=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
+    common = ["recipe=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
               "train.progress=false", "size.epochs=100"]
     _run(["mimicam-train"] + common + ["size.max_steps=3"], tmp, "train1")
     assert (ck / "last").read_text().strip() == "step_000003"
@@ -53,6 +53,13 @@ def test_train_resume_export_load(pipeline):
     assert refused.returncode == 2 and "resume=true" in refused.stderr
     _run(["mimicam-train"] + common + ["size.max_steps=6", "resume=true"], tmp, "train2")
     assert (ck / "last").read_text().strip() == "step_000006"
+    # the checkpoint says what it is: recipe, variant, held-out styles, seed, dataset and its content hash
+    from mimicam.core.runs import dataset_hash
+
+    run = json.loads((ck / "step_000006" / "config.json").read_text())["run"]
+    assert run == {"recipe": "style", "variant": "fg_bg_att", "heldout_styles": [], "seed": 0,
+                   "dataset": {"root": str(pipeline["lerobot"].resolve()), "repo_id": "mimicam/synthetic",
+                               "hash": dataset_hash(pipeline["lerobot"])}, "style_ckpt": None}
 
     out = _run(["mimicam-export", f"ckpt={ck}"], tmp, "export")
     pt = Path(out.stdout.strip().splitlines()[-1])
@@ -74,6 +81,8 @@ def test_eval_style_on_the_trained_checkpoint(pipeline):
     run = tmp / "runs" / "eval"
     metrics = json.loads((run / "style" / "metrics.json").read_text())
     assert metrics["n_clips"] >= 1
+    (seed0,) = metrics["variants"]["fg_bg_att"]["per_seed"]                  # found by identity, not trained
+    assert Path(seed0["checkpoint"]).parent == pipeline["ck"] / "style" and not (run / "checkpoints").exists()
     report = (run / "report.md").read_text()
     assert "Fig. 4.16" in report and (run / "eval_style.rrd").exists()
 
@@ -83,7 +92,7 @@ def test_torchrun_two_cpu_ranks_through_the_cli(pipeline):
     tmp, ck = pipeline["tmp"], pipeline["ck"] / "style_ddp"
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
     argv = [str(BIN / "torchrun"), "--nproc_per_node=2", "--master_port=29541", "-m", "mimicam.train.main",
-            "stage=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
+            "recipe=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
             "size.max_steps=3", "size.epochs=100", "train.progress=false", f"hydra.run.dir={tmp / 'runs' / 'ddp'}"]
     out = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]

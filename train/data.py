@@ -1,65 +1,113 @@
 """Per-stage training data: which windows each stage trains on, built from the LeRobot dataset.
 
-Each builder returns {"train": StageData, "val": StageData}; the loop only sees those.
+Each builder returns {"train": WindowSet, "val": WindowSet}; the loop only sees those. The window
+shape (K / min_window, M / N, snippet length / stride) is the model's: the loop passes
+`window_spec=model.window_spec` to the builder, which hands it to the windows' `from_spec`.
 """
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from mimicam.datasets import windows as W
 
 
-def _episodes(root: str, repo_id: str, keys: list[str] | None, held_out: list[str] | None = None):
+def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = ()):
+    """Training and validation clips; `exclude_styles`: drop every clip with a frame of those styles
+    (held-out-style runs: the style is never seen, mixed clips included)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
+    ex = sorted({int(s) for s in exclude_styles})
+    if ex:
+        eps = [e for e in eps if not np.isin(e.data["style"], ex).any()]
     train = [e for e in eps if e.split == "train"]
     val = [e for e in eps if e.split == "val"]
     if not train:
-        raise W.DatasetError(f"dataset {root} has no training clips")
+        raise W.DatasetError(f"dataset {root} has no training clips"
+                             + (f" outside the held-out styles {ex}" if ex else ""))
     if not val:
         warnings.warn(f"dataset {root} has no validation clips; validating on the training clips")
         val = train
     return train, val
 
 
-def viewpoint(root: str, repo_id: str, k: int = 5, min_window: int = 20, flip: bool = True,
-              max_tuples_per_clip: int | None = None, seed: int = 0) -> dict[str, W.StageData]:
-    """Shot tuples (s_≤t, s_d → s_e) of thesis §4.2."""
-    train, val = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"])
-    return {"train": W.ViewpointData(train, k, min_window, flip, max_tuples_per_clip, seed),
-            "val": W.ViewpointData(val, k, min_window, False, max_tuples_per_clip, seed)}
+def viewpoint(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
+              max_tuples_per_clip: int | None = None, seed: int = 0,
+              exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+    """Shot tuples (s_≤t, s_d → s_e) of thesis §4.2; K and min_window from the model's window_spec."""
+    train, val = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"], exclude_styles)
+    kw = {"max_tuples_per_clip": max_tuples_per_clip, "seed": seed}
+    return {"train": W.ViewpointData.from_spec(train, window_spec, flip=flip, **kw),
+            "val": W.ViewpointData.from_spec(val, window_spec, flip=False, **kw)}
 
 
-def planner(root: str, repo_id: str, m: int, n: int, flip: bool = True) -> dict[str, W.StageData]:
-    """M observed + N future frames of maps for the ConvLSTM planner (thesis §4.3)."""
+def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
+            exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+    """M observed + N future frames of maps for the ConvLSTM planner (thesis §4.3); M, N from the
+    model's window_spec."""
     keys = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
-    train, val = _episodes(root, repo_id, keys)
-    return {"train": W.PlannerData(train, m, n, flip), "val": W.PlannerData(val, m, n, False)}
+    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    return {"train": W.PlannerData.from_spec(train, window_spec, flip=flip),
+            "val": W.PlannerData.from_spec(val, window_spec, flip=False)}
 
 
-def style(root: str, repo_id: str, flip: bool = True, crops_per_clip: int = 4, min_snippets: int = 4,
-          seed: int = 0) -> dict[str, W.StageData]:
-    """Snippet sequences of single-style clips for the style extractor (thesis §4.4)."""
+def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
+          min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+    """Snippet sequences of single-style clips for the style extractor (thesis §4.4); `exclude_styles`:
+    the held-out styles, never seen."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
-    train, val = _episodes(root, repo_id, keys)
-    return {"train": W.StyleData(train, flip, crops_per_clip, min_snippets, seed),
-            "val": W.StyleData(val, False, 0, min_snippets, seed)}
+    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
+                                           min_snippets=min_snippets, seed=seed),
+            "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,
+                                         min_snippets=min_snippets, seed=seed)}
 
 
-def motion(root: str, repo_id: str, style_ckpt: str, pairs_per_clip: int = 3, flip: bool = True,
-           seed: int = 0) -> dict[str, Any]:
-    """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor."""
-    from mimicam.train.checkpoint import load_model
+def style_extractor(style_ckpt: str | Path) -> Any:
+    """The frozen style extractor of a recipe=style checkpoint (folder or its root), checked."""
+    from mimicam.core.checkpoint import load_model
 
     if not style_ckpt:
-        raise W.DatasetError("stage=motion needs a trained style extractor: pass "
-                             "stage.data.style_ckpt=<checkpoint dir of stage=style>")
+        raise W.DatasetError("recipe=motion needs a trained style extractor: pass "
+                             "recipe.data.style_ckpt=<checkpoint dir of recipe=style>")
     style_model = load_model(style_ckpt)
-    if not hasattr(style_model, "embed_snippets"):
+    if not hasattr(style_model, "embed_clip"):
         raise W.DatasetError(f"{style_ckpt} is a {type(style_model).__name__}, not a style extractor "
-                             "(it has no embed_snippets)")
+                             "(it has no embed_clip)")
+    return style_model
+
+
+def style_embeddings(style: Any, episodes: Sequence[W.Episode], flip: bool = True
+                     ) -> dict[str, dict[str, np.ndarray]]:
+    """The motion stage's embedding step: {clip_id: {"fg": (S, 64), "bg": (S, 128), "style": (160,)}}
+    of every single-style clip, and with `flip` of its mirrored copy `clip_id~flip`, from a frozen style
+    extractor (`style`: a loaded StyleExtractor or its checkpoint). What `MotionData` slices."""
+    model = style if hasattr(style, "embed_clip") else style_extractor(style)
+    keys = ("observation.fg", "observation.bg_motion")
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for ep in episodes:
+        if ep.single_style is None:
+            continue
+        for e in (ep, W.flip_episode(ep, keys)) if flip else (ep,):
+            if e.clip_id not in out:
+                out[e.clip_id] = model.embed_clip(*(e.data[k] for k in keys))
+    return out
+
+
+def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
+           flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = ()) -> dict[str, Any]:
+    """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
+    length / stride from the predictor's window_spec (they must be the extractor's)."""
+    style_model = style_extractor(style_ckpt)
+    own = {k: style_model.window_spec[k] for k in ("snippet_length", "snippet_stride")}
+    if own != {k: window_spec.get(k) for k in own}:
+        raise W.DatasetError(f"the motion model's snippets {dict(window_spec)} are not the style extractor's "
+                             f"{own} ({style_ckpt})")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
-    train, val = _episodes(root, repo_id, keys)
-    return W.motion_train_val(train, val, style_model, pairs_per_clip, flip, seed, root)
+    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    embeddings = style_embeddings(style_model, train, flip) | style_embeddings(style_model, val, flip=False)
+    return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root)

@@ -1,8 +1,8 @@
-"""One training loop for every stage: model, loss, data and optimiser are chosen by the config.
+"""One training loop for every recipe: model, loss, data and optimiser are chosen by the config.
 
 The model brings `compute_loss(batch) -> (loss, metrics)`, `compute_normalization` /
-`set_normalization` and `forward_inputs(batch)`; the stage's data builder brings
-{"train": StageData, "val": StageData}. The loop adds seeding, Adamax, gradient clipping, validation
+`set_normalization` and `forward_inputs(batch)`; the recipe's data builder brings
+{"train": WindowSet, "val": WindowSet}. The loop adds seeding, Adamax, gradient clipping, validation
 each epoch, best/last checkpoints, exact resume, rerun logging and DistributedDataParallel.
 """
 
@@ -21,8 +21,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from mimicam.train import checkpoint as ck
-from mimicam.train.run_log import RunLogger
+from mimicam.core import checkpoint as ck
+from mimicam.core.run_log import RunLogger
 
 
 class TrainError(Exception):
@@ -71,7 +71,7 @@ def _as_float(v: Any) -> float:
 
 @torch.no_grad()
 def evaluate(model: torch.nn.Module, data, batch_size: int) -> dict[str, float]:
-    """Sample-weighted mean of the loss and metrics over a StageData."""
+    """Sample-weighted mean of the loss and metrics over a WindowSet."""
     model.eval()
     acc: dict[str, float] = {}
     n = 0
@@ -87,8 +87,18 @@ def evaluate(model: torch.nn.Module, data, batch_size: int) -> dict[str, float]:
     return _mean_metrics(acc, n)
 
 
+def _run_identity(cfg: DictConfig, recipe: str, variant: str, seed: int) -> dict[str, Any]:
+    """The checkpoint's `run` block (mimicam.core.runs): recipe, variant, held-out styles, seed, dataset."""
+    from mimicam.core.runs import make_run
+
+    data, dataset = cfg.recipe.get("data") or {}, cfg.get("dataset") or {}
+    return make_run(recipe, variant, seed, data.get("root") or dataset.get("root"),
+                    data.get("repo_id") or dataset.get("repo_id"), data.get("exclude_styles") or (),
+                    data.get("style_ckpt") if recipe == "motion" else None)
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Train one stage as configured; returns a summary (best/last checkpoints, metrics)."""
+    """Train one recipe as configured; returns a summary (best/last checkpoints, metrics)."""
     from hydra.utils import instantiate
 
     rank, world = _dist_info()
@@ -100,7 +110,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     seed = int(cfg.seed)
     seed_everything(seed)
 
-    stage = str(cfg.stage.name)
+    recipe = str(cfg.recipe.name)
     ckpt_root = Path(str(cfg.ckpt_dir))
     has_ckpt = (ckpt_root / ck.LAST).exists()
     if has_ckpt and not cfg.resume and not cfg.overwrite:
@@ -108,12 +118,23 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                          f"overwrite=true to start over, or ckpt_dir=<new dir>")
     if cfg.resume and not has_ckpt:
         raise TrainError(f"resume=true but {ckpt_root} has no 'last' checkpoint")
+    variant, model_cfg = ck.split_model_config(OmegaConf.to_container(cfg.model, resolve=True))
+    if not variant:
+        raise TrainError(f"model config {model_cfg.get('_target_')} has no 'variant' key: every configs/model/*.yaml "
+                         "names the method / ablation it is (variant: <name>), checkpoints record it")
 
     t0 = time.time()
-    data = instantiate(cfg.stage.data, _convert_="all")
+    # The model declares its windows (window_spec: K / min_window, M / N, snippet length / stride) and
+    # the recipe's data builder reads them. The instance that declares them is built under a forked
+    # RNG and the model is built again after the data, so the seeded RNG stream (data, e.g. loading the
+    # frozen style extractor, then model init) and hence the initial weights are those of before.
+    with torch.random.fork_rng(devices=[]):
+        window_spec = getattr(ck.build_model(model_cfg), "window_spec", None)
+    data = instantiate(cfg.recipe.data, _convert_="all",
+                       **({"window_spec": window_spec} if window_spec is not None else {}))
     train_set, val_set = data["train"], data["val"]
-    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
-    model = instantiate(cfg.model, _convert_="all")
+    run_info = _run_identity(cfg, recipe, variant, seed)
+    model = ck.build_model(model_cfg)
     batch_size = int(cfg.size.batch_size if tcfg.batch_size is None else tcfg.batch_size)
 
     # Normalisation statistics of the training split, stored inside the model (and its exports).
@@ -145,10 +166,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     max_steps = int(max_steps) if max_steps is not None else None
     steps_per_epoch = len(_epoch_order(len(train_set), seed, 0, rank, world, batch_size))
     total = min(epochs * steps_per_epoch, max_steps) if max_steps else epochs * steps_per_epoch
-    log = RunLogger(run_dir, name=f"train_{stage}", enabled=is_main)
+    log = RunLogger(run_dir, name=f"train_{recipe}", enabled=is_main)
     if is_main:
         log.log_text("config", "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
-        print(f"[train] stage={stage} model={model_cfg['_target_']} train={len(train_set)} val={len(val_set)} "
+        print(f"[train] recipe={recipe} model={model_cfg['_target_']} train={len(train_set)} val={len(val_set)} "
               f"samples, {steps_per_epoch} steps/epoch, {total} steps, data ready in {time.time() - t0:.1f}s")
     example = tuple(t[:2] for t in model.forward_inputs(val_set.batch(torch.arange(min(2, len(val_set))))))
     resolved_cfg = OmegaConf.to_container(cfg, resolve=True)
@@ -159,13 +180,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict() if scheduler else None,
                  "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch, "best": best,
                  "rng": ck.rng_state()}
-        return ck.save_checkpoint(ckpt_root, step, model, model_cfg, stage=stage, config=resolved_cfg,
+        return ck.save_checkpoint(ckpt_root, step, model, model_cfg, recipe=recipe, run=run_info, config=resolved_cfg,
                                   training_state=state, metrics=metrics, example_inputs=example,
                                   best=is_best, keep_last=int(tcfg.keep_last))
 
     grad_clip = float(tcfg.grad_clip) if tcfg.grad_clip else None
     val_metrics: dict[str, float] = {}
-    bar = tqdm(total=total, initial=step, desc=f"train {stage}", disable=not is_main or not tcfg.progress,
+    bar = tqdm(total=total, initial=step, desc=f"train {recipe}", disable=not is_main or not tcfg.progress,
                dynamic_ncols=True)
     batch_in_epoch = start_batch
     done = max_steps is not None and step >= max_steps
@@ -176,7 +197,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             batch = train_set.batch(order[batch_in_epoch])
             loss, metrics = wrapped(batch)
             if not torch.isfinite(loss):
-                raise TrainError(f"non-finite loss {loss.item()} at step {step} (stage {stage})")
+                raise TrainError(f"non-finite loss {loss.item()} at step {step} (recipe {recipe})")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if grad_clip:
@@ -214,7 +235,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                        " ".join(f"val/{k}={v:.4f}" for k, v in val_metrics.items()))
         save(improved, {f"val/{k}": v for k, v in val_metrics.items()})
     bar.close()
-    summary = {"stage": stage, "steps": step, "epochs": epoch, "checkpoints": str(ckpt_root),
+    summary = {"recipe": recipe, "steps": step, "epochs": epoch, "checkpoints": str(ckpt_root),
                "last": str(ck.resolve_checkpoint(ckpt_root)) if is_main else None,
                "val": val_metrics, "best": best, "monitor": str(tcfg.monitor),
                "seconds": time.time() - t0}

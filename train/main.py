@@ -1,4 +1,4 @@
-"""`mimicam-train stage=<viewpoint|planner|style|motion>`: train one stage from its Hydra config."""
+"""`mimicam-train recipe=<viewpoint|planner|style|motion>`: train one recipe (data windows + model + optimiser) from its Hydra config."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
 def _main(cfg: DictConfig) -> None:
+    from mimicam.core.checkpoint import CheckpointError
     from mimicam.datasets.windows import DatasetError
-    from mimicam.train.checkpoint import CheckpointError
     from mimicam.train.loop import TrainError, train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
@@ -26,7 +26,7 @@ def _main(cfg: DictConfig) -> None:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     if summary.get("last"):
-        print(json.dumps({k: summary[k] for k in ("stage", "steps", "val", "last")}, indent=2))
+        print(json.dumps({k: summary[k] for k in ("recipe", "steps", "val", "last")}, indent=2))
         print(f"[train] checkpoints: {summary['checkpoints']}")
         print(f"[train] run folder: {run_dir}")
 

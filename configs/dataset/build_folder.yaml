@@ -3,7 +3,7 @@
 defaults:
   - stages/ingest@stages.ingest
   - stages/perception_mediapipe@stages.perception
-  - stages/motion@stages.motion
+  - stages/maps@stages.maps
   - stages/camera@stages.camera
   - stages/write@write
   - _self_
@@ -12,7 +12,7 @@ source: ${source}
 discover:
   _target_: mimicam.datasets.sources.discover_clips
   root: ${dataset.source}
-stage_order: [ingest, perception, motion, camera]
+stage_order: [ingest, perception, maps, camera]
 write:
   repo_id: mimicam/real
 splits:

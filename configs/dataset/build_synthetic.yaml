@@ -2,7 +2,7 @@
 defaults:
   - stages/ingest@stages.ingest
   - stages/perception_gt@stages.perception
-  - stages/motion@stages.motion
+  - stages/maps@stages.maps
   - stages/camera@stages.camera
   - stages/write@write
   - _self_
@@ -11,7 +11,7 @@ source: ${paths.synthetic}
 discover:
   _target_: mimicam.datasets.sources.discover_clips
   root: ${dataset.source}
-stage_order: [ingest, perception, motion, camera]
+stage_order: [ingest, perception, maps, camera]
 stages:
   perception:
     # A fly-through passes the subject and leaves it behind: in the renderer's 12 s fly-throughs the

@@ -24,15 +24,22 @@ demo:
     seconds: 8.0
   only: null                # a list of step names to run only those (e.g. [eval])
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
+  # mimicam-train overrides per recipe of the pipeline's own models (style FG+BG+Att, motion proposed and
+  # Duan et al., viewpoint on professional clips, planner at the model's M/N; seed = `seed`): exported,
+  # flown, and evaluated where the evaluation needs them
   train:
     style: [train.epochs=60]
     motion: [train.epochs=20]
-    viewpoint: [train.epochs=3, stage.data.max_tuples_per_clip=100]
+    viewpoint: [train.epochs=3, recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=40, train.batch_size=8]
-  eval_overrides:
-    - "train_overrides.viewpoint=['train.epochs=2','stage.data.max_tuples_per_clip=100']"
-    - "train_overrides.planner=['train.max_steps=25','train.batch_size=8']"
-    - "train_overrides.motion=['train.epochs=20']"
+  # ... of every other run the evaluation needs (ablations, seeds, held-out styles, M/N choices, random
+  # camera): one mimicam-train per run of `mimicam-eval task=plan`, at `size.*` plus these
+  train_extra:
+    style: []
+    motion: [train.epochs=20]
+    viewpoint: [train.epochs=2, recipe.data.max_tuples_per_clip=100]
+    planner: [train.max_steps=25, train.batch_size=8]
+  eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]
     - tasks.viewpoint.max_tuples_per_clip=100

@@ -25,4 +25,9 @@ demo:
     motion: [train.epochs=60]
     viewpoint: [train.epochs=10]
     planner: [train.epochs=10, train.batch_size=8]
+  train_extra:              # the evaluation's other runs: at size.* (epochs 60)
+    style: []
+    motion: []
+    viewpoint: []
+    planner: []
   eval_overrides: []

@@ -1,8 +1,10 @@
 # Closed-loop simulated field test (issue #7, thesis §4.4.3): the exported one-shot policy films a new
 # synthetic scene from one demo clip per style (and mixed demos), scored against the demo, next to the
 # baselines. `style_ckpt` / `motion_ckpt` / `duan_ckpt`: exported .pt files or checkpoint folders (exported
-# on the fly); null = the checkpoints found under `ckpt` / this run folder (trained when train_missing).
-_target_: mimicam.eval.flight.run
+# on the fly); null = the runs found under `ckpt` (style fg_bg_att, motion proposed / duan, no held-out styles,
+# lowest seed); nothing is trained: a missing model skips its policy with the mimicam-train command that makes it.
+# Subject height, drone limits, safety radius, field of view and world come from configs/dataset/synthetic.yaml.
+_target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
 policies: [proposed, duan, follow, best-view, expert]
@@ -10,7 +12,6 @@ policies: [proposed, duan, follow, best-view, expert]
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
 duan_ckpt: ${oc.select:duan_ckpt,null}
-train_missing: false
 seconds: ${size.flight_seconds}
 mixed_seconds: 4.0     # a mixed demo lasts max(seconds, mixed_seconds): two styles need >= 2 s each
 width: ${size.width}

@@ -1,10 +1,9 @@
 # Style classification of held-out clips for the four ablations (thesis Fig. 4.16, Table 4.7) and the
-# segmentation of mixed-style clips. Missing checkpoints (per ablation x seed) are trained at `size.*`.
+# segmentation of mixed-style clips, on the runs style/<variant>/seed_<s> (found by their `run` block).
 _target_: mimicam.eval.style.run
 variants: [fg_only, bg_only, fg_bg, fg_bg_att]
 seeds: ${size.eval_seeds}
 split: test
-train_missing: true
 segmentation:        # sliding-window classifier, in snippets (8 frames, stride 4)
   half_window: 2     # classify snippet i from snippets i-2..i+2
   smooth: 3          # moving average of the class probabilities

@@ -1,5 +1,7 @@
 # Viewpoint prediction (thesis Table 4.2): trained on professional (dataset.root) vs random-camera clips,
-# tested on the professional test clips. random_root: a LeRobot dataset built from random-camera clips:
+# tested on the professional test clips (runs viewpoint/<professional|random>/seed_<s>, matched by the
+# dataset they were trained on; K and the window length come from each checkpoint's model config).
+# random_root: a LeRobot dataset built from random-camera clips:
 #   mimicam-synth dataset=synthetic_random out_dir=data/synthetic_random
 #   mimicam-build dataset.source=data/synthetic_random build_root=data/built_random  (-> data/built_random/lerobot)
 _target_: mimicam.eval.viewpoint.run
@@ -8,7 +10,4 @@ seeds: ${size.eval_seeds}
 split: test
 width: ${size.width}     # frame size of the dataset, for the pixel error
 height: ${size.height}
-k: 5
-min_window: 20
 max_tuples_per_clip: 400
-train_missing: true

@@ -1,5 +1,6 @@
 # Seq2Seq ConvLSTM planner (thesis §4.3, Tables 4.4 / 4.5): M inputs -> N future keypoint + flow maps.
 _target_: mimicam.models.convlstm_planner.ConvLSTMPlanner
+variant: default            # what this run is called in checkpoints and reports (not a constructor argument)
 n_input: 5               # M
 n_output: 5              # N
 hidden_channels: 4       # ConvLSTM cell (Table 4.5: 10x5x4)

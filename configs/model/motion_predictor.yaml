@@ -1,5 +1,8 @@
 # Camera-motion predictor (thesis §4.4, Eq. 4.15): context FC 128-64, action FC 32-7, meta-learning loss.
+# The family's base and default ("proposed"); motion_predictor_duan / motion_predictor_literal inherit
+# it (`defaults: [motion_predictor, _self_]`) and set only what differs.
 _target_: mimicam.models.motion_predictor.MotionPredictor
+variant: proposed            # what this run is called in checkpoints and reports (not a constructor argument)
 style_dim: 160
 fg_dim: 64
 bg_dim: 128

@@ -1,14 +1,6 @@
 # Duan et al. one-shot imitation baseline as the thesis compares it (Table 4.8): same network, content term only.
-_target_: mimicam.models.motion_predictor.MotionPredictor
-style_dim: 160
-fg_dim: 64
-bg_dim: 128
-context_sizes: [128, 64]
-action_hidden: 32
-loss: duan              # Duan et al. baseline: content action-prediction term only
-style_weight: 0.7       # λ of Eq. 4.15
-style_context: content  # the style term re-uses the content snippet's context embedding
-dir_weight: 1.0
-residual: true          # predict the change of motion (starts as the constant-motion baseline)
-motion_history: 2       # a_t and a_t - a_{t-1} into the action network (1: a_t only, as the thesis writes)
-context_dropout: 0.5    # on C_t while training (small training sets)
+defaults:
+  - motion_predictor
+  - _self_
+variant: duan
+loss: duan              # content action-prediction term only

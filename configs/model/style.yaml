@@ -1,5 +1,8 @@
-# Filming-style feature extractor (thesis §4.4), variant FG+BG+Att (default) (Table 4.7).
+# Filming-style feature extractor (thesis §4.4, Table 4.7), the family's base and default: FG+BG+Att.
+# The ablations inherit it (`defaults: [style, _self_]`) and set only what differs:
+#   style_fg_bg_att (this model, by its table name), style_fg_bg, style_fg_only, style_bg_only.
 _target_: mimicam.models.style_extractor.StyleExtractor
+variant: fg_bg_att            # what this run is called in checkpoints and reports (not a constructor argument)
 use_fg: true
 use_bg: true
 use_attention: true

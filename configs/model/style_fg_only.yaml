@@ -1,12 +1,8 @@
-# Filming-style feature extractor (thesis §4.4), variant FG-only (video-level LSTMs doubled so the feature stays 160) (Table 4.7).
-_target_: mimicam.models.style_extractor.StyleExtractor
-use_fg: true
+# Filming-style feature extractor, variant FG-only (Table 4.7): video-level LSTMs doubled so the feature stays 160.
+defaults:
+  - style
+  - _self_
+variant: fg_only
 use_bg: false
 use_attention: false
-fg_hidden: 64        # snippet auto-encoder, foreground
-bg_hidden: 128       # snippet auto-encoder, background
-video_hidden: 160     # video-level feature / attention LSTMs (per branch)
-n_styles: 5
-lambda_fg: 0.01      # λ1 of Eq. 4.14
-lambda_bg: 0.01      # λ2
-recon_weight: 1.0    # auto-encoder reconstruction, trained jointly
+video_hidden: 160

@@ -1,6 +1,7 @@
 # Viewpoint predictor (thesis §4.2): K = 5 past shots, 512-unit LSTMs, Luong general attention.
 # The optimiser (Adamax, lr 1e-4) belongs to the train config.
 _target_: mimicam.models.viewpoint_lstm.ViewpointLSTM
+variant: default            # what this run is called in checkpoints and reports (not a constructor argument)
 hidden_size: 512
 history: 5
 num_layers: 1

@@ -23,8 +23,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
-from mimicam.datasets.pipeline import json_default
 from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
 from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth

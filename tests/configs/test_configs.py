@@ -9,11 +9,13 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import get_object, instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from mimicam.core.checkpoint import build_model
+
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 COMMANDS = ["synth", "build", "train", "eval", "export", "demo"]
 # nodes whose target reads data from disk when called: checked by signature binding only
 # (eval tasks get run_dir, log, dataset, size, ckpt_root at call time: partial binding)
-BIND_ONLY = ("stage.data", "tasks.", "dataset.discover")
+BIND_ONLY = ("recipe.data", "tasks.", "dataset.discover")
 
 
 def _options(group: str) -> list[str]:
@@ -26,8 +28,8 @@ def _cases():
     for cmd in COMMANDS:
         cases.append((cmd, required.get(cmd, [])))
         cases.append((cmd, required.get(cmd, []) + ["debug=default"]))
-    for opt in _options("stage"):
-        cases.append(("train", [f"stage={opt}", "debug=default"]))
+    for opt in _options("recipe"):
+        cases.append(("train", [f"recipe={opt}", "debug=default"]))
     for opt in _options("model"):
         cases.append(("train", [f"model={opt}"]))
     for opt in _options("dataset"):
@@ -57,9 +59,10 @@ def _target_nodes(node, path=""):
             yield from _target_nodes(v, f"{path}[{i}]")
 
 
-def _bind(path: str, node: DictConfig) -> None:
+def _bind(path: str, node: DictConfig, loop_kwargs: dict | None = None) -> None:
     obj = get_object(node._target_)
     kwargs = {k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if not k.startswith("_")}
+    kwargs.update(loop_kwargs or {})
     sig = inspect.signature(obj)
     sig.bind_partial(**kwargs) if path.startswith("tasks.") else sig.bind(**kwargs)
 
@@ -70,9 +73,14 @@ def test_config_composes_and_instantiates(cmd, overrides):
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)  # every interpolation resolves
     assert cfg.command == cmd
     model = None
+    # what train/loop.py adds when it calls the recipe's data builder: the model's window_spec
+    loop_kwargs = {}
+    if "_target_" in cfg.get("model", {}):
+        spec = getattr(build_model(OmegaConf.to_container(cfg.model, resolve=True)), "window_spec", None)
+        loop_kwargs = {"window_spec": spec} if spec is not None else {}
     for path, node in _target_nodes(cfg):
         if path.startswith(BIND_ONLY):
-            _bind(path, node)
+            _bind(path, node, loop_kwargs if path == "recipe.data" else None)
             continue
         if path.endswith("optimizer"):
             params = list(model.parameters()) if model is not None else []
@@ -80,6 +88,9 @@ def test_config_composes_and_instantiates(cmd, overrides):
             obj = instantiate(node, params=params)
         elif path.endswith("scheduler"):
             continue  # needs an optimizer; checked in tests/train/test_loop.py
+        elif path == "model":
+            obj = build_model(OmegaConf.to_container(node, resolve=True))
+            assert node.get("variant"), "every model config names its variant"
         else:
             obj = instantiate(node, _convert_="all")
         if path == "model":
@@ -97,3 +108,18 @@ def test_run_dir_is_per_command():
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name="synth", return_hydra_config=True)
     assert cfg.hydra.run.dir.startswith("outputs/${command}/") or cfg.hydra.run.dir.startswith("outputs/synth/")
+
+
+@pytest.mark.parametrize("recipe,model_cls,variant", [
+    ("viewpoint", "mimicam.models.viewpoint_lstm.ViewpointLSTM", "default"),
+    ("planner", "mimicam.models.convlstm_planner.ConvLSTMPlanner", "default"),
+    ("style", "mimicam.models.style_extractor.StyleExtractor", "fg_bg_att"),
+    ("motion", "mimicam.models.motion_predictor.MotionPredictor", "proposed"),
+])
+def test_recipe_selects_its_model(recipe, model_cls, variant):
+    """Each recipe overrides the model default with its own model; `model=...` still overrides the recipe."""
+    cfg = _compose("train", [f"recipe={recipe}"])
+    assert (cfg.recipe.name, cfg.model._target_, cfg.model.variant) == (recipe, model_cls, variant)
+    if recipe == "motion":
+        other = _compose("train", ["recipe=motion", "model=motion_predictor_duan"])
+        assert (other.model._target_, other.model.variant, other.model.loss) == (model_cls, "duan", "duan")

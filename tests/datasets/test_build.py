@@ -2,7 +2,6 @@
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -13,34 +12,22 @@ import numpy as np
 import pytest
 
 from mimicam.datasets.build import build, parse_shard, run_clip_chain, save_clip_list
-from mimicam.datasets.pipeline import ClipRef, Stage, load_npz
+from mimicam.datasets.pipeline import Stage, load_npz
 from mimicam.datasets.sfm import CameraStage
-from mimicam.datasets.toyclip import write_fixture_clip
 from mimicam.datasets.write import WriteStage, read_episodes_extra
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-STYLES = ["follow", "orbiting", "fly-by", "super-dolly"]
 
 
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    """Stage 1-3 caches of 4 toy clips (8 frames, 320x240), rendered once for the module."""
-    base = tmp_path_factory.mktemp("toy")
-    for i in range(4):
-        write_fixture_clip(base, f"clip{i}", style=STYLES[i], n_frames=8, size=(320, 240), seed=i,
-                           gt_dir=base / "src" / f"clip{i}")
-    return base
+@pytest.fixture
+def rendered(stage_caches):
+    """Stage 1-3 caches of 3 rendered clips clip0-2 (8 frames at 4 fps, 320x240), made once per session."""
+    return stage_caches
 
 
 def _fixture(rendered, root, n=3):
-    """Copy the rendered caches into `root`; the ClipRefs of the first n clips there."""
-    shutil.copytree(rendered, root, dirs_exist_ok=True)
-    clips = []
-    for i in range(n):
-        gt_dir = root / "src" / f"clip{i}"
-        clips.append(ClipRef(f"clip{i}", str(gt_dir), "synthetic", source=f"toy:clip{i}",
-                             gt_path=str(gt_dir / "gt.npz"), meta={"styles": [STYLES[i]]}))
-    return clips
+    """Copy the rendered clips and caches into `root`; the ClipRefs of the first n clips there."""
+    return rendered.copy_to(root)[:n]
 
 
 class Explode(Stage):
@@ -110,7 +97,7 @@ def test_shards_then_merge_from_config(rendered, tmp_path):
     for i in range(2):
         sub = tmp_path / "out" / "shards" / f"{i}-of-2" / "stages"
         for c in clips[i::2]:
-            for stage in ("ingest", "perception", "motion"):
+            for stage in ("ingest", "perception", "maps"):
                 (sub / stage).mkdir(parents=True, exist_ok=True)
                 src = tmp_path / "src_build" / "stages" / stage / f"{c.clip_id}.npz"
                 (sub / stage / src.name).write_bytes(src.read_bytes())
@@ -124,10 +111,12 @@ def test_shards_then_merge_from_config(rendered, tmp_path):
 
 
 def _cli(build_root, extra=()):
+    # 320x240 frames want SIFT's upsampled octave (-1, configs/dataset/stages/camera.yaml): at octave 0
+    # the rendered fly-by clip registers 3 of 8 frames
     return [sys.executable, "-m", "mimicam.datasets.build", "dataset=build_cached",
             f"dataset.source={build_root}", f"build_root={build_root}", "workers=1", "progress=false",
             "dataset.write.progress=false", "dataset.stages.camera.num_threads=1",
-            "dataset.stages.camera.first_octave=0", "dataset.stages.camera.max_num_features=2048",
+            "dataset.stages.camera.first_octave=-1", "dataset.stages.camera.max_num_features=2048",
             "dataset.stages.camera.min_frames=6", f"hydra.run.dir={build_root}/hydra", *extra]
 
 

@@ -19,7 +19,7 @@ PER_STYLE = MIN_CLIPS_PER_STYLE
 @pytest.mark.slow
 def test_sfm_label_accuracy_every_style(tmp_path):
     from mimicam.datasets.build import build
-    from mimicam.datasets.motion import MotionStage
+    from mimicam.datasets.maps import MapsStage
     from mimicam.datasets.perception import PerceptionStage
     from mimicam.datasets.sfm import CameraStage
     from mimicam.datasets.sources import IngestStage, discover_clips
@@ -30,7 +30,7 @@ def test_sfm_label_accuracy_every_style(tmp_path):
     spec.generate(tmp_path / "synthetic", seed=11, progress=False)
     clips = discover_clips(tmp_path / "synthetic")
     # labels only: a subject outside the frame (fly-through passes it) must not reject the clip here
-    stages = [IngestStage(fps=4.0), PerceptionStage(backend="gt", min_detect_ratio=0.0), MotionStage(),
+    stages = [IngestStage(fps=4.0), PerceptionStage(backend="gt", min_detect_ratio=0.0), MapsStage(),
               CameraStage(num_threads=1, seed=0)]
     summary = build(clips, stages, None, tmp_path / "built", {}, workers=2, progress=False)
     rep = summary["label_accuracy"]

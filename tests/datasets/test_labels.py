@@ -1,4 +1,5 @@
-"""Camera-motion labels, shot features and the accuracy report on hand-made trajectories."""
+"""Camera-motion labels, shot features (on the renderer's subject) and the accuracy report on
+hand-made trajectories."""
 
 import numpy as np
 import pytest
@@ -12,7 +13,6 @@ from mimicam.datasets.labels import (
     shot_features,
     velocity_direction,
 )
-from mimicam.datasets.toyclip import SKELETON
 
 
 def _yawing(T=12, fps=4.0, rate=0.3):
@@ -68,9 +68,18 @@ def test_labels_are_scale_free_and_carry_height():
     np.testing.assert_allclose(np.linalg.norm(a[:, 3:6], axis=1), 1.0)
 
 
-def _shot_scene():
+def _head_to_feet(kp):
+    return float(np.linalg.norm(kp[0] - 0.5 * (kp[11] + kp[12])))
+
+
+@pytest.fixture
+def shot_scene(skeleton):
     K = intrinsics(640, 480, 70.0)
-    kp = SKELETON[None].copy()  # (1, 13, 3), faces +x, left shoulder at +y
+    # the renderer's standing subject at the origin, facing +x (left shoulder at +y), scaled (its
+    # proportions are fixed) so that head to feet is 1.75 m
+    unit = _head_to_feet(skeleton(np.zeros((1, 2)), np.zeros(1), 1.0)[0])
+    kp = skeleton(np.zeros((1, 2)), np.zeros(1), height=1.75 / unit)  # (1, 13, 3)
+    assert abs(_head_to_feet(kp[0]) - 1.75) < 1e-9
     centre = kp[0].mean(0)
     eye = np.array([5.0, 2.0, 3.0])
     R = look_at(eye, centre + np.array([0.0, 0.3, 0.2]))[None]
@@ -78,8 +87,8 @@ def _shot_scene():
     return K, kp, eye, R, uv[None], centre
 
 
-def test_shot_feature_world_keypoints():
-    K, kp, eye, R, uv, centre = _shot_scene()
+def test_shot_feature_world_keypoints(shot_scene):
+    K, kp, eye, R, uv, centre = shot_scene
     s = shot_features(uv, kp, "world", R, eye[None], K, (640, 480))
     expect_screen = (uv[0].mean(0) - [320, 240]) / [320, 240]
     np.testing.assert_allclose(s[0, :2], expect_screen, atol=1e-9)
@@ -87,18 +96,19 @@ def test_shot_feature_world_keypoints():
     np.testing.assert_allclose(s[0, 2:], eye - centre, atol=1e-9)
 
 
-def test_shot_feature_camera_frame_pose_with_height_prior():
-    K, kp, eye, R, uv, centre = _shot_scene()
+def test_shot_feature_camera_frame_pose_with_height_prior(shot_scene):
+    K, kp, eye, R, uv, centre = shot_scene
     # a mediapipe-like pose: camera axes, root (hip) relative, metric
     kp_cam = (kp[0] - kp[0, 2]) @ R[0]
     s = shot_features(uv, kp_cam[None], "camera", R, np.zeros((1, 3)), K, (640, 480), height_prior=1.8)
     truth = eye - centre
-    # the skeleton is 1.75 m head to feet, the prior 1.8 m: the distance is ~3% long
+    # the skeleton is 1.75 m head to feet, the prior 1.8 m: the distance is ~3% long, plus the
+    # perspective of the extent estimate: 4.4% measured (4.3% with the former hand-made skeleton)
     assert np.linalg.norm(s[0, 2:] - truth) < 0.06 * np.linalg.norm(truth), (s[0, 2:], truth)
 
 
-def test_shot_feature_rejects_unknown_frame():
-    K, kp, eye, R, uv, _ = _shot_scene()
+def test_shot_feature_rejects_unknown_frame(shot_scene):
+    K, kp, eye, R, uv, _ = shot_scene
     with pytest.raises(ValueError, match="keypoints3d_frame"):
         shot_features(uv, kp, "body", R, eye[None], K, (640, 480))
 

@@ -5,7 +5,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mimicam.datasets.fixture_clips import make_synthetic_dataset
 from mimicam.datasets.geometry import KEYPOINT_NAMES, look_at, upper_body_orientation
 from mimicam.datasets.perception import (
     PerceptionStage,
@@ -15,15 +14,16 @@ from mimicam.datasets.perception import (
     landmarks_to_keypoints,
 )
 from mimicam.datasets.pipeline import ClipRejected, load_npz
-from mimicam.datasets.sources import IngestStage, discover_clips
+from mimicam.datasets.sources import IngestStage
 
 
 @pytest.fixture(scope="module")
-def ingested(tmp_path_factory):
-    """One fixture clip (48 frames at 12 fps, 320x240) ingested at 4 fps, 640x480 → 16 frames."""
+def ingested(tmp_path_factory, person_clips):
+    """A rendered follow clip (48 frames at 12 fps, 320x240, every keypoint visible) ingested at
+    4 fps, 640x480 → 16 frames."""
     tmp = tmp_path_factory.mktemp("perc")
-    root = make_synthetic_dataset(tmp / "syn", n_clips=1, n_frames=48)
-    clip = discover_clips(root)[0]
+    clip = person_clips[0]
+    assert load_npz(Path(clip.gt_path))["visible"].all()  # the known answer below: all detected
     IngestStage(fps=4, width=640, height=480).run(clip, tmp / "build")
     return clip, tmp / "build"
 
@@ -42,7 +42,7 @@ def test_gt_reproduces_ground_truth(ingested):
     clip, build = ingested
     z = _run(clip, build, backend="gt")
     gt = load_npz(Path(clip.gt_path))
-    gi = load_npz(build / "stages/ingest/fx000.npz")["gt_index"]
+    gi = load_npz(build / f"stages/ingest/{clip.clip_id}.npz")["gt_index"]
     np.testing.assert_allclose(z["keypoints2d"], 2 * gt["keypoints2d"][gi], atol=1e-3)  # 320x240 → 640x480
     np.testing.assert_allclose(z["bbox_xywh"], 2 * gt["bbox_xywh"][gi], atol=1e-3)
     np.testing.assert_allclose(z["keypoints3d"], gt["keypoints3d"][gi], atol=1e-5)
@@ -102,21 +102,19 @@ def test_fill_from_previous():
     assert (c[[0, 2]] == 0).all() and c[3, 4] == 0 and c[3, 5] == 1 and (c[:, 7] == 0).all()
 
 
-def test_camera_frame_orientation_matches_world_definition():
-    # a person at the origin turning; a level camera 5 m away along -y looking at it
+def test_camera_frame_orientation_matches_world_definition(skeleton):
+    # the renderer's subject at the origin turning; a level camera 5 m away along -y looking at it
     eye = np.array([0.0, -5.0, 1.0])
     R = look_at(eye, np.array([0.0, 0.0, 1.0]))
-    from mimicam.datasets.fixture_clips import skeleton_world
-
     for heading in (0.0, 0.7, -np.pi / 2, 2.5):
-        kp = skeleton_world(np.zeros((1, 2)), np.array([heading]))[0]
+        kp = skeleton(np.zeros((1, 2)), np.array([heading]))[0]
         world = upper_body_orientation(kp, R)
         cam = (kp - eye) @ R  # camera-frame skeleton
         assert abs(np.angle(np.exp(1j * (camera_frame_orientation(cam) - world)))) < 1e-6
     # facing the camera (-y) is 0, facing screen right (+x) is +π/2
-    kp = skeleton_world(np.zeros((1, 2)), np.array([-np.pi / 2]))[0]
+    kp = skeleton(np.zeros((1, 2)), np.array([-np.pi / 2]))[0]
     assert abs(camera_frame_orientation((kp - eye) @ R)) < 1e-6
-    kp = skeleton_world(np.zeros((1, 2)), np.array([0.0]))[0]
+    kp = skeleton(np.zeros((1, 2)), np.array([0.0]))[0]
     assert abs(camera_frame_orientation((kp - eye) @ R) - np.pi / 2) < 1e-6
 
 
@@ -140,15 +138,12 @@ def test_landmark_mapping():
     assert c.shape == (13,) and abs(c[name["head"]] - 0.9) < 1e-9
 
 
-def test_gt_backend_on_the_synthetic_renderer(tmp_path):
-    """The real renderer's clips: stored keypoints = GT 3D reprojected with the stored K and GT pose."""
-    synth = pytest.importorskip("mimicam.datasets.synthetic.generate", reason="synthetic renderer not available")
+def test_gt_backend_on_the_synthetic_renderer(tmp_path, stage_caches):
+    """A rendered clip among objects (occlusions): stored keypoints = GT 3D reprojected with the
+    stored K and GT pose."""
     from mimicam.datasets.geometry import project
 
-    spec = synth.SyntheticDataset(n_clips=1, clip_seconds=2.5, width=320, height=240, styles=["follow"],
-                                  mixed_fraction=0.0)
-    root = spec.generate(tmp_path / "syn", seed=0, progress=False)
-    clip = discover_clips(root)[0]
+    clip = stage_caches.clips()[0]  # follow, 2 s at 12 fps, 320x240 → 8 frames at 4 fps
     b = tmp_path / "b"
     IngestStage(fps=4, width=640, height=480, min_frames=8).run(clip, b)
     PerceptionStage(backend="gt").run(clip, b)

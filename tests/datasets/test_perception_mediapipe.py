@@ -6,9 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from mimicam.datasets.fixture_clips import textured_canvas, write_video
 from mimicam.datasets.geometry import KEYPOINT_NAMES
-from mimicam.datasets.motion import MotionStage
+from mimicam.datasets.maps import MapsStage
 from mimicam.datasets.perception import (
     FOUND_NONE,
     PerceptionStage,
@@ -51,7 +50,7 @@ def test_grace_hopper_keypoints_plausible():
     assert x < kp[I["nose"], 0] < x + w and w > 200
 
 
-def test_clip_without_person_rejected(tmp_path):
+def test_clip_without_person_rejected(tmp_path, textured_canvas, write_video):
     frames = [textured_canvas(240, 320, s) for s in range(8)]
     write_video(tmp_path / "empty_scene.mp4", frames, 4)
     clip = ClipRef("empty_scene", str(tmp_path / "empty_scene.mp4"), "video")
@@ -113,8 +112,8 @@ def test_real_clip_first_10s_passes_perception_and_motion(tmp_path):
     # the subject is small: its box is ~26x61 px at 640x480 (annotation 17-26 x 42-47 px at 640x360)
     found = per["bbox_xywh"][per["detected"]]
     assert 40 < np.median(found[:, 3]) < 90
-    MotionStage().run(clip, b)
-    mo = load_npz(b / "stages/motion/uav123_person12.npz")
+    MapsStage().run(clip, b)
+    mo = load_npz(b / "stages/maps/uav123_person12.npz")
     assert mo["flow"].shape == (16, 2, 20, 40) and np.isfinite(mo["flow"]).all()
     assert (mo["n_tracks"][1:] > 100).all()  # the plaza is well textured
 
@@ -132,8 +131,8 @@ def test_real_clip_full_passes_perception():
         ingest = load_npz(b / "stages/ingest/uav123_person12.npz")
         PerceptionStage(backend="mediapipe").run(clip, b)
         per = load_npz(b / "stages/perception/uav123_person12.npz")
-        MotionStage().run(clip, b)
-        mo = load_npz(b / "stages/motion/uav123_person12.npz")
+        MapsStage().run(clip, b)
+        mo = load_npz(b / "stages/maps/uav123_person12.npz")
     assert mo["keypoint_maps"].shape == (217, 13, 20, 40) and np.isfinite(mo["bg_motion"]).all()
     ratio = float(per["detect_ratio"])
     frac_good, n = _score(per, ingest)

@@ -1,6 +1,7 @@
-"""Stage 4: gap logic, alignment, and pycolmap SfM on a short rendered toy clip."""
+"""Stage 4: gap logic, alignment, and pycolmap SfM on short rendered clips."""
 
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from mimicam.datasets import sfm
 from mimicam.datasets.geometry import look_at, rotation_exp, rotation_log
 from mimicam.datasets.labels import label_errors
-from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
+from mimicam.datasets.pipeline import ClipRejected, load_npz
 from mimicam.datasets.sfm import (
     CameraStage,
     SfMResult,
@@ -19,7 +20,6 @@ from mimicam.datasets.sfm import (
     gravity_align,
     interpolate_poses,
 )
-from mimicam.datasets.toyclip import write_fixture_clip
 
 
 def _mask(s):
@@ -81,32 +81,45 @@ def test_gravity_align_maps_mean_up_to_z():
     np.testing.assert_allclose(up, [0, 0, 1], atol=1e-9)
 
 
-def _clip(tmp_path, style, n, size=(640, 480), seed=0, cid="c0"):
-    gt_dir = tmp_path / "src" / cid
-    write_fixture_clip(tmp_path, cid, style=style, n_frames=n, size=size, seed=seed, gt_dir=gt_dir)
-    return ClipRef(cid, str(gt_dir), "synthetic", gt_path=str(gt_dir / "gt.npz"), meta={"styles": [style]})
-
-
-def test_camera_stage_gt_poses_and_shape(tmp_path):
-    clip = _clip(tmp_path, "follow", 12, size=(320, 240))
+def test_camera_stage_gt_poses_and_shape(tmp_path, stage_caches):
+    clip = stage_caches.copy_to(tmp_path)[0]  # follow, 8 frames at 4 fps, 320x240
+    assert clip.meta["styles"] == ["follow"]
     info = CameraStage(pose_source="gt", min_frames=8).run(clip, tmp_path)
-    z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
-    assert info["frames"] == 12
-    assert z["camera_motion"].shape == (12, 7) and z["shot"].shape == (12, 5)
+    z = load_npz(tmp_path / "stages" / "camera" / "clip0.npz")
+    assert info["frames"] == 8
+    assert z["camera_motion"].shape == (8, 7) and z["shot"].shape == (8, 5)
     np.testing.assert_allclose(z["camera_motion"], z["camera_motion_gt"], atol=1e-6)
-    # follow: the camera moves with the subject along world +x, so the direction is constant
-    assert np.ptp(z["camera_motion"][:, 3:6], axis=0).max() < 1e-5
+    # the label is the GT camera's motion in its own frame: central differences of the GT centres at
+    # the sampled frames, and a follow camera flies at a constant height, so its velocity is level
+    gi = load_npz(tmp_path / "stages" / "ingest" / "clip0.npz")["gt_index"]
+    gt = load_npz(clip.gt_path)
+    R, c = gt["R_c2w"][gi], gt["t_c2w"][gi]
+    v = np.gradient(c, axis=0)
+    d = np.einsum("tji,tj->ti", R, v / np.linalg.norm(v, axis=1, keepdims=True))
+    np.testing.assert_allclose(z["camera_motion"][:, 3:6], d, atol=1e-5)
+    np.testing.assert_allclose(np.einsum("tij,tj->ti", R, z["camera_motion"][:, 3:6])[:, 2], 0.0, atol=1e-5)
 
 
-def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch):
-    clip = _clip(tmp_path, "orbiting", 14, size=(320, 240))
-    gt = load_npz(tmp_path / "src" / "c0" / "gt.npz")
+def _cached(clip, root, run_stages, size, max_source_frames=None):
+    """Ingest (4 fps) + gt perception caches of `clip` renamed c0 in `root`."""
+    c0 = replace(clip, clip_id="c0")
+    run_stages([c0], root, size=size, maps=False, max_source_frames=max_source_frames)
+    return c0
+
+
+def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch, orbit_clip, run_stages):
+    # the first 42 source frames (3.5 s) at 320x240 → 14 frames
+    clip = _cached(orbit_clip, tmp_path, run_stages, (320, 240), max_source_frames=42)
+    gi = load_npz(tmp_path / "stages" / "ingest" / "c0.npz")["gt_index"]
+    assert len(gi) == 14
+    gt = load_npz(clip.gt_path)
+    R_gt, t_gt = gt["R_c2w"][gi], gt["t_c2w"][gi]
 
     def fake(mask):
         def run(image_dir, names, K, size, **kw):
             m = _mask(mask)
-            R = np.where(m[:, None, None], gt["R_c2w"], np.eye(3))
-            t = np.where(m[:, None], 2.0 * gt["t_c2w"] + 1.0, 0.0)
+            R = np.where(m[:, None, None], R_gt, np.eye(3))
+            t = np.where(m[:, None], 2.0 * t_gt + 1.0, 0.0)
             return SfMResult(R, t, m, 100, 0.3, 1, {"total": 0.0}, 5.0)
         return run
 
@@ -114,21 +127,24 @@ def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch):
     CameraStage(min_frames=8).run(clip, tmp_path)
     z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
     assert z["valid"].all() and not z["registered"][3]
-    np.testing.assert_allclose(z["t_c2w"][[0, 5, 13]], gt["t_c2w"][[0, 5, 13]], atol=1e-6)  # aligned to GT
-    assert np.linalg.norm(z["t_c2w"][3] - gt["t_c2w"][3]) < 0.2  # interpolated centre
+    np.testing.assert_allclose(z["t_c2w"][[0, 5, 13]], t_gt[[0, 5, 13]], atol=1e-6)  # aligned to GT
+    # the interpolated centre: half-way between its neighbours (lerp), near the true one (measured 0.03 m)
+    np.testing.assert_allclose(z["t_c2w"][3], 0.5 * (t_gt[2] + t_gt[4]), atol=1e-6)
+    assert np.linalg.norm(z["t_c2w"][3] - t_gt[3]) < 0.2
 
     monkeypatch.setattr(sfm, "run_sfm", fake("11100011100111"))
     with pytest.raises(ClipRejected, match="registered 9 of 14.*longest valid run 8 < min_frames 9"):
         CameraStage(min_frames=9).run(clip, tmp_path)
 
 
-def test_sfm_on_short_rendered_clip(tmp_path):
-    clip = _clip(tmp_path, "orbiting", 16, seed=3)
+def test_sfm_on_short_rendered_clip(tmp_path, orbit_clip, run_stages):
+    clip = _cached(orbit_clip, tmp_path, run_stages, (640, 480))  # 16 frames at 4 fps
     t0 = time.perf_counter()
-    # the toy texture is coarse: octave 0 and 2048 features suffice and are ~3x faster than the defaults
+    # 2048 features at octave 0 suffice at 640x480 (the stage's default is 4096)
     CameraStage(num_threads=2, first_octave=0, max_num_features=2048).run(clip, tmp_path)
     secs = time.perf_counter() - t0
     z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
+    assert len(z["registered"]) == 16
     ratio = z["registered"].mean()
     w, d = label_errors(z["camera_motion"], z["camera_motion_gt"], z["valid"])
     print(f"SfM 16 frames 640x480: {secs:.1f} s, registered {ratio:.0%}, points {int(z['sfm_n_points'])}, "

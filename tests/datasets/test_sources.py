@@ -1,4 +1,5 @@
-"""Clip discovery and the ingest stage on hand-made clips with known answers."""
+"""Clip discovery and the ingest stage on hand-made frames and videos with known answers, and on
+rendered synthetic clips."""
 
 from pathlib import Path
 
@@ -6,7 +7,6 @@ import cv2
 import numpy as np
 import pytest
 
-from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas, write_video
 from mimicam.datasets.geometry import intrinsics
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
 from mimicam.datasets.sources import (
@@ -41,7 +41,7 @@ def _write_frames(folder: Path, frames, ext=".png", gray=False):
         cv2.imwrite(str(folder / f"{i + 1:06d}{ext}"), img)
 
 
-def test_discover_mixed_folder(tmp_path):
+def test_discover_mixed_folder(tmp_path, write_video):
     write_video(tmp_path / "a b.MP4", _counter_frames(3), 12)
     write_video(tmp_path / "a_b.avi", _counter_frames(3), 12)
     _write_frames(tmp_path / "shot1", _counter_frames(2))
@@ -58,15 +58,16 @@ def test_discover_mixed_folder(tmp_path):
     assert [r.kind for r in discover_clips(tmp_path / "a_b.avi")] == ["video"]
 
 
-def test_discover_synthetic(tmp_path):
-    root = make_synthetic_dataset(tmp_path / "syn", n_clips=2, n_frames=12)
+def test_discover_synthetic(person_clips):
+    root = Path(person_clips[0].path).parents[1]  # the rendered dataset: manifest.json, clips/
     refs = discover_clips(root)
-    assert [r.clip_id for r in refs] == ["fx000", "fx001"]
+    assert [r.clip_id for r in refs] == ["clip_0000", "clip_0001"]
     assert all(r.kind == "synthetic" and Path(r.gt_path).is_file() for r in refs)
-    assert refs[0].meta["segments"][0]["style"] == "follow"
+    assert all(Path(r.path) == root / "clips" / r.clip_id for r in refs)
+    assert refs[0].meta["segments"][0]["style"] == "follow" and refs[0].meta["n_frames"] == 48
 
 
-def test_resample_12_to_4_fps_video(tmp_path):
+def test_resample_12_to_4_fps_video(tmp_path, write_video):
     write_video(tmp_path / "c.mp4", _counter_frames(36), 12)
     clip = discover_clips(tmp_path / "c.mp4")[0]
     out = IngestStage(fps=4, width=160, height=120).run(clip, tmp_path / "b")
@@ -122,18 +123,18 @@ def test_fit_cover_and_letterbox_adjust_K():
         assert abs(xs.mean() + 0.5 - u) < 1.0 and abs(ys.mean() + 0.5 - v) < 1.0
 
 
-def test_synthetic_ingest_rescales_gt_K(tmp_path):
-    root = make_synthetic_dataset(tmp_path / "syn", n_clips=1, n_frames=24)
-    clip = discover_clips(root)[0]
+def test_synthetic_ingest_rescales_gt_K(tmp_path, person_clips):
+    clip = person_clips[0]  # 48 frames at 12 fps, 320x240
     IngestStage(fps=4, width=640, height=480).run(clip, tmp_path / "b")
-    z = load_npz(tmp_path / "b/stages/ingest/fx000.npz")
+    z = load_npz(tmp_path / f"b/stages/ingest/{clip.clip_id}.npz")
     gt = load_npz(Path(clip.gt_path))
-    np.testing.assert_array_equal(z["gt_index"], np.arange(0, 24, 3))
+    np.testing.assert_array_equal(z["gt_index"], np.arange(0, 48, 3))
+    np.testing.assert_allclose(z["timestamps"], gt["timestamps"][z["gt_index"]], atol=1e-3)
     np.testing.assert_allclose(z["K"][:2], 2 * gt["K"][:2])  # 320x240 → 640x480, same aspect
-    assert len(list((tmp_path / "b/stages/ingest/fx000").glob("*.jpg"))) == 8
+    assert len(list((tmp_path / f"b/stages/ingest/{clip.clip_id}").glob("*.jpg"))) == 16
 
 
-def test_grayscale_frames_work(tmp_path):
+def test_grayscale_frames_work(tmp_path, textured_canvas):
     _write_frames(tmp_path / "g", [textured_canvas(120, 160, s) for s in range(10)], ".png", gray=True)
     clip = discover_clips(tmp_path / "g")[0]
     assert IngestStage(fps=10, width=160, height=120, frames_fps=10).run(clip, tmp_path / "b")["frames"] == 10
@@ -161,7 +162,7 @@ def test_4k_frames_resized(tmp_path):
 
 
 @pytest.mark.parametrize("case", ["truncated", "zero_frames", "not_video", "short"])
-def test_bad_videos_rejected_naming_the_file(tmp_path, case):
+def test_bad_videos_rejected_naming_the_file(tmp_path, case, textured_canvas, write_video):
     path = tmp_path / f"{case}.mp4"
     if case == "truncated":
         write_video(tmp_path / "full.mp4", [textured_canvas(120, 160, i) for i in range(24)], 12)
@@ -203,7 +204,7 @@ def test_ingest_config_composes_and_debug_shrinks():
             assert isinstance(st, IngestStage) and (st.width, st.height) == size and st.fps == 4
 
 
-def test_rerun_after_interrupted_ingest(tmp_path):
+def test_rerun_after_interrupted_ingest(tmp_path, write_video):
     """A stale temp folder and a frames folder without its npz (killed before the npz) are redone."""
     write_video(tmp_path / "v.mp4", _counter_frames(36), 12)
     clip = discover_clips(tmp_path / "v.mp4")[0]

@@ -85,13 +85,19 @@ def test_invalid_frames_are_not_in_windows(dataset_root):
     assert len(W.valid_starts(eps[0], [-2, -1, 0, 1])) == T - 3
 
 
-def test_snippets_shape_and_stride():
-    x = np.arange(30)[:, None].repeat(6, 1)
-    s = W.snippets(x)
-    assert s.shape == (1 + (30 - 8) // 4, 8, 6)
-    assert s[1, 0, 0] == 4 and s[-1, -1, 0] == 4 * (len(s) - 1) + 7
-    with pytest.raises(W.DatasetError, match="shorter than one snippet"):
-        W.snippets(x[:5])
+def test_snippets_are_the_style_extractors(dataset_root):
+    """The windows cut with the model's cutter; a clip shorter than one snippet is a DatasetError."""
+    from mimicam.models.style_extractor import cut_snippets
+
+    ep = W.load_episodes(dataset_root, "mimicam/test", splits=["train"])[0]
+    fg, bg = W.fg_bg_snippets(ep)
+    assert fg.shape == (1 + (T - 8) // 4, 8, 6) and bg.shape == (1 + (T - 8) // 4, 8, 128)
+    assert fg.dtype == bg.dtype == np.float32
+    assert np.array_equal(fg, cut_snippets(ep.data["observation.fg"].astype(np.float32)))
+    assert fg[1, 0, 0] == 4 and fg[-1, -1, 0] == 4 * (len(fg) - 1) + 7
+    short = W.Episode(0, "short", "train", [], {k: v[:5] for k, v in ep.data.items()})
+    with pytest.raises(W.DatasetError, match="short: .*shorter than one snippet"):
+        W.fg_bg_snippets(short)
 
 
 def test_style_data_pads_and_masks(dataset_root):
@@ -153,3 +159,155 @@ def test_flip_matches_mirrored_geometry():
     Rw = rotation_exp(w)
     Mc = np.diag([-1.0, 1.0, 1.0])
     assert np.allclose(rotation_log(Mc @ Rw @ Mc), w * np.array([1, -1, -1]))
+
+
+# -- the windows read the model's window_spec ---------------------------------------------------------
+def _map_episode(index: int, T_: int, split: str = "train") -> W.Episode:
+    t = np.arange(T_, dtype=np.float32)
+    data = {"observation.image": np.broadcast_to(t[:, None, None, None], (T_, 4, 8, 3)).astype(np.uint8),
+            "observation.keypoint_maps": np.broadcast_to(t[:, None, None, None], (T_, 13, 2, 4)).copy(),
+            "observation.flow": np.broadcast_to(t[:, None, None, None], (T_, 2, 2, 4)).copy(),
+            "frame_valid": np.ones(T_, bool), "style": np.zeros(T_, np.int64)}
+    return W.Episode(index, f"maps{index}", split, ["fly-by"], data)
+
+
+def test_viewpoint_windows_follow_the_model_spec(dataset_root):
+    from mimicam.models.viewpoint_lstm import ViewpointLSTM
+    from mimicam.train import data as D
+
+    for history, min_window in ((5, 20), (3, 12)):
+        spec = ViewpointLSTM(hidden_size=8, history=history, min_window=min_window).window_spec
+        sets = D.viewpoint(str(dataset_root), "mimicam/test", window_spec=spec, flip=False)
+        b = sets["train"].batch(torch.arange(len(sets["train"])))
+        assert b["shot_past"].shape[1:] == (history, 5)
+        # one tuple per (window length >= min_window, start) in each of the 3 train clips (one invalid frame)
+        start = b["shot_past"][:, 0, 0] % 100
+        assert torch.equal(b["shot_next"][:, 0] % 100, start + history)
+        assert ((b["shot_desired"][:, 0] % 100) - start >= min_window - 1).all()
+        direct = W.ViewpointData(W.load_episodes(dataset_root, "mimicam/test", splits=["train"]), history,
+                                 min_window, flip=False)
+        assert torch.equal(direct.tensors["shot_past"], sets["train"].tensors["shot_past"])
+
+
+def test_planner_windows_follow_the_model_spec():
+    from mimicam.models.convlstm_planner import ConvLSTMPlanner
+
+    eps = [_map_episode(0, 12), _map_episode(1, 9)]
+    for m, n in ((5, 5), (3, 2)):
+        data = W.PlannerData.from_spec(eps, ConvLSTMPlanner(n_input=m, n_output=n).window_spec, flip=False)
+        assert len(data) == sum(T_ - m - n + 1 for T_ in (12, 9))
+        b = data.batch(torch.arange(len(data)))
+        assert b["image"].shape[1] == m and b["keypoint_maps"].shape[1] == m and b["flow"].shape[1] == m
+        assert b["future_keypoint_maps"].shape[1] == n and b["future_flow"].shape[1] == n
+        last = b["keypoint_maps"][:, -1, 0, 0, 0]
+        assert torch.equal(b["future_flow"][:, 0, 0, 0, 0], last + 1)
+        assert torch.equal(b["keypoint_maps"][:, 0, 0, 0, 0], last - (m - 1))
+
+
+def test_style_windows_read_the_snippet_spec(dataset_root):
+    from mimicam.models.style_extractor import StyleExtractor
+
+    eps = W.load_episodes(dataset_root, "mimicam/test", splits=["train"])
+    data = W.StyleData.from_spec(eps, StyleExtractor.window_spec, flip=False)
+    assert data.tensors["fg_snippets"].shape[1:] == (1 + (T - 8) // 4, 8, 6)
+    other = W.StyleData.from_spec(eps, {"unit": "episode", "snippet_length": 6, "snippet_stride": 3}, flip=False)
+    assert other.tensors["fg_snippets"].shape[1:] == (1 + (T - 6) // 3, 6, 6)
+
+
+def test_a_spec_of_the_wrong_model_is_refused():
+    from mimicam.models.style_extractor import StyleExtractor
+
+    with pytest.raises(W.DatasetError, match="unit 'shot_tuple'"):
+        W.ViewpointData.from_spec([], StyleExtractor.window_spec)
+    with pytest.raises(W.DatasetError, match="lacks"):
+        W.PlannerData.from_spec([], {"unit": "frame_window", "n_input": 3})
+
+
+def test_recipe_configs_leave_the_window_shape_to_the_model(tmp_path, dataset_root):
+    """`configs/recipe/*` repeat no K / min_window / M / N: a model override alone changes the windows."""
+    from hydra.utils import instantiate
+
+    from mimicam.core.checkpoint import build_model
+    from mimicam.eval.debug_data import compose
+
+    cfg = compose("train", ["recipe=viewpoint", f"dataset.root={dataset_root}", "dataset.repo_id=mimicam/test",
+                            "model.history=3", "model.min_window=10", "model.hidden_size=8"])
+    assert not {"k", "min_window"} & set(cfg.recipe.data)
+    model = build_model(dict(cfg.model))
+    sets = instantiate(cfg.recipe.data, _convert_="all", window_spec=model.window_spec)
+    assert sets["train"].tensors["shot_past"].shape[1] == 3
+    planner = compose("train", ["recipe=planner"])
+    assert not {"m", "n"} & set(planner.recipe.data)
+
+
+# -- motion pairs: embeddings in, slices out ----------------------------------------------------------
+def _motion_episode(index: int, style: int, T_: int = 20, split: str = "train") -> W.Episode:
+    t = np.arange(T_, dtype=np.float32)
+    data = {"observation.fg": np.tile(t[:, None], (1, 6)) * 0.01, "observation.bg_motion": np.zeros((T_, 2, 8, 8)),
+            "action.camera_motion": np.tile(t[:, None], (1, 7)) + 100 * index, "style": np.full(T_, style)}
+    return W.Episode(index, f"clip{index}", split, [], data)
+
+
+def _embeddings(eps, flip):
+    """Hand-made embeddings: snippet s of every clip = [s, 0, ...], so DTW pairs snippet s with s."""
+    out = {}
+    for e in eps:
+        S = 1 + (e.length - 8) // 4
+        emb = {"fg": np.tile(np.arange(S, dtype=np.float32)[:, None], (1, 2)), "bg": np.zeros((S, 0), np.float32),
+               "style": np.full(4, e.index, np.float32)}
+        out[e.clip_id] = emb
+        if flip:
+            out[e.clip_id + "~flip"] = {k: v + 0.5 for k, v in emb.items()}
+    return out
+
+
+def test_motion_pairs_slice_the_given_embeddings():
+    from mimicam.models.motion_predictor import MotionPredictor
+
+    eps = [_motion_episode(0, 1), _motion_episode(1, 1), _motion_episode(2, 2)]  # style 2 has no partner
+    data = W.MotionData.from_spec(eps, _embeddings(eps, False), MotionPredictor.window_spec, pairs_per_clip=3,
+                                  flip=False)
+    b = data.tensors
+    # clips 0 and 1 pair with each other; snippets 0..2 end at frames 7, 11, 15 (snippet 3 ends at 19 = last)
+    assert len(data) == 2 * 3
+    t = b["motion"][:, 0] % 100
+    assert sorted(t.tolist()) == [7, 7, 11, 11, 15, 15]
+    assert torch.equal(b["motion_next"][:, 0] % 100, t + 1) and torch.equal(b["motion_prev"][:, 0] % 100, t - 1)
+    assert torch.equal(b["style_motion"][:, 0] % 100, t)                    # diagonal DTW: same snippet
+    own = b["motion"][:, 0] // 100
+    assert torch.equal(b["style_motion"][:, 0] // 100, 1 - own)             # the other clip is the demo
+    assert torch.equal(b["style_feature"][:, 0], 1 - own)                    # the demo's style feature
+    assert torch.equal(b["fg_embed"][:, 0], (t - 7) / 4)                     # content snippet's embedding
+
+
+def test_motion_pairs_need_embeddings_of_the_mirrored_copies():
+    eps = [_motion_episode(0, 1), _motion_episode(1, 1)]
+    with pytest.raises(W.MissingEmbeddings, match="clip0~flip"):
+        W.MotionData(eps, _embeddings(eps, False), flip=True)
+    data = W.MotionData(eps, _embeddings(eps, True), pairs_per_clip=1, flip=True)
+    b = data.tensors
+    assert len(data) == 4 * 3  # 4 contents (2 clips + mirrors) x 1 demo x 3 snippets
+    content_mirrored, demo_mirrored = b["motion"][:, 1] < 0, b["style_motion"][:, 1] < 0  # ω_y flips sign
+    assert content_mirrored.sum() == 6
+    assert torch.equal(b["fg_embed"][:, 0] % 1 == 0.5, content_mirrored)     # each copy with its own embeddings
+    assert torch.equal(b["style_feature"][:, 0] % 1 == 0.5, demo_mirrored)
+
+
+def test_style_embeddings_step_gives_what_motion_data_slices(dataset_root):
+    """`train.data.style_embeddings`: one entry per single-style clip and its mirror, = embed_clip."""
+    from mimicam.models.style_extractor import StyleExtractor
+    from mimicam.train import data as D
+
+    torch.manual_seed(0)
+    model = StyleExtractor(fg_hidden=8, bg_hidden=8, video_hidden=8)
+    eps = W.load_episodes(dataset_root, "mimicam/test", splits=["train"])
+    emb = D.style_embeddings(model, eps, flip=True)
+    assert sorted(emb) == sorted([e.clip_id for e in eps] + [e.clip_id + "~flip" for e in eps])
+    S = 1 + (T - 8) // 4
+    assert emb["clip0"]["fg"].shape == (S, 8) and emb["clip0"]["bg"].shape == (S, 8)
+    assert emb["clip0"]["style"].shape == (16,)
+    mirrored = W.flip_episode(eps[1])
+    again = model.embed_clip(mirrored.data["observation.fg"], mirrored.data["observation.bg_motion"])
+    assert all(np.array_equal(again[k], emb["clip1~flip"][k]) for k in again)
+    data = W.MotionData(eps, emb, pairs_per_clip=2, flip=True)
+    assert len(data) > 0 and data.tensors["fg_embed"].shape[1] == 8

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from mimicam.datasets.pipeline import ClipRef, load_npz
+from mimicam.datasets.geometry import STYLE_IDS
+from mimicam.datasets.pipeline import load_npz
 from mimicam.datasets.sfm import CameraStage
-from mimicam.datasets.toyclip import write_fixture_clip
 from mimicam.datasets.write import (
     WriteStage,
     assign_splits,
@@ -16,59 +16,55 @@ from mimicam.datasets.write import (
     segments_of,
 )
 
-STYLES = ["follow", "orbiting", "fly-by"]
 
-
-def _built_clips(root, n=3, frames=10):
-    clips = []
-    for i in range(n):
-        style = STYLES[i % len(STYLES)]
-        cid = f"clip{i}"
-        gt_dir = root / "src" / cid
-        write_fixture_clip(root, cid, style=style, n_frames=frames, size=(320, 240), seed=i, gt_dir=gt_dir)
-        c = ClipRef(cid, str(gt_dir), "synthetic", source=f"toy:{cid}", gt_path=str(gt_dir / "gt.npz"),
-                    meta={"styles": [style]})
+def _built_clips(stage_caches, root, n=3):
+    """The first n rendered clips clip0.. (follow, fly-by, super-dolly; 8 frames at 4 fps) with their
+    stage 1-3 caches copied into `root`, and camera caches from the GT poses."""
+    assert stage_caches.styles[:3] == ("follow", "fly-by", "super-dolly")
+    clips = stage_caches.copy_to(root)[:n]
+    for c in clips:
         CameraStage(pose_source="gt", min_frames=6).run(c, root)
-        clips.append(c)
     return clips
 
 
-def test_write_reload_and_windows(tmp_path):
+def test_write_reload_and_windows(tmp_path, stage_caches):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    clips = _built_clips(tmp_path)
+    clips = _built_clips(stage_caches, tmp_path)
     splits = {"clip0": "train", "clip1": "val", "clip2": "test"}
     w = WriteStage(progress=False)
     info = w.run(tmp_path, clips, splits)
-    assert info["episodes"] == 3 and info["frames"] == 30 and not info["skipped"]
+    assert info["episodes"] == 3 and info["frames"] == 24 and not info["skipped"]
     assert w.run(tmp_path, clips, splits)["skipped"]  # unchanged caches: no rewrite
 
     root = tmp_path / "lerobot"
     ds = LeRobotDataset("mimicam/synthetic", root=root, video_backend="pyav",
                         delta_timestamps={"observation.shot": [-0.5, -0.25, 0.0],
                                           "action.camera_motion": [0.0, 0.25, 0.5]})
-    assert ds.num_episodes == 3 and len(ds) == 30
+    assert ds.num_episodes == 3 and len(ds) == 24
     first = ds[0]
     assert first["observation.image"].shape == (3, 160, 320)
     assert first["observation.shot"].shape == (3, 5)
     assert first["observation.shot_is_pad"].tolist() == [True, True, False]
     assert first["action.camera_motion_is_pad"].tolist() == [False, False, False]
-    last = ds[9]  # last frame of episode 0
+    last = ds[7]  # last frame of episode 0
     assert last["action.camera_motion_is_pad"].tolist() == [False, True, True]
-    assert first["task"] == "follow" and int(ds[10]["style"]) == 3  # orbiting
+    assert first["task"] == "follow" and int(first["style"]) == STYLE_IDS["follow"]
+    assert ds[8]["task"] == "fly-by" and int(ds[8]["style"]) == STYLE_IDS["fly-by"]
+    assert ds[16]["task"] == "super-dolly" and int(ds[16]["style"]) == STYLE_IDS["super-dolly"]
     # the stored label is the camera cache's
     cam = load_npz(tmp_path / "stages" / "camera" / "clip1.npz")
-    np.testing.assert_allclose(ds[12]["action.camera_motion"][0].numpy(), cam["camera_motion"][2], atol=1e-6)
+    np.testing.assert_allclose(ds[10]["action.camera_motion"][0].numpy(), cam["camera_motion"][2], atol=1e-6)
 
     extra = read_episodes_extra(root)
     assert [e["split"] for e in extra] == ["train", "val", "test"]
-    assert extra[1]["segments"] == [{"style": "orbiting", "style_id": 3, "start": 0, "end": 10}]
-    assert extra[0]["source"] == "toy:clip0" and extra[0]["fps"] == 4
+    assert extra[1]["segments"] == [{"style": "fly-by", "style_id": STYLE_IDS["fly-by"], "start": 0, "end": 8}]
+    assert extra[0]["source"] == "synthetic:clip0" and extra[0]["fps"] == 4
     assert not list(tmp_path.glob(".lerobot.tmp-*"))  # temp dir swapped in, nothing left
 
 
-def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch):
-    clips = _built_clips(tmp_path, n=2, frames=8)
+def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch, stage_caches):
+    clips = _built_clips(stage_caches, tmp_path, n=2)
     w = WriteStage(progress=False)
     w.run(tmp_path, clips, {})
     before = json.loads((tmp_path / "lerobot" / "meta" / "info.json").read_text())
@@ -116,15 +112,15 @@ def test_segments_of_runs():
         {"style": "orbiting", "style_id": 3, "start": 2, "end": 5}]
 
 
-def test_merge_shard_datasets(tmp_path):
+def test_merge_shard_datasets(tmp_path, stage_caches):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    clips = _built_clips(tmp_path / "all", n=3, frames=8)
+    clips = _built_clips(stage_caches, tmp_path / "all", n=3)
     roots = []
     for i, part in enumerate([clips[:2], clips[2:]]):
         root = tmp_path / f"shard{i}"
         for c in part:  # each shard holds the caches of its clips
-            for stage in ("ingest", "perception", "motion", "camera"):
+            for stage in ("ingest", "perception", "maps", "camera"):
                 dst = root / "stages" / stage
                 dst.mkdir(parents=True, exist_ok=True)
                 (dst / f"{c.clip_id}.npz").write_bytes(

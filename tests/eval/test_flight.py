@@ -1,5 +1,6 @@
-"""Closed-loop simulated flights (eval/flight.py, eval/flight_sim.py) at a small size with tiny stand-in
-TorchScript models exported through the real exporter and loaded by the onboard OneShotPolicy."""
+"""Closed-loop simulated flights (eval/flight/: scene, sim, baselines, fly, score, models, task) at a small
+size with tiny stand-in TorchScript models exported through the real exporter and loaded by the onboard
+OneShotPolicy."""
 
 import json
 import math
@@ -9,24 +10,23 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from torch import nn
 
+from mimicam.core.run_log import RunLogger
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
-from mimicam.eval import flight as F
-from mimicam.eval.flight_sim import (
-    BestViewBaseline,
-    DroneLimits,
-    FlightRecord,
-    FollowBaseline,
-    SimDrone,
-    best_view_direction,
-)
+from mimicam.eval.flight import models as M
+from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline, best_view_direction
+from mimicam.eval.flight.fly import ALL_POLICIES, LearnedPolicy, fly
+from mimicam.eval.flight.scene import SYNTHETIC_CONFIG, make_scene, scene_spec
+from mimicam.eval.flight.score import open_loop_errors, path_metrics, score, screen_errors
+from mimicam.eval.flight.sim import DroneLimits, FlightRecord, SimDrone
+from mimicam.eval.flight.task import run
 from mimicam.eval.main import CONFIG_DIR
 from mimicam.eval.report import write_report
 from mimicam.export.runtime.minsnap import hover
 from mimicam.export.runtime.policy import OneShotPolicy
 from mimicam.export.torchscript import export_model
-from mimicam.train.run_log import RunLogger
 
 W, H = 160, 120
 SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits
@@ -89,9 +89,9 @@ def flown(models, tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("flight_run")
     torch.set_num_threads(1)
     with RunLogger(run_dir, name="eval_flight") as log:
-        metrics = F.run(run_dir=run_dir, log=log, styles=STYLE_NAMES, mixed=[["follow", "orbiting"]],
-                        policies=["proposed", "follow"], style_ckpt=models["style"], motion_ckpt=models["motion"],
-                        seconds=SECONDS, width=W, height=H, progress=False)
+        metrics = run(run_dir=run_dir, log=log, styles=STYLE_NAMES, mixed=[["follow", "orbiting"]],
+                      policies=["proposed", "duan", "follow"], style_ckpt=models["style"],
+                      motion_ckpt=models["motion"], seconds=SECONDS, width=W, height=H, progress=False)
     return run_dir, metrics
 
 
@@ -108,6 +108,7 @@ def test_every_style_flies_with_sane_numbers(flown):
     _, m = flown
     assert set(m["demos"]) == set(STYLE_NAMES) | {"follow+orbiting"}
     half_diag = 0.5 * math.hypot(W, H)
+    radius = scene_spec().limits.safety_distance
     for demo, per in m["demos"].items():
         sc = per["_scene"]  # a new scene: other seed, other subject motion
         assert sc["flight_seed"] != sc["demo_seed"]
@@ -117,14 +118,14 @@ def test_every_style_flies_with_sane_numbers(flown):
             nums = list(_numbers(r))
             assert nums and all(math.isfinite(v) for v in nums), (demo, pol)
             assert len(r["series"]["position_error_px"]) == per["_scene"]["n_frames"]
-            assert (r["safety_violations"] > 0) == (r["min_distance_m"] < 2.0), (demo, pol)
-            assert 0.0 <= r["jerk_rms"] < 200.0, (demo, pol)
-            assert 0.0 <= r["orientation_error_deg"] <= 180.0
+            assert (r["safety_violations"] > 0) == (r["min_distance_m"] < radius), (demo, pol)
             assert r["step_ms"] > 0
+        # no duan predictor given with an exported style extractor: skipped, saying what to pass
+        assert "duan_ckpt=" in per["duan"]["skipped"] and set(per["duan"]) == {"skipped"}
         # the follow controller keeps the subject on screen, near the centre
         f = per["follow"]
         assert f["lost_fraction"] == 0.0, demo
-        assert f["min_distance_m"] >= 2.0 - 0.15 and f["safety_violations"] == 0, (demo, f["min_distance_m"])
+        assert f["min_distance_m"] >= radius - 0.15 and f["safety_violations"] == 0, (demo, f["min_distance_m"])
         assert f["centre_offset_px"] < 0.25 * half_diag, (demo, f["centre_offset_px"])
         assert f["position_error_px"] < half_diag, demo
     assert set(m["summary"]) == {"proposed", "follow"}
@@ -145,6 +146,7 @@ def test_outputs_video_table_report(flown):
     assert frame.shape == (H, 3 * W, 3)  # demo | proposed | follow
     table = (out / "table.md").read_text()
     assert table.count("\n") >= 2 * len(m["demos"]) and "| orbiting | follow |" in table
+    assert "| orbiting | duan | — |" in table and f"| in {scene_spec().limits.safety_distance:g} m |" in table
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["summary"]["follow"]["position_error_px"] == pytest.approx(
         np.mean([saved["demos"][d]["follow"]["position_error_px"] for d in saved["demos"]]))
@@ -156,7 +158,7 @@ def test_outputs_video_table_report(flown):
 
 
 def _scene(style="follow", seed=11):
-    return F.make_scene([style], seed, SECONDS, W, H)
+    return make_scene([style], seed, SECONDS, W, H)
 
 
 def test_nan_model_output_hovers(models):
@@ -164,14 +166,14 @@ def test_nan_model_output_hovers(models):
     pol = OneShotPolicy(models["style"], models["nan"], scene.K, scene.size, dt=0.25,
                         subject_height=scene.motion.height)
     rng = np.random.default_rng(0)
-    learned = F.LearnedPolicy(pol, rng.normal(size=(12, 6)).astype(np.float32),
+    learned = LearnedPolicy(pol, rng.normal(size=(12, 6)).astype(np.float32),
                               rng.normal(size=(12, 128)).astype(np.float32))
-    rec = F.fly(scene, learned, keep_frames=False)
+    rec = fly(scene, learned, keep_frames=False)
     assert len(rec.status) == (scene.n_frames + 2) // 3
     assert all(s == "hover:nan" for s in rec.status), set(rec.status)
     p = np.asarray(rec.positions)
     assert np.abs(p - p[0]).max() < 1e-6  # started at rest and held its pose
-    assert F.path_metrics(rec, scene.fps)["hover_fraction"] == 1.0
+    assert path_metrics(rec, scene.fps)["hover_fraction"] == 1.0
 
 
 def test_open_loop_errors_match_an_independent_computation(models):
@@ -180,10 +182,10 @@ def test_open_loop_errors_match_an_independent_computation(models):
     from mimicam.datasets.labels import camera_motion_labels
 
     scene = _scene("orbiting", seed=3)
-    expert = F.fly(scene, None, keep_frames=False)
+    expert = fly(scene, None, keep_frames=False)
     pol = OneShotPolicy(models["style"], models["motion"], scene.K, scene.size, subject_height=scene.motion.height)
     fg, bg = np.asarray(expert.fg, np.float32), np.asarray(expert.bg_motion, np.float32).reshape(-1, 128)
-    e = F.open_loop_errors(F.LearnedPolicy(pol, fg, bg), expert, scene.fps, H)
+    e = open_loop_errors(LearnedPolicy(pol, fg, bg), expert, scene.fps, H)
     k = expert.sampled
     lab = camera_motion_labels(np.stack([expert.R_c2w[i] for i in k]), np.stack([expert.positions[i] for i in k]),
                                np.arange(len(k)) * 0.25, fg[:, 3] * H, H)[8:]  # targets of steps 7..D-2
@@ -197,13 +199,13 @@ def test_safety_sphere_forced_and_counted():
     scene = _scene("follow", seed=5)
     # a follow controller told to come within 0.5 m: the planner must refuse to enter the 2 m sphere
     pol = FollowBaseline(scene.K, scene.size, 0.25, scene.motion.height, distance=0.5, height=0.0)
-    rec = F.fly(scene, pol, keep_frames=False)
-    m = F.path_metrics(rec, scene.fps)
+    rec = fly(scene, pol, keep_frames=False)
+    m = path_metrics(rec, scene.fps)
     assert m["min_distance_m"] >= 2.0 - 0.25, m
     # violations are frames with the camera inside the sphere, counted at the render rate
     fake = FlightRecord(positions=[np.array([d, 0.0, 0.0]) for d in (5.0, 1.5, 1.9, 2.0, 2.5)],
                         subject_centre=[np.zeros(3)] * 5)
-    m = F.path_metrics(fake, 12.0)
+    m = path_metrics(fake, 12.0)
     assert m["safety_violations"] == 2 and m["min_distance_m"] == pytest.approx(1.5)
 
 
@@ -212,16 +214,16 @@ def test_time_normalised_errors_are_zero_for_the_same_flight():
                      orientation=list(np.linspace(-1, 1, 9)))
     b = FlightRecord(screen_xy=[a.screen_xy[i] for i in range(0, 9, 2)], box_h=a.box_h[::2],
                      orientation=a.orientation[::2])  # same flight at half the frame count
-    e = F.screen_errors(b, a, (W, H))
+    e = screen_errors(b, a, (W, H))
     assert np.allclose(e["position_error_px"], 0) and np.allclose(e["size_error"], 0)
     assert np.allclose(e["orientation_error_deg"], 0)
     lost = FlightRecord(screen_xy=[np.full(2, np.nan)] * 5, box_h=[0.0] * 5, orientation=[0.0] * 5)
-    e = F.screen_errors(lost, a, (W, H))
+    e = screen_errors(lost, a, (W, H))
     assert e["lost"].all() and np.allclose(e["position_error_px"], 0.5 * math.hypot(W, H))
 
 
 def test_sim_drone_respects_physical_limits():
-    lim = DroneLimits()
+    lim = DroneLimits.from_limits(scene_spec().limits)
     drone = SimDrone(np.array([0.0, 0.0, 1.0]), 0.0, 0.0, lim)
     far = hover(np.array([40.0, 0.0, -5.0, 0.0]), "test", 10.0)  # a goal far away and below ground
     speeds, accs = [], []
@@ -252,13 +254,132 @@ def test_best_view_direction_and_skip():
 
 
 def test_config_composes_with_debug_sizes():
+    from hydra.utils import get_method
+
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=["debug=default", "task=flight"])
     f = cfg.tasks.flight
-    assert f._target_ == "mimicam.eval.flight.run"
+    assert f._target_ == "mimicam.eval.flight.task.run" and get_method(f._target_) is run
+    assert "train_missing" not in f  # evaluation trains nothing
     assert (f.seconds, f.width, f.height, f.fps, f.dataset_fps) == (3.0, 320, 240, 12, 4)
-    assert list(f.policies) == list(F.ALL_POLICIES)
+    assert list(f.policies) == list(ALL_POLICIES)
     assert f.style_ckpt is None and f.duan_ckpt is None
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=["task=flight", "+style_ckpt=/m/style.pt", "+motion_ckpt=/m/mp.pt"])
     assert (cfg.tasks.flight.style_ckpt, cfg.tasks.flight.motion_ckpt) == ("/m/style.pt", "/m/mp.pt")
+
+
+# ----------------------------------------------------------------------------------- known answers
+def test_expert_in_its_own_demo_scene_scores_zero():
+    """The demo flown again (the scripted camera in the demo's own scene) is the demo: every comparison is 0."""
+    scene = _scene("orbiting", seed=3)
+    demo, again = fly(scene, None, keep_frames=False), fly(scene, None, keep_frames=False)
+    r = score(again, demo, scene.size, scene.fps)
+    for k in ("position_error_px", "size_error", "orientation_error_deg", "flow_epe", "bg_epe_px", "lost_fraction"):
+        assert r[k] == 0.0, (k, r[k])
+    assert r["hover_fraction"] == 0.0 and r["statuses"] == {}  # no decisions: nothing hovered
+    # the expert's jerk is the scripted path's own: third differences of its positions at the render rate
+    j = np.linalg.norm(np.diff(scene.expert.positions, n=3, axis=0), axis=1) * scene.fps**3
+    assert r["jerk_rms"] == pytest.approx(np.sqrt(np.mean(j**2)), rel=1e-9) and r["jerk_rms"] > 0
+
+
+def test_jerk_and_orientation_known_answers():
+    # x(t) = j t³ / 6 has jerk j everywhere: third differences at the frame rate give it exactly
+    fps, jerk = 12.0, 3.5
+    t = np.arange(20) / fps
+    path = FlightRecord(positions=[np.array([jerk * ti**3 / 6, 1.0, 2.0]) for ti in t],
+                        subject_centre=[np.array([-10.0, 0.0, 0.0])] * len(t))
+    m = path_metrics(path, fps)
+    assert m["jerk_rms"] == pytest.approx(jerk, rel=1e-6) and m["jerk_max"] == pytest.approx(jerk, rel=1e-6)
+    steady = FlightRecord(positions=[np.array([2.0 * ti, 0.0, 1.0]) for ti in t], subject_centre=[np.zeros(3)] * 20)
+    assert path_metrics(steady, fps)["jerk_rms"] == pytest.approx(0.0, abs=1e-9)  # constant velocity
+    # orientation errors wrap: +90° and +270° are both 90° off, +360° is no error
+    base = np.linspace(-1.0, 1.0, 5)
+    demo = FlightRecord(screen_xy=[np.array([50.0, 50.0])] * 5, box_h=[20.0] * 5, orientation=list(base))
+    for offset, want in ((np.pi / 2, 90.0), (3 * np.pi / 2, 90.0), (2 * np.pi, 0.0), (np.pi, 180.0)):
+        flown = FlightRecord(screen_xy=demo.screen_xy, box_h=demo.box_h, orientation=list(base + offset))
+        assert np.allclose(screen_errors(flown, demo, (W, H))["orientation_error_deg"], want), offset
+
+
+# ------------------------------------------------------------------------ scenes read the dataset config
+def test_scenes_use_the_synthetic_dataset_config():
+    cfg = OmegaConf.load(SYNTHETIC_CONFIG)
+    spec = scene_spec()
+    assert spec.subject_height == tuple(cfg.subject_height) and spec.hfov_deg == cfg.hfov_deg
+    assert (spec.limits.v_max, spec.limits.a_max, spec.limits.safety_distance, spec.limits.min_height) == (
+        cfg.limits.v_max, cfg.limits.a_max, cfg.limits.safety_distance, cfg.limits.min_height)
+    assert spec.transition_seconds == cfg.transition_seconds and spec.world["n_objects"] == cfg.world.n_objects
+    lim = DroneLimits.from_limits(spec.limits)
+    assert (lim.v_max, lim.a_max) == (cfg.limits.v_max, cfg.limits.a_max)
+    scene = _scene("follow", seed=5)
+    assert cfg.subject_height[0] <= scene.motion.height <= cfg.subject_height[1]
+    assert scene.spec == spec and np.allclose(scene.K, intrinsics(W, H, cfg.hfov_deg))
+    # the safety sphere follows the config: a 10 m sphere counts every frame of a 5 m path
+    wide = scene_spec({"limits": {"safety_distance": 10.0}})
+    assert wide.limits.safety_distance == 10.0 and spec.limits.safety_distance == cfg.limits.safety_distance
+    fake = FlightRecord(positions=[np.array([5.0, 0.0, 0.0])] * 4, subject_centre=[np.zeros(3)] * 4)
+    assert path_metrics(fake, 12.0, wide.limits.safety_distance)["safety_violations"] == 4
+    assert path_metrics(fake, 12.0)["safety_violations"] == (4 if cfg.limits.safety_distance > 5.0 else 0)
+
+
+# ------------------------------------------------------------------- models: found, never trained
+def _run(path, recipe, variant, seed, heldout=(), style_ckpt=None):
+    return {"path": str(path), "ckpt": str(path) + "/step_1", "model": {}, "config": {},
+            "run": {"recipe": recipe, "variant": variant, "heldout_styles": list(heldout), "seed": seed,
+                    "dataset": {}, "style_ckpt": None if style_ckpt is None else str(style_ckpt)}}
+
+
+@pytest.fixture
+def fake_root(tmp_path, monkeypatch):
+    """A checkpoint root as find_runs reports it; exporting is replaced by naming the .pt it would write."""
+    from mimicam.eval import runs as R
+
+    r = tmp_path
+    listed = [_run(r / "style_s1", "style", "fg_bg_att", 1), _run(r / "style_s0", "style", "fg_bg_att", 0),
+              _run(r / "style_held", "style", "fg_bg_att", 0, heldout=[2]),
+              _run(r / "style_fg", "style", "fg_only", 0),
+              _run(r / "motion_other", "motion", "proposed", 0, style_ckpt=r / "style_s1"),
+              _run(r / "motion_s0", "motion", "proposed", 3, style_ckpt=r / "style_s0"),
+              _run(r / "duan_s1", "motion", "duan", 1, style_ckpt=r / "style_s0"),
+              _run(r / "duan_held", "motion", "duan", 0, heldout=[1], style_ckpt=r / "style_s0")]
+    calls = []
+    monkeypatch.setattr(R, "find_runs", lambda root, recipe=None: [
+        x for x in listed if str(root) == str(r) and (recipe is None or x["run"]["recipe"] == recipe)])
+    monkeypatch.setattr(M, "export_if_needed", lambda p, out, name: calls.append(p) or f"{p}.pt")
+    return r, listed, calls
+
+
+def test_models_found_by_identity(fake_root):
+    r, _, _ = fake_root
+    got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r / "export")
+    # style: fg_bg_att, no held-out style, lowest seed; motion: trained on that extractor (not the lowest seed)
+    assert got["_style_ckpt"] == str(r / "style_s0")
+    assert got["proposed"] == (f"{r / 'style_s0'}.pt", f"{r / 'motion_s0'}.pt")
+    assert got["duan"] == (f"{r / 'style_s0'}.pt", f"{r / 'duan_s1'}.pt")
+    # given paths win over what the root holds
+    got = M.resolve_models(str(r / "style_s1"), None, "/given/duan", ckpt_root=str(r), export_dir=r)
+    assert got["proposed"][1] == f"{r / 'motion_other'}.pt" and got["duan"][1] == "/given/duan.pt"
+
+
+def test_motion_not_trained_on_the_style_falls_back_with_a_warning(fake_root, capsys):
+    r, listed, _ = fake_root
+    del listed[5]  # motion_s0: no proposed run left on style_s0
+    got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r)
+    assert got["proposed"][1] == f"{r / 'motion_other'}.pt"
+    assert "warning" in capsys.readouterr().err
+
+
+def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, tmp_path):
+    r, listed, calls = fake_root
+    empty = tmp_path / "empty"
+    got = M.resolve_models(None, None, None, ckpt_root=str(empty), export_dir=r)
+    assert set(got) == {"proposed", "duan"} and not calls  # nothing exported, nothing trained
+    for m in ("proposed", "duan"):
+        assert f"mimicam-train recipe=style ckpt_dir={empty}/style" in got[m] and "fg_bg_att" in got[m]
+    assert "ckpt=checkpoints" in M.resolve_models(None, None, None, ckpt_root=None, export_dir=r)["proposed"]
+    listed[:] = [x for x in listed if x["run"]["variant"] != "duan"]
+    got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r)
+    assert isinstance(got["proposed"], tuple)
+    assert (f"mimicam-train recipe=motion model=motion_predictor_duan recipe.data.style_ckpt={r / 'style_s0'} "
+            f"ckpt_dir={r}/motion_duan") in got["duan"]
+

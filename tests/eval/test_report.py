@@ -79,3 +79,19 @@ def test_report_tables_and_links(tmp_path):
 def test_report_of_empty_folder(tmp_path):
     text = write_report(tmp_path).read_text()
     assert "No results" in text and "|" not in text
+
+
+def test_report_lists_the_missing_runs(tmp_path):
+    from mimicam.eval.runs import RunSpec, missing_markdown
+
+    run = _fake_run(tmp_path / "run")
+    spec = RunSpec("style", "bg_only", 1)
+    command = "mimicam-train " + " ".join(spec.overrides("ck", "/data", "mimicam/x"))
+    (run / "missing_runs.md").write_text(missing_markdown(
+        [{"run": spec.label, "ckpt_dir": spec.ckpt_dir, "command": command}], "ck"))
+    text = write_report(run).read_text()
+    head, rest = text.split("## Style classification", 1)
+    assert "## Missing runs" in head and "1 run(s) the evaluation needs are not under `ck`" in head
+    assert f"# style bg_only, seed 1 -> style/bg_only/seed_1\n{command}\n" in head
+    assert command == ("mimicam-train recipe=style model=style_bg_only seed=1 dataset.root=/data "
+                       "dataset.repo_id=mimicam/x ckpt_dir=ck/style/bg_only/seed_1")

@@ -47,7 +47,7 @@ FRESH = textwrap.dedent("""
                 assert diff <= 1e-6, (m, i, diff)
             n_methods += 1
         assert not any(m == "mimicam" or m.startswith("mimicam.") for m in sys.modules)
-        print("FRESH-OK", json.loads(files["config.json"]).get("stage"), "methods", n_methods, flush=True)
+        print("FRESH-OK", json.loads(files["config.json"]).get("recipe"), "methods", n_methods, flush=True)
 
     assert "mimicam" not in sys.modules and not any(m.startswith("mimicam") for m in sys.modules)
     print("NO-MIMICAM")
@@ -137,13 +137,8 @@ MODELS = {
 def build_model(module: str):
     """A model of models/ with random, non-trivial normalisation buffers, and its example inputs."""
     cls_name, kwargs, make_inputs, methods = MODELS[module]
-    try:
-        mod = importlib.import_module(f"mimicam.models.{module}")
-    except ImportError as e:
-        pytest.skip(f"mimicam.models.{module} not importable yet: {e}")
-    if not hasattr(mod, cls_name):
-        pytest.skip(f"mimicam.models.{module} has no {cls_name} yet")
-    model = getattr(mod, cls_name)(**kwargs)
+    # no skip when a model does not import: a broken model must fail the export tests, not hide them
+    model = getattr(importlib.import_module(f"mimicam.models.{module}"), cls_name)(**kwargs)
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for name, buf in model.named_buffers():
@@ -154,9 +149,8 @@ def build_model(module: str):
 
 @pytest.fixture(scope="session")
 def exported_models(tmp_path_factory):
-    """Each importable model of models/ exported once (parity-checked by export_model): module →
-    {"path", "expected" (npz for the fresh-process check), "methods" the runtime needs, "batch"}, or the
-    skip reason (str)."""
+    """Each model of models/ exported once (parity-checked by export_model): module →
+    {"path", "expected" (npz for the fresh-process check), "methods" the runtime needs, "batch"}."""
     out = {}
     n_threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -169,12 +163,8 @@ def exported_models(tmp_path_factory):
 
 def _export_all(out, tmp_path_factory):
     for module in MODELS:
-        try:
-            model, inputs, _ = build_model(module)
-        except pytest.skip.Exception as e:
-            out[module] = str(e)
-            continue
+        model, inputs, _ = build_model(module)
         d = tmp_path_factory.mktemp(module)
-        path = export_model(model, inputs, d / f"{module}.pt", {"config": {"stage": module}})
+        path = export_model(model, inputs, d / f"{module}.pt", {"config": {"recipe": module}})
         out[module] = {"path": path, "expected": _save_expected(model, path, d), "methods": MODELS[module][3],
                        "batch": B}

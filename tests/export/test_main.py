@@ -7,9 +7,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from mimicam.core.checkpoint import save_checkpoint
 from mimicam.export.main import ExportInputError, export_checkpoint
 from mimicam.export.torchscript import TorchScriptExporter, read_extra_files
-from mimicam.train.checkpoint import save_checkpoint
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "configs")
 
@@ -18,7 +18,7 @@ def _checkpoint(root, example=True):
     model = torch.nn.Linear(7, 3)
     cfg = {"_target_": "torch.nn.Linear", "in_features": 7, "out_features": 3}
     x = torch.randn(5, 7)
-    return model, save_checkpoint(root, 12, model, cfg, stage="motion_predictor", config={"seed": 0},
+    return model, save_checkpoint(root, 12, model, cfg, recipe="motion_predictor", config={"seed": 0},
                                   metrics={"val_loss": 0.5}, example_inputs=(x,) if example else None)
 
 
@@ -59,14 +59,15 @@ def test_cli_prints_the_path(tmp_path):
 
 
 def test_real_model_checkpoint_exports(tmp_path):
-    mp = pytest.importorskip("mimicam.models.motion_predictor")
-    model = mp.MotionPredictor().eval()  # eval: no context dropout
+    from mimicam.models.motion_predictor import MotionPredictor
+
+    model = MotionPredictor().eval()  # eval: no context dropout
     with torch.no_grad():
         model.motion_mean.uniform_(-0.5, 0.5)
         model.motion_std.uniform_(0.5, 2.0)
     x = (torch.randn(3, 160), torch.randn(3, 64), torch.randn(3, 128), torch.randn(3, 7), torch.randn(3, 7))
     ckpt = save_checkpoint(tmp_path / "ckpts", 1, model, {"_target_": "mimicam.models.motion_predictor.MotionPredictor"},
-                           stage="motion_predictor", example_inputs=x)
+                           recipe="motion_predictor", example_inputs=x)
     path = export_checkpoint(ckpt, TorchScriptExporter())
     spec = read_extra_files(path)["input_spec.json"]
     assert [i["name"] for i in spec["inputs"]] == ["style_feature", "fg_embed", "bg_embed", "motion", "motion_prev"]

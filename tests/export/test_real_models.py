@@ -11,8 +11,6 @@ MODULES = ["viewpoint_lstm", "convlstm_planner", "style_extractor", "motion_pred
 @pytest.mark.parametrize("module", MODULES)
 def test_model_exports_with_parity(module, exported_models):
     info = exported_models[module]
-    if isinstance(info, str):
-        pytest.skip(info)
     spec = read_extra_files(info["path"])["input_spec.json"]
     assert spec["method"] == "script"
     assert spec["inputs"][0]["shape"][0] == info["batch"]
@@ -21,9 +19,8 @@ def test_model_exports_with_parity(module, exported_models):
 
 
 def test_all_models_run_in_one_fresh_process(tmp_path, exported_models, fresh_check):
-    pairs = [(v["path"], v["expected"]) for v in exported_models.values() if not isinstance(v, str)]
-    if not pairs:
-        pytest.skip("no model of models/ importable")
+    assert sorted(exported_models) == sorted(MODULES)
+    pairs = [(v["path"], v["expected"]) for v in exported_models.values()]
     res = fresh_check.run(*pairs[0], tmp_path, *pairs[1:])
     assert res.returncode == 0, res.stderr[-3000:]
     for path, _ in pairs:

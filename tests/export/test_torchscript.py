@@ -46,11 +46,11 @@ def _inputs():
 
 def test_export_writes_spec_and_reloads(tmp_path):
     model = NormalisedHead()
-    out = export_model(model, _inputs(), tmp_path / "head.pt", {"config": {"stage": "head", "k": 3}})
+    out = export_model(model, _inputs(), tmp_path / "head.pt", {"config": {"recipe": "head", "k": 3}})
     assert out == tmp_path / "head.pt" and out.exists()
     assert [p.name for p in tmp_path.iterdir()] == ["head.pt"]  # no temp file left
     extra = read_extra_files(out)
-    assert extra["config.json"] == {"stage": "head", "k": 3}
+    assert extra["config.json"] == {"recipe": "head", "k": 3}
     spec = extra["input_spec.json"]
     assert spec["method"] == "script"
     assert [(i["name"], i["shape"], i["dtype"]) for i in spec["inputs"]] == [("x", [4, 6], "float32"),
@@ -80,7 +80,7 @@ def test_parity_error_when_trace_freezes_a_branch(tmp_path):
 
 def test_fresh_process_loads_with_torch_only(tmp_path, fresh_check):
     model = NormalisedHead()
-    path = export_model(model, _inputs(), tmp_path / "head.pt", {"config": {"stage": "head"}})
+    path = export_model(model, _inputs(), tmp_path / "head.pt", {"config": {"recipe": "head"}})
     expected = fresh_check.save_expected(model, path, tmp_path)
     bad = dict(np.load(expected))
     bad["output_1"] = bad["output_1"] + 1e-3  # the check can fail: perturbed expectations are caught

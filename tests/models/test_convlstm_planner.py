@@ -27,6 +27,8 @@ def test_shapes_thesis_sizes():
     tc = m.temporal_context
     assert tc["observation.image"] == [-4, -3, -2, -1, 0]
     assert tc["observation.flow"] == [-4, -3, -2, -1, 0, 1, 2, 3, 4, 5]
+    assert m.window_spec == {"unit": "frame_window", "n_input": 5, "n_output": 5}
+    assert ConvLSTMPlanner(n_input=3, n_output=2).window_spec == {"unit": "frame_window", "n_input": 3, "n_output": 2}
 
 
 def test_loss_weights():

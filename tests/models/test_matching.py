@@ -24,6 +24,24 @@ def test_warping_path_recovers_a_time_warp():
     assert np.array_equal(back, warp)
 
 
+def test_matched_index_takes_the_first_match_on_the_path():
+    """The one matching rule (the one MotionData runs): a content snippet met by several style snippets
+    takes the first of them along the path, not the median or the last."""
+    path = [(0, 0), (1, 1), (1, 2), (1, 3), (2, 4), (3, 4), (4, 5), (4, 6)]
+    assert matched_index(path, 5).tolist() == [0, 1, 4, 4, 5]
+    # first along the path, even for an (unusual) path listed out of order
+    assert matched_index([(0, 2), (0, 1), (1, 3)], 2).tolist() == [2, 3]
+    with pytest.raises(MatchingError, match="does not cover indices \\[1\\]"):
+        matched_index([(0, 0), (2, 1)], 3)
+
+
+def test_matched_index_on_a_real_warping_path():
+    a = smooth_sequence(6, 4)
+    b = a[[0, 1, 1, 1, 2, 3, 4, 5, 5]]          # b holds 3 copies of a[1] and 2 of a[5]
+    path = match_snippets_dtw(a, b)
+    assert matched_index(path, len(a)).tolist() == [0, 1, 4, 5, 6, 7]
+
+
 def test_match_videos_on_tensors_and_errors():
     fg, bg = torch.randn(6, 64), torch.randn(6, 128)
     path = match_videos(fg, bg, fg, bg)

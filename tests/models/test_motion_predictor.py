@@ -40,6 +40,18 @@ def test_shapes_and_unit_direction(kw):
     assert m.temporal_context["observation.fg"] == list(range(-7, 1))
 
 
+def test_window_spec_is_the_style_extractors_snippets():
+    import mimicam.models.motion_predictor as mp
+    from mimicam.models.style_extractor import StyleExtractor
+
+    for cls in (MotionPredictor, ConstantMotionBaseline):
+        spec = cls.window_spec
+        assert spec["unit"] == "pair"
+        assert {k: spec[k] for k in ("snippet_length", "snippet_stride")} == \
+            {k: StyleExtractor.window_spec[k] for k in ("snippet_length", "snippet_stride")}
+    assert not hasattr(mp, "match_snippets_dtw") and not hasattr(mp, "matched_index")  # no re-export
+
+
 def test_loss_terms():
     b = make_batch()
     torch.manual_seed(0)

@@ -1,8 +1,15 @@
 
+import numpy as np
 import pytest
 import torch
 
-from mimicam.models.style_extractor import StyleExtractor, snippet_starts
+from mimicam.models.style_extractor import (
+    StyleExtractor,
+    clip_snippets,
+    cut_snippets,
+    snippet_last_frame,
+    snippet_starts,
+)
 
 VARIANTS = {
     "fg_bg_att": {},
@@ -127,6 +134,37 @@ def test_snippet_starts():
     assert snippet_starts(8) == [0]
     assert snippet_starts(20) == [0, 4, 8, 12]
     assert snippet_starts(7) == []
+    assert StyleExtractor.window_spec == {"unit": "episode", "snippet_length": 8, "snippet_stride": 4}
+
+
+def test_cut_snippets_shape_and_stride():
+    x = np.arange(30)[:, None].repeat(6, 1)
+    s = cut_snippets(x)
+    assert s.shape == (1 + (30 - 8) // 4, 8, 6)
+    assert s[1, 0, 0] == 4 and s[-1, -1, 0] == 4 * (len(s) - 1) + 7
+    assert [snippet_last_frame(i) for i in range(len(s))] == [int(s[i, -1, 0]) for i in range(len(s))]
+    assert cut_snippets(x, 6, 3).shape == (1 + (30 - 6) // 3, 6, 6)
+    with pytest.raises(ValueError, match="shorter than one snippet"):
+        cut_snippets(x[:5])
+
+
+@pytest.mark.parametrize("name", ["fg_bg_att", "bg_only"])
+def test_embed_clip_is_the_network_on_the_clips_snippets(name):
+    """The embedding step of the motion stage: numpy (T, 6), (T, 2, 8, 8) in, embeddings out."""
+    m = StyleExtractor(**VARIANTS[name])
+    rng = np.random.default_rng(0)
+    fg, bg = rng.random((30, 6)), 0.02 * rng.standard_normal((30, 2, 8, 8))
+    out = m.embed_clip(fg, bg)
+    fg_s, bg_s = clip_snippets(fg, bg)
+    assert fg_s.dtype == np.float32 and bg_s.shape == (6, 8, 128)
+    fg_t, bg_t = torch.from_numpy(fg_s)[None], torch.from_numpy(bg_s)[None]
+    with torch.no_grad():
+        fe, be = m.embed_snippets(fg_t, bg_t)
+        v = m.style_feature(fg_t, bg_t, torch.ones(1, 6, dtype=torch.bool))
+    assert np.array_equal(out["fg"], fe[0].numpy()) and np.array_equal(out["bg"], be[0].numpy())
+    assert np.array_equal(out["style"], v[0].numpy()) and out["style"].shape == (160,)
+    assert out["fg"].shape == (6, 0 if name == "bg_only" else 64) and out["bg"].shape == (6, 128)
+    assert not m.training
 
 
 def style_videos(n, seed, S=6):

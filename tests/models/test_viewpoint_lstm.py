@@ -22,6 +22,8 @@ def test_shapes_and_attention():
     assert torch.allclose(pred["attention"].sum(1), torch.ones(3), atol=1e-6)
     assert m.temporal_context == {"observation.shot": [-4, -3, -2, -1, 0, 1]}
     assert m.desired_offset_min == 15
+    assert m.window_spec == {"unit": "shot_tuple", "history": 5, "min_window": 20}
+    assert ViewpointLSTM(history=3, min_window=12).window_spec == {"unit": "shot_tuple", "history": 3, "min_window": 12}
 
 
 def test_overfit_one_batch(overfit):

@@ -1,4 +1,4 @@
-"""The generic loop on a toy stage: learning, exact resume, clear errors, DDP agreement."""
+"""The generic loop on a toy recipe: learning, exact resume, clear errors, DDP gradient averaging."""
 
 import json
 import os
@@ -10,12 +10,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from mimicam.datasets.windows import StageData
-from mimicam.train import checkpoint as ck
+from mimicam.core import checkpoint as ck
+from mimicam.datasets.windows import WindowSet
 from mimicam.train.loop import TrainError, train
 
 
-class ToyData(StageData):
+class ToyData(WindowSet):
     def __init__(self, n: int, seed: int):
         g = torch.Generator().manual_seed(seed)
         x = torch.randn(n, 4, generator=g)
@@ -59,8 +59,8 @@ def _cfg(tmp_path: Path, **over):
     cfg = {
         "seed": 3, "resume": False, "overwrite": False, "ckpt_dir": str(tmp_path / "ckpt"),
         "size": {"epochs": 50, "max_steps": None, "batch_size": 8},
-        "stage": {"name": "toy", "data": {"_target_": f"{MOD}.toy_data", "n": 64}},
-        "model": {"_target_": f"{MOD}.ToyModel", "hidden": 8},
+        "recipe": {"name": "toy", "data": {"_target_": f"{MOD}.toy_data", "n": 64}},
+        "model": {"_target_": f"{MOD}.ToyModel", "variant": "toy", "hidden": 8},
         "train": {"optimizer": {"_target_": "torch.optim.Adamax", "lr": 0.02},
                   "scheduler": {"_target_": "torch.optim.lr_scheduler.StepLR",
                                 "step_size": 3, "gamma": 0.9},
@@ -106,47 +106,97 @@ def test_existing_run_needs_resume_or_overwrite(tmp_path):
         train(_cfg(tmp_path / "other", resume=True), tmp_path / "r3")
 
 
-DDP_SCRIPT = """
-import sys, torch
+DDP_WORKER = """
+import copy, os, sys, importlib.util
+import torch, torch.distributed as dist
 from omegaconf import OmegaConf
-sys.modules.setdefault("toy_stage", __import__("importlib").import_module("{mod}"))
+spec = importlib.util.spec_from_file_location("toy_loop_mod", {here!r})
+mod = importlib.util.module_from_spec(spec); sys.modules["toy_loop_mod"] = mod; spec.loader.exec_module(mod)
+from mimicam.core import checkpoint as ck
 from mimicam.train.loop import train
+
+# keep the initial weights of each model the loop builds, the model it trains, and every training batch
+init, trained, seen = {{}}, {{}}, []
+_build, _loss = ck.build_model, mod.ToyModel.compute_loss
+def build_model(cfg):
+    model = _build(cfg)
+    init[id(model)] = copy.deepcopy(model.state_dict())
+    return model
+def compute_loss(self, batch):
+    if self.training:
+        trained[id(self)] = self
+        seen.append({{k: v.detach().clone() for k, v in batch.items()}})
+    return _loss(self, batch)
+ck.build_model, mod.ToyModel.compute_loss = build_model, compute_loss
+
 cfg = OmegaConf.load(sys.argv[1])
 train(cfg, sys.argv[2])
-import torch.distributed as dist
-from mimicam.train import checkpoint as ck
+rank, world = dist.get_rank(), dist.get_world_size()
+(model,) = trained.values()  # one model trained, built by the loop
+flat = torch.cat([p.detach().flatten() for p in model.parameters()])
+gathered = [torch.zeros_like(flat) for _ in range(world)]
+dist.all_gather(gathered, flat)  # the weights each rank holds in memory after training
+torch.save({{"init": init[id(model)], "final": model.state_dict(), "batches": seen, "gathered": gathered}},
+           os.path.join(sys.argv[3], f"rank{{rank}}.pt"))
+dist.destroy_process_group()
+print("RANK_DONE", rank, flush=True)
 """
 
 
-def test_ddp_two_cpu_ranks_agree(tmp_path):
-    """torchrun with 2 gloo ranks: both ranks end with identical weights."""
-    here = Path(__file__).resolve()
+def _sgd_steps(model: ToyModel, batches: list[dict[str, torch.Tensor]], lr: float) -> ToyModel:
+    opt = torch.optim.SGD(model.parameters(), lr=lr)
+    for batch in batches:
+        loss, _ = model.compute_loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return model
+
+
+def test_ddp_two_ranks_equal_one_process_on_the_union_batch(tmp_path):
+    """torchrun, 2 gloo ranks, each on its own shard: DDP averages the gradients, so the weights after
+    6 SGD steps (across an epoch boundary) equal one process trained on the union of both ranks' batches;
+    both ranks hold the same weights in memory. Plain SGD (no clipping, no scheduler): an update
+    proportional to the gradient, so summed instead of averaged gradients, or unsynchronised ranks, show."""
+    steps, lr = 6, 0.05
     script = tmp_path / "ddp_worker.py"
-    script.write_text(
-        "import sys, importlib.util, torch, torch.distributed as dist\n"
-        "from omegaconf import OmegaConf\n"
-        f"spec = importlib.util.spec_from_file_location('toy_loop_mod', {str(here)!r})\n"
-        "mod = importlib.util.module_from_spec(spec); sys.modules['toy_loop_mod'] = mod; spec.loader.exec_module(mod)\n"
-        "from mimicam.train.loop import train\n"
-        "cfg = OmegaConf.load(sys.argv[1])\n"
-        "train(cfg, sys.argv[2])\n"
-        "rank = dist.get_rank()\n"
-        "# the loop only keeps the model inside; rebuild from rank 0's checkpoint and compare a digest\n"
-        "from mimicam.train import checkpoint as ck\n"
-        "m = ck.load_model(cfg.ckpt_dir)\n"
-        "digest = torch.cat([p.flatten() for p in m.parameters()])\n"
-        "gathered = [torch.zeros_like(digest) for _ in range(2)]\n"
-        "dist.all_gather(gathered, digest)\n"
-        "assert torch.equal(gathered[0], gathered[1]), 'ranks disagree'\n"
-        "print('RANKS_AGREE', rank)\n"
-    )
-    cfg = _cfg(tmp_path, size={"max_steps": 5})
-    cfg.stage.data._target_ = "toy_loop_mod.toy_data"
+    script.write_text(DDP_WORKER.format(here=str(Path(__file__).resolve())))
+    cfg = _cfg(tmp_path, size={"max_steps": steps, "batch_size": 8}, model={"dropout": 0.0},
+               train={"optimizer": {"_target_": "torch.optim.SGD", "lr": lr}, "scheduler": None,
+                      "grad_clip": None})
+    cfg.recipe.data._target_ = "toy_loop_mod.toy_data"
     cfg.model._target_ = "toy_loop_mod.ToyModel"
     OmegaConf.save(cfg, tmp_path / "cfg.yaml")
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29533",
-                          str(script), str(tmp_path / "cfg.yaml"), str(tmp_path / "run")],
-                         capture_output=True, text=True, env=env, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+                          str(script), str(tmp_path / "cfg.yaml"), str(tmp_path / "run"), str(tmp_path)],
+                         capture_output=True, text=True, env=env, timeout=180)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    assert out.stdout.count("RANKS_AGREE") == 2
+    assert out.stdout.count("RANK_DONE") == 2
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1))
+
+    # the two ranks agree in memory (each rank's own weights, gathered, not rank 0's checkpoint)
+    for g in (r0["gathered"], r1["gathered"]):
+        assert torch.equal(g[0], g[1]), "ranks hold different weights"
+    for k in r0["final"]:
+        assert torch.equal(r0["final"][k], r1["final"][k]), k
+
+    # each step the ranks trained on different samples (8 each)
+    assert len(r0["batches"]) == len(r1["batches"]) == steps
+    for b0, b1 in zip(r0["batches"], r1["batches"]):
+        assert len(b0["x"]) == len(b1["x"]) == 8
+        assert torch.cdist(b0["x"], b1["x"]).min() > 0, "the two ranks got overlapping shards"
+
+    def fresh() -> ToyModel:
+        m = ToyModel(hidden=8, dropout=0.0)
+        m.load_state_dict(r0["init"])
+        m.set_normalization(m.compute_normalization([ToyData(64, 0).tensors]))
+        return m
+
+    union = [{k: torch.cat([b0[k], b1[k]]) for k in b0} for b0, b1 in zip(r0["batches"], r1["batches"])]
+    ref = _sgd_steps(fresh(), union, lr).state_dict()
+    solo = _sgd_steps(fresh(), r0["batches"], lr).state_dict()  # rank 0's shard alone: what no averaging gives
+    for k, v in r0["final"].items():
+        assert torch.allclose(v, ref[k], rtol=1e-5, atol=1e-6), (k, (v - ref[k]).abs().max().item())
+    gap = max((r0["final"][k] - solo[k]).abs().max().item() for k in solo)
+    assert gap > 1e-3, f"the check cannot tell the union batch from one shard (gap {gap:.2e})"

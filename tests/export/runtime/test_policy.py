@@ -134,9 +134,6 @@ def test_no_subject_and_no_demo(tmp_path):
 
 def test_policy_runs_the_real_exported_models(exported_models):
     ex, pr = exported_models["style_extractor"], exported_models["motion_predictor"]
-    for info in (ex, pr):
-        if isinstance(info, str):
-            pytest.skip(info)
     pol = OneShotPolicy(ex["path"], pr["path"], K, (W, H))
     rng = np.random.default_rng(0)
     pol.set_demo(rng.normal(size=(5, 8, 6)), rng.normal(size=(5, 8, 128)))
@@ -144,7 +141,8 @@ def test_policy_runs_the_real_exported_models(exported_models):
     cmd = pol.step(_observe(p, look_at(p, subject), subject, rng))
     assert cmd.motion.shape == (7,) and np.all(np.isfinite(cmd.motion))
     assert abs(np.linalg.norm(cmd.motion[3:6]) - 1) < 1e-5  # the predictor normalises the direction
-    assert cmd.status in ("ok", "extended") or cmd.status.startswith(("hover:", "hold:"))
+    # finite motion towards a subject 8 m away: the drone flies (was: any status at all, hover included)
+    assert cmd.status in ("ok", "extended") and not cmd.trajectory.is_hover, cmd.status
 
 
 def test_gimbal_pd_corrects_a_yaw_disturbance(tmp_path):

@@ -2,13 +2,13 @@
 # Camera-motion predictor (thesis §4.4, Eq. 4.15) on DTW-matched pairs from a frozen style extractor.
 defaults:
   - override /model: motion_predictor
-stage:
+recipe:
   name: motion
   data:
     _target_: mimicam.train.data.motion
     root: ${dataset.root}
     repo_id: ${dataset.repo_id}
-    style_ckpt: checkpoints/style   # a trained stage=style checkpoint (folder or its root)
+    style_ckpt: checkpoints/style   # a trained recipe=style checkpoint (folder or its root)
     pairs_per_clip: 3
     flip: true
     seed: ${seed}

@@ -5,7 +5,8 @@
   last                      text file: name of the newest checkpoint folder
   best                      text file: name of the best checkpoint folder (if any)
   step_000120/
-    config.json             {"stage", "step", "model": {"_target_", **kwargs}, "config": resolved Hydra cfg, "metrics"}
+    config.json             {"recipe", "step", "run": what the run is (core/runs.py),
+                             "model": {"_target_", **kwargs}, "config": resolved Hydra cfg, "metrics"}
     model.safetensors       state dict, normalisation buffers included
     example_inputs.safetensors   optional: real forward inputs (input_0..input_k) for export parity checks
     training_state/
@@ -28,6 +29,8 @@ from typing import Any
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+
+from mimicam.core.jsonio import atomic_write_text
 
 LAST, BEST = "last", "best"
 
@@ -105,20 +108,14 @@ def set_rng_state(state: dict[str, Any]) -> None:
 
 
 # -- checkpoint folders -------------------------------------------------------------------------
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def save_checkpoint(
     root: str | Path,
     step: int,
     model: torch.nn.Module,
     model_config: dict[str, Any],
     *,
-    stage: str = "",
+    recipe: str = "",
+    run: dict[str, Any] | None = None,
     config: dict[str, Any] | None = None,
     training_state: dict[str, Any] | None = None,
     metrics: dict[str, float] | None = None,
@@ -129,6 +126,7 @@ def save_checkpoint(
     """Write `<root>/step_<step>/` atomically, point `last` (and `best`) at it, prune old ones.
 
     `model_config` is {"_target_": "module.Class", **constructor kwargs}: enough to rebuild the model.
+    `run` is the run's identity (`mimicam.core.runs.make_run`), stored as the top-level "run" block.
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -136,8 +134,8 @@ def save_checkpoint(
     final = root / name
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{name}."))
     try:
-        meta = {"stage": stage, "step": int(step), "model": model_config, "config": config or {},
-                "metrics": metrics or {}}
+        meta = {"recipe": recipe, "step": int(step), **({"run": run} if run is not None else {}),
+                "model": model_config, "config": config or {}, "metrics": metrics or {}}
         (tmp / "config.json").write_text(json.dumps(meta, indent=2, default=str))
         state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
         save_file(state, str(tmp / "model.safetensors"))
@@ -152,9 +150,9 @@ def save_checkpoint(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _atomic_text(root / LAST, name)
+    atomic_write_text(root / LAST, name)
     if best:
-        _atomic_text(root / BEST, name)
+        atomic_write_text(root / BEST, name)
     _prune(root, keep_last)
     return final
 
@@ -186,11 +184,21 @@ def read_config(ckpt: str | Path) -> dict[str, Any]:
     return json.loads((resolve_checkpoint(ckpt) / "config.json").read_text())
 
 
+#: key of a model config that names the method / ablation it is (configs/model/*.yaml); not a kwarg
+VARIANT = "variant"
+
+
+def split_model_config(model_config: dict[str, Any]) -> tuple[str | None, dict[str, Any]]:
+    """(variant name, {"_target_", **kwargs}) of a model config: the variant is not passed to the class."""
+    cfg = dict(model_config)
+    return cfg.pop(VARIANT, None), cfg
+
+
 def build_model(model_config: dict[str, Any]) -> torch.nn.Module:
-    """Instantiate a model from {"_target_", **kwargs} (no pickles)."""
+    """Instantiate a model from {"_target_", **kwargs} (no pickles); a `variant` key is ignored."""
     from hydra.utils import instantiate
 
-    return instantiate(dict(model_config), _convert_="all")
+    return instantiate(split_model_config(model_config)[1], _convert_="all")
 
 
 def load_model(ckpt: str | Path, expect_target: str | None = None, map_location: str = "cpu") -> torch.nn.Module:

@@ -1,12 +1,11 @@
-"""Motion stage: flow maps, KLT grid field and keypoint maps against known answers."""
+"""Maps stage: flow maps, KLT grid field and keypoint maps against known answers."""
 
 import cv2
 import numpy as np
 import pytest
 
-from mimicam.datasets.fixture_clips import make_synthetic_dataset, textured_canvas
-from mimicam.datasets.motion import (
-    MotionStage,
+from mimicam.datasets.maps import (
+    MapsStage,
     dense_flow,
     draw_mask,
     flow_cells,
@@ -18,10 +17,10 @@ from mimicam.datasets.motion import (
 )
 from mimicam.datasets.perception import PerceptionStage
 from mimicam.datasets.pipeline import ClipRejected, load_npz
-from mimicam.datasets.sources import IngestStage, discover_clips
+from mimicam.datasets.sources import IngestStage
 
 
-def _shifted_pair(dx, dy, w=640, h=480, seed=0):
+def _shifted_pair(textured_canvas, dx, dy, w=640, h=480, seed=0):
     canvas = textured_canvas(h + 40, w + 40, seed)
     a = canvas[20:20 + h, 20:20 + w]
     M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])  # content moves by (+dx, +dy)
@@ -30,9 +29,9 @@ def _shifted_pair(dx, dy, w=640, h=480, seed=0):
 
 
 @pytest.mark.parametrize("preset", ["fast", "medium"])
-def test_flow_maps_of_a_translation(preset):
+def test_flow_maps_of_a_translation(preset, textured_canvas):
     dx, dy = 6.0, -4.0
-    a, b = _shifted_pair(dx, dy)
+    a, b = _shifted_pair(textured_canvas, dx, dy)
     cells = flow_cells(dense_flow(make_dis(preset), a, b))  # (2, 20, 40)
     assert cells.shape == (2, 20, 40) and cells.dtype == np.float32
     inner = cells[:, 2:-2, 2:-2]  # borders see content entering the frame
@@ -41,9 +40,9 @@ def test_flow_maps_of_a_translation(preset):
     assert np.abs(inner[0] - dx / 16).mean() < 0.05
 
 
-def test_klt_grid_recovers_translation():
+def test_klt_grid_recovers_translation(textured_canvas):
     dx, dy = -5.0, 3.0
-    a, b = _shifted_pair(dx, dy, seed=1)
+    a, b = _shifted_pair(textured_canvas, dx, dy, seed=1)
     p0, p1 = klt_tracks(a, b, max_corners=400)
     assert len(p0) > 200
     field = grid_motion_field(p0, p1, 640, 480)  # (2, 8, 8)
@@ -93,17 +92,18 @@ def test_foreground_feature():
     np.testing.assert_allclose(fg[0], [120 / 640, 240 / 480, 40 / 640, 80 / 480, 0.0, 1.0], atol=1e-6)
 
 
-def test_motion_stage_on_fixture_clip(tmp_path):
-    # background pans (+3, +1.5) px per source frame at 12 fps, 320x240; sampled every 3rd frame and
+def test_maps_stage_on_rendered_clip(tmp_path, nadir_clip):
+    # the renderer's camera looks straight down at flat ground and flies at constant velocity: the
+    # ground moves (-3, -1.5) px per source frame at 12 fps, 320x240; sampled every 3rd frame and
     # scaled 2x → the content moves (-18, -9) px per sampled interval at 640x480
-    root = make_synthetic_dataset(tmp_path / "syn", n_clips=1, n_frames=36, pan_px=(3.0, 1.5))
-    clip = discover_clips(root)[0]
+    assert nadir_clip.shift_px == (-3.0, -1.5) and nadir_clip.size == (320, 240) and nadir_clip.fps == 12
+    clip = nadir_clip.clip
     b = tmp_path / "b"
     IngestStage(fps=4, width=640, height=480).run(clip, b)
     PerceptionStage(backend="gt").run(clip, b)
-    out = MotionStage().run(clip, b)
-    z = load_npz(b / "stages/motion/fx000.npz")
-    per = load_npz(b / "stages/perception/fx000.npz")
+    out = MapsStage().run(clip, b)
+    z = load_npz(b / f"stages/maps/{clip.clip_id}.npz")
+    per = load_npz(b / f"stages/perception/{clip.clip_id}.npz")
     T = out["frames"]
     assert T == 12
     shapes = {k: v.shape for k, v in z.items()}
@@ -119,13 +119,17 @@ def test_motion_stage_on_fixture_clip(tmp_path):
     t, j = 5, 2
     u, v = per["keypoints2d"][t, j]
     assert np.unravel_index(np.argmax(z["keypoint_maps"][t, j]), (20, 40)) == (int(v / 24), int(u / 16))
+    box = per["bbox_xywh"]
+    np.testing.assert_allclose(z["fg"][:, :4], np.concatenate([box[:, :2] + box[:, 2:] / 2, box[:, 2:]], 1)
+                               / [640, 480, 640, 480], atol=1e-6)
     np.testing.assert_allclose(z["fg"][:, 4], np.cos(per["orientation"]), atol=1e-6)
+    np.testing.assert_allclose(z["fg"][:, 5], np.sin(per["orientation"]), atol=1e-6)
     # rerunning a stage needs its inputs
     with pytest.raises(ClipRejected, match="cache .* missing"):
-        MotionStage().run(clip, tmp_path / "empty")
+        MapsStage().run(clip, tmp_path / "empty")
 
 
-def test_motion_config_instantiates():
+def test_maps_config_instantiates():
     from pathlib import Path
 
     from hydra import compose, initialize_config_dir
@@ -133,5 +137,5 @@ def test_motion_config_instantiates():
 
     cfg_dir = str(Path(__file__).resolve().parents[2] / "configs")
     with initialize_config_dir(config_dir=cfg_dir, version_base="1.3"):
-        st = instantiate(compose("build", overrides=["+dataset/stages@m=motion"]).m)
-    assert isinstance(st, MotionStage) and st.dis_preset == "fast" and st.grid == 8 and st.empty == "nearest"
+        st = instantiate(compose("build", overrides=["+dataset/stages@m=maps"]).m)
+    assert isinstance(st, MapsStage) and st.dis_preset == "fast" and st.grid == 8 and st.empty == "nearest"

@@ -1,33 +1,29 @@
-"""Pieces of the closed-loop simulated field test (issue #7), used by `eval/flight.py`:
+"""The simulated world a flight runs in (issue #7), around the policy being flown:
 
-- `SimDrone`: a point-mass drone (physical velocity / acceleration limits, yaw-rate limit, minimum
-  height) carrying a 2-axis gimbal (yaw, pitch within +15° / -45°). It tracks the min-snap segment the
-  policy planned with a PD law on position and velocity (feed-forward acceleration), at `substeps`
-  physics steps per rendered frame; the camera heading follows the planned yaw plus the PD gimbal's
-  yaw-rate correction, the pitch follows the gimbal's pitch rate.
+- `SimDrone`: a point-mass drone (velocity / acceleration limits: the synthetic dataset's drone limits;
+  yaw-rate limit, minimum height) carrying a 2-axis gimbal (yaw, pitch within +15° / -45°). It tracks
+  the min-snap segment the policy planned with a PD law on position and velocity (feed-forward
+  acceleration), at `substeps` physics steps per rendered frame; the camera heading follows the planned
+  yaw plus the PD gimbal's yaw-rate correction, the pitch follows the gimbal's pitch rate.
+- `FrameGimbal`: the runtime's PD gimbal law run at the render rate.
 - `GtPerception`: the builder's GT perception backend (datasets/perception.py `perceive_gt`) applied to
   one live frame: GT keypoints with Gaussian pixel noise and per-keypoint dropout, the box from the
   render's silhouette, the upper-body orientation from the 3D skeleton; misses are filled from the
   previous detection as the builder does.
-- `FeatureTracker`: the builder's motion features (datasets/motion.py) on a live pair of sampled
+- `FeatureTracker`: the builder's motion features (datasets/maps.py) on a live pair of sampled
   frames: DIS flow cells, the KLT grid motion field `bg_motion`, the `fg` box + orientation feature.
-- Baselines flown in the same scenes: `FollowBaseline` ("active track": the subject centred at a fixed
-  distance and height) and `BestViewBaseline` (thesis chapter 3: skeleton PCA, best view along the
-  eigenvector of the smallest eigenvalue, skipped when λ2/λ3 < 1.5, radius r = r0 (1 + k v)). Both use
-  the same subject localisation, Kalman filter, min-snap planner and PD gimbal as the learned policy,
-  so only the decision differs.
+- `FlightRecord`: what one flight produced (eval/flight/fly.py fills it, eval/flight/score.py reads it).
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
-from mimicam.datasets.motion import (
+from mimicam.datasets.maps import (
     dense_flow,
     flow_cells,
     foreground_feature,
@@ -35,11 +31,10 @@ from mimicam.datasets.motion import (
     klt_tracks,
     make_dis,
 )
-from mimicam.export.runtime.camera_motion import Waypoint, level_rotation, track_subject, yaw_pitch
+from mimicam.export.runtime.camera_motion import level_rotation
 from mimicam.export.runtime.gimbal import GimbalCommand, PDGimbal
-from mimicam.export.runtime.kalman import ConstantVelocityKalman
-from mimicam.export.runtime.minsnap import MinSnapPlanner, Trajectory, hover
-from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
+from mimicam.export.runtime.minsnap import Trajectory
+from mimicam.export.runtime.policy import Command
 
 
 class FlightError(Exception):
@@ -49,22 +44,29 @@ class FlightError(Exception):
 # ------------------------------------------------------------------------------------------ drone
 @dataclass
 class DroneLimits:
-    """Physical limits of the simulated drone (the planner's are tighter: 1.5 m/s, 2.5 m/s²)."""
+    """Physical limits of the simulated drone (the planner's are tighter: 1.5 m/s, 2.5 m/s²). Speed and
+    acceleration are the synthetic dataset's drone limits (`from_limits`, configs/dataset/synthetic.yaml
+    `limits`); `min_height` is the simulated ground clamp, not the dataset's check on scripted paths."""
 
-    v_max: float = 8.0  # m/s
-    a_max: float = 4.0  # m/s²
+    v_max: float  # m/s
+    a_max: float  # m/s²
     yaw_rate_max: float = float(np.deg2rad(120.0))  # rad/s
     pitch_min: float = float(np.deg2rad(-45.0))  # gimbal range
     pitch_max: float = float(np.deg2rad(15.0))
     min_height: float = 0.3  # m above the ground
 
+    @classmethod
+    def from_limits(cls, limits, **kw) -> DroneLimits:
+        """From the scripted camera's `datasets.synthetic.styles.Limits` (v_max, a_max)."""
+        return cls(float(limits.v_max), float(limits.a_max), **kw)
+
 
 class SimDrone:
     """Point mass + heading + gimbal pitch; `advance` flies one rendered frame of a planned segment."""
 
-    def __init__(self, position: np.ndarray, yaw: float, pitch: float, limits: DroneLimits | None = None,
+    def __init__(self, position: np.ndarray, yaw: float, pitch: float, limits: DroneLimits,
                  kp: float = 9.0, kd: float = 6.0, k_yaw: float = 4.0, substeps: int = 4):
-        self.limits = limits or DroneLimits()
+        self.limits = limits
         self.p = np.asarray(position, float).copy()  # (3,)
         self.v = np.zeros(3)
         self.a = np.zeros(3)
@@ -209,147 +211,6 @@ class FeatureTracker:
         self.prev_gray = gray
         fg = foreground_feature(np.asarray(bbox_xywh, float), np.float64(orientation), self.W, self.H)  # (6,)
         return {"flow": flow, "bg_motion": bg, "fg": fg, "n_tracks": n_tracks}
-
-
-# -------------------------------------------------------------------------------------- baselines
-class _SegmentPlanner:
-    """The learned policy's receding-horizon min-snap step (OneShotPolicy.plan_segment), shared."""
-
-    plan_segment = OneShotPolicy.plan_segment
-
-    def __init__(self, dt: float, planner: MinSnapPlanner | None = None):
-        self.dt = float(dt)
-        self.planner = planner or MinSnapPlanner()
-        self._yaw_rate = 0.0
-
-
-class _TrackingBaseline:
-    """Common part of the hand-written controllers: localise + Kalman, a goal position, min-snap, gimbal."""
-
-    name = "baseline"
-
-    def __init__(self, K: np.ndarray, image_size: tuple[int, int], dt: float = 0.25, subject_height: float = 1.8,
-                 planner: MinSnapPlanner | None = None):
-        self.K = np.asarray(K, float)
-        self.image_size = (int(image_size[0]), int(image_size[1]))
-        self.dt = float(dt)
-        self.subject_height = float(subject_height)
-        self.seg = _SegmentPlanner(dt, planner)
-        self.kalman = ConstantVelocityKalman()
-        self.gimbal = PDGimbal()
-        self._gimbal_ready = False
-
-    def goal(self, p: np.ndarray, subject: np.ndarray, subject_vel: np.ndarray, extras: dict) -> np.ndarray:
-        raise NotImplementedError
-
-    def step(self, obs: Observation, extras: dict | None = None) -> Command:
-        t0 = time.perf_counter()
-        extras = extras or {}
-        p, R = np.asarray(obs.position, float), np.asarray(obs.R_c2w, float)
-        yaw, pitch = yaw_pitch(R)
-        pose = np.array([*p, yaw])
-        if not self._gimbal_ready:
-            self.gimbal.reset(pitch)
-            self._gimbal_ready = True
-        track_subject(self.kalman, obs.bbox_xywh, self.K, R, p, self.subject_height, self.dt)
-        if not self.kalman.initialised:
-            return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan), np.full(3, np.nan),
-                           "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
-        subject = self.kalman.predict_position(self.dt)
-        goal = self.goal(p, subject, self.kalman.velocity, extras)  # (3,)
-        d = goal - p
-        dist = float(np.linalg.norm(d))
-        lam = min(dist, self.seg.planner.v_max * self.dt)
-        step_pos = p + (d / dist * lam if dist > 1e-9 else 0.0)
-        look = subject - step_pos
-        wyaw = float(np.arctan2(look[1], look[0]))
-        wpitch = float(np.arctan2(look[2], np.linalg.norm(look[:2]) + 1e-9))
-        wp = Waypoint(step_pos, level_rotation(wyaw, wpitch), wyaw, wpitch, lam, float("nan"), "ok", goal_step=dist)
-        v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
-        traj = self.seg.plan_segment(pose, v0, wp, subject)
-        W, H = self.image_size
-        current = self._current_uv(obs, p, R)
-        gimbal = self.gimbal.step(current, np.array([W / 2.0, H / 2.0]), self.K, self.dt)
-        return Command(traj, wp, gimbal, np.full(7, np.nan), subject, traj.status,
-                       {"total": 1e3 * (time.perf_counter() - t0)})
-
-    def _current_uv(self, obs: Observation, p: np.ndarray, R: np.ndarray) -> np.ndarray:
-        if obs.bbox_xywh is not None and np.all(np.isfinite(obs.bbox_xywh)):
-            x, y, w, h = np.asarray(obs.bbox_xywh, float)
-            return np.array([x + w / 2, y + h / 2])
-        xc = R.T @ (self.kalman.position - p)
-        return (self.K @ (xc / xc[2]))[:2] if xc[2] > 1e-6 else np.full(2, np.nan)
-
-
-class FollowBaseline(_TrackingBaseline):
-    """'Active track': stay `distance` metres from the subject (horizontally, on the current bearing)
-    at `height` metres above its centre, subject centred on screen."""
-
-    name = "follow"
-
-    def __init__(self, *args, distance: float = 6.0, height: float = 1.5, **kw):
-        super().__init__(*args, **kw)
-        self.distance, self.height = float(distance), float(height)
-
-    def goal(self, p, subject, subject_vel, extras):
-        rel = p[:2] - subject[:2]
-        n = float(np.linalg.norm(rel))
-        bearing = rel / n if n > 1e-6 else np.array([1.0, 0.0])
-        xy = subject[:2] + self.distance * bearing
-        return np.array([xy[0], xy[1], subject[2] + self.height])
-
-
-def best_view_direction(keypoints3d: np.ndarray, ratio_min: float = 1.5) -> tuple[np.ndarray | None, np.ndarray]:
-    """Thesis ch. 3 best viewpoint: unit eigenvector (3,) of the smallest eigenvalue of the skeleton's
-    PCA (the normal of the plane the pose spreads in), or None when λ2/λ3 < ratio_min (no clear plane).
-    Also returns the eigenvalues (3,) in decreasing order."""
-    X = np.asarray(keypoints3d, float)
-    X = X - X.mean(0)
-    lam, vec = np.linalg.eigh(X.T @ X / len(X))  # ascending
-    lam, vec = lam[::-1], vec[:, ::-1]
-    if lam[2] <= 1e-12 or lam[1] / lam[2] < ratio_min:
-        return None, lam
-    return vec[:, 2] / np.linalg.norm(vec[:, 2]), lam
-
-
-class BestViewBaseline(_TrackingBaseline):
-    """Thesis chapter-3 heuristic: camera at r = r0 (1 + k v) along the best-view direction, the
-    direction's elevation kept within the pitch limits (+15° / -45° of the camera: the camera looks
-    down at most 45°, up at most 15°), at least `min_height` above the ground; when the λ2/λ3 test
-    fails the previous direction is kept (initially the current bearing)."""
-
-    name = "best-view"
-
-    def __init__(self, *args, r0: float = 3.0, k: float = 0.4, ratio_min: float = 1.5, min_height: float = 0.3,
-                 **kw):
-        super().__init__(*args, **kw)
-        self.r0, self.k, self.ratio_min, self.min_height = float(r0), float(k), float(ratio_min), float(min_height)
-        self.direction: np.ndarray | None = None
-        self.skipped = 0
-
-    def goal(self, p, subject, subject_vel, extras):
-        kp3 = extras.get("keypoints3d")
-        d = None if kp3 is None else best_view_direction(kp3, self.ratio_min)[0]
-        current = p - subject
-        current = current / max(float(np.linalg.norm(current)), 1e-9)
-        if d is None:
-            self.skipped += 1
-            d = self.direction if self.direction is not None else current
-        elif self.direction is not None and d @ self.direction < 0:
-            d = -d  # an eigenvector's sign is arbitrary: keep the side we are on
-        elif self.direction is None and d @ current < 0:
-            d = -d
-        # camera elevation: looking down ≤ 45° (camera above) and up ≤ 15° (camera below the subject)
-        horiz = float(np.linalg.norm(d[:2]))
-        elev = float(np.clip(np.arctan2(d[2], horiz), np.deg2rad(-15.0), np.deg2rad(45.0)))
-        az = float(np.arctan2(d[1], d[0])) if horiz > 1e-9 else float(np.arctan2(current[1], current[0]))
-        d = np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
-        self.direction = d
-        speed = float(np.linalg.norm(subject_vel[:2]))
-        r = self.r0 * (1.0 + self.k * speed)
-        g = subject + r * d
-        g[2] = max(g[2], self.min_height)
-        return g
 
 
 @dataclass

@@ -1,15 +1,14 @@
 # @package _global_
-# Seq2Seq ConvLSTM planner (thesis §4.3): M observed frames → N predicted frames of maps.
+# Seq2Seq ConvLSTM planner (thesis §4.3): M observed frames → N predicted frames of maps. M, N are the
+# model's (model.n_input, model.n_output): the loop passes model.window_spec to the data builder.
 defaults:
   - override /model: convlstm_planner
-stage:
+recipe:
   name: planner
   data:
     _target_: mimicam.train.data.planner
     root: ${dataset.root}
     repo_id: ${dataset.repo_id}
-    m: ${model.n_input}
-    n: ${model.n_output}
     flip: true
 train:
   optimizer:

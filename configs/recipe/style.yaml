@@ -2,7 +2,7 @@
 # Filming-style feature extractor (thesis §4.4), FG+BG+Att by default; ablations: model=style_fg_only ...
 defaults:
   - override /model: style
-stage:
+recipe:
   name: style
   data:
     _target_: mimicam.train.data.style

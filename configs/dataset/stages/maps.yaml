@@ -1,5 +1,5 @@
-# Stage 3 (motion): DIS flow maps, KLT grid motion field, keypoint maps, small RGB, fg feature.
-_target_: mimicam.datasets.motion.MotionStage
+# Stage 3 (maps): DIS flow maps, KLT grid motion field, keypoint maps, small RGB, fg feature.
+_target_: mimicam.datasets.maps.MapsStage
 dis_preset: fast        # ultrafast | fast | medium (cell means agree within 0.01 cell on fixtures)
 grid: 8                 # KLT motion field grid (8 x 8, thesis)
 max_corners: 400

@@ -1,15 +1,14 @@
 # @package _global_
-# Viewpoint predictor (thesis §4.2): shot tuples, Adamax 1e-4.
+# Viewpoint predictor (thesis §4.2): shot tuples, Adamax 1e-4. K and min_window are the model's
+# (model.history, model.min_window): the loop passes model.window_spec to the data builder.
 defaults:
   - override /model: viewpoint_lstm
-stage:
+recipe:
   name: viewpoint
   data:
     _target_: mimicam.train.data.viewpoint
     root: ${dataset.root}
     repo_id: ${dataset.repo_id}
-    k: ${model.history}
-    min_window: 20
     flip: true
     max_tuples_per_clip: 400
     seed: ${seed}

@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mimicam.train.run_log import RunLogger, read_metrics  # noqa: E402
+from mimicam.core.run_log import RunLogger, read_metrics  # noqa: E402
 
 
 def _rerun_cli() -> str:

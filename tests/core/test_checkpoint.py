@@ -3,8 +3,9 @@ import json
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file, save_file
 
-from mimicam.train import checkpoint as ck
+from mimicam.core import checkpoint as ck
 
 
 class Tiny(torch.nn.Module):
@@ -38,7 +39,7 @@ def test_round_trip_is_exact(tmp_path):
     model, opt, sched = _trained(tmp_path)
     state = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": 3, "rng": ck.rng_state()}
     path = ck.save_checkpoint(tmp_path / "ckpt", 3, model, {"_target_": TARGET, "hidden": 5},
-                              stage="tiny", training_state=state, metrics={"loss": 0.5})
+                              recipe="tiny", training_state=state, metrics={"loss": 0.5})
     assert (tmp_path / "ckpt" / "last").read_text() == path.name
     meta = json.loads((path / "config.json").read_text())
     assert meta["model"] == {"_target_": TARGET, "hidden": 5} and meta["step"] == 3
@@ -87,7 +88,16 @@ def test_mismatched_or_missing_checkpoint_is_clear(tmp_path):
     meta = json.loads((tmp_path / "c" / "step_000001" / "config.json").read_text())
     meta["model"]["hidden"] = 6
     (tmp_path / "c" / "step_000001" / "config.json").write_text(json.dumps(meta))
-    with pytest.raises(Exception, match="size mismatch|do not match"):
+    # torch's own error names the parameter (load_state_dict raises on shapes even when not strict)
+    with pytest.raises((RuntimeError, ck.CheckpointError), match="size mismatch for lin.weight"):
+        ck.load_model(tmp_path / "c")
+    meta["model"]["hidden"] = 5
+    (tmp_path / "c" / "step_000001" / "config.json").write_text(json.dumps(meta))
+    weights = tmp_path / "c" / "step_000001" / "model.safetensors"
+    state = load_file(str(weights))
+    state["lin.w"] = state.pop("lin.weight")
+    save_file(state, str(weights))
+    with pytest.raises(ck.CheckpointError, match=r"do not match .*missing \['lin.weight'\], unexpected \['lin.w'\]"):
         ck.load_model(tmp_path / "c")
 
 
@@ -100,3 +110,62 @@ def test_prune_keeps_last_and_best(tmp_path):
     names = sorted(p.name for p in (tmp_path / "c").glob("step_*"))
     assert names == ["step_000001", "step_000003", "step_000004"]
     assert ck.resolve_checkpoint(tmp_path / "c", "best").name == "step_000001"
+
+
+def _dataset(root):
+    (root / "meta").mkdir(parents=True)
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text('{"fps": 4}')
+    (root / "data" / "chunk-000" / "episode_000000.parquet").write_bytes(b"\x00\x01rows")
+    (root / "videos").mkdir()
+    (root / "videos" / "ignored.mp4").write_bytes(b"not hashed")
+    return root
+
+
+def test_run_block_is_written_and_read_back(tmp_path):
+    from mimicam.core.runs import make_run, read_run
+
+    ds = _dataset(tmp_path / "ds")
+    run = make_run("motion", "duan", 2, ds, "mimicam/x", heldout_styles=[3, 1, 3], style_ckpt=tmp_path / "st")
+    assert run["heldout_styles"] == [1, 3] and run["seed"] == 2 and run["variant"] == "duan"
+    assert run["dataset"]["root"] == str(ds.resolve()) and run["style_ckpt"] == str((tmp_path / "st").resolve())
+    model, _, _ = _trained(tmp_path)
+    ck.save_checkpoint(tmp_path / "c", 1, model, {"_target_": TARGET, "hidden": 5}, recipe="motion", run=run)
+    assert read_run(tmp_path / "c") == run
+    assert json.loads((tmp_path / "c" / "step_000001" / "config.json").read_text())["run"] == run
+
+
+def test_missing_run_block_names_the_field_and_file(tmp_path):
+    from mimicam.core.runs import read_run
+
+    model, _, _ = _trained(tmp_path)
+    path = ck.save_checkpoint(tmp_path / "c", 1, model, {"_target_": TARGET, "hidden": 5}, recipe="style")
+    with pytest.raises(ck.CheckpointError, match=f"{path / 'config.json'} has no 'run' block"):
+        read_run(tmp_path / "c")
+    meta = json.loads((path / "config.json").read_text())
+    meta["run"] = {"recipe": "style", "seed": 0}
+    (path / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ck.CheckpointError, match=r"the 'run' block lacks \['variant', 'heldout_styles', 'dataset', "
+                                                 r"'style_ckpt'\]"):
+        read_run(tmp_path / "c")
+
+
+def test_dataset_hash_covers_meta_and_data_only(tmp_path):
+    import hashlib
+
+    from mimicam.core.runs import dataset_hash
+
+    ds = _dataset(tmp_path / "ds")
+    h = dataset_hash(ds)
+    want = hashlib.sha256()
+    for rel in ("data/chunk-000/episode_000000.parquet", "meta/info.json"):   # sorted relative paths
+        want.update(rel.encode() + b"\0" + (ds / rel).read_bytes() + b"\0")
+    assert h == "sha256:" + want.hexdigest()
+    (ds / "videos" / "ignored.mp4").write_bytes(b"changed")
+    assert dataset_hash(ds) == h                                           # videos are not part of it
+    (ds / "data" / "chunk-000" / "episode_000000.parquet").write_bytes(b"\x00\x02rows")
+    assert dataset_hash(ds) != h                                           # same size, new bytes: new hash
+    (ds / "meta" / "info.json").rename(ds / "meta" / "info2.json")
+    assert dataset_hash(ds) != h
+    with pytest.raises(ck.CheckpointError, match="no LeRobot dataset"):
+        dataset_hash(tmp_path / "nothing")

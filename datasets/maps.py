@@ -138,10 +138,10 @@ def draw_mask(confidence: np.ndarray, filled: str = "draw") -> np.ndarray:
     raise ValueError(f"unknown filled-keypoint rule {filled!r}; expected 'draw' or 'zero'")
 
 
-class MotionStage(Stage):
+class MapsStage(Stage):
     """Stage 3: flow maps, KLT grid motion field, keypoint maps, small RGB frames, fg feature."""
 
-    name = "motion"
+    name = "maps"
 
     def __init__(self, dis_preset: str = "fast", grid: int = GRID, max_corners: int = 400,
                  min_distance: int = 8, fb_max_px: float = 1.0, empty: str = "nearest",
@@ -149,7 +149,7 @@ class MotionStage(Stage):
                  progress: bool = False):
         make_dis(dis_preset)  # validate early
         if empty not in ("nearest", "zero") or filled not in ("draw", "zero"):
-            raise ValueError(f"MotionStage: empty={empty!r} (nearest|zero), filled={filled!r} (draw|zero)")
+            raise ValueError(f"MapsStage: empty={empty!r} (nearest|zero), filled={filled!r} (draw|zero)")
         self.dis_preset, self.grid, self.max_corners = dis_preset, int(grid), int(max_corners)
         self.min_distance, self.fb_max_px, self.empty = int(min_distance), float(fb_max_px), empty
         self.exclude_subject, self.sigma, self.filled, self.progress = exclude_subject, float(sigma), filled, progress

@@ -1,0 +1,172 @@
+"""The closed loop (issue #7): a policy flies the simulated drone in a scene, frame by frame.
+
+The drone starts where the style's scripted camera starts and films at the render rate (12 Hz); every
+`stride` frames (4 Hz at the dataset rate) the rendered frame goes through the GT perception and the
+builder's motion features, and the policy decides the next min-snap segment and gimbal rates:
+
+- `proposed` / `duan`: the exported TorchScript style extractor + motion predictor (loaded with
+  torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
+- `follow`: active-track baseline (subject centred, fixed distance and height);
+- `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
+- `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from tqdm import tqdm
+
+from mimicam.datasets.geometry import project, skeleton_centre, upper_body_orientation
+from mimicam.datasets.labels import camera_motion_labels
+from mimicam.datasets.synthetic.render import render_frame
+from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline
+from mimicam.eval.flight.scene import Scene
+from mimicam.eval.flight.sim import (
+    DroneLimits,
+    FeatureTracker,
+    FlightRecord,
+    FrameGimbal,
+    GtPerception,
+    SimDrone,
+)
+from mimicam.export.runtime.camera_motion import yaw_pitch
+from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
+from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_snippets
+
+LEARNED = ("proposed", "duan")
+BASELINES = ("follow", "best-view")
+ALL_POLICIES = LEARNED + BASELINES + ("expert",)
+
+
+def _window(hist: deque, n: int = SNIPPET_LENGTH) -> np.ndarray:
+    """Latest n entries stacked (n, ...), the first repeated in front while fewer exist (edge padding)."""
+    items = list(hist)
+    return np.stack([items[0]] * (n - len(items)) + items)
+
+
+def demo_snippets(fg: np.ndarray, bg: np.ndarray, length: int = SNIPPET_LENGTH, stride: int = SNIPPET_STRIDE):
+    """Snippets (S, 8, 6), (S, 8, 128) of per-frame features; a part shorter than 8 frames is edge-padded."""
+    if len(fg) < length:
+        pad = length - len(fg)
+        fg = np.concatenate([fg, np.repeat(fg[-1:], pad, 0)])
+        bg = np.concatenate([bg, np.repeat(bg[-1:], pad, 0)])
+    return (cut_snippets(fg, length, stride).astype(np.float32),
+            cut_snippets(bg, length, stride).astype(np.float32))
+
+
+class LearnedPolicy:
+    """OneShotPolicy with the demo's style feature; for mixed demos the feature of the demo segment
+    at the same relative progress (segments from `segments` = [(start, end)] in demo sampled frames)."""
+
+    def __init__(self, policy: OneShotPolicy, fg: np.ndarray, bg: np.ndarray,
+                 segments: list[tuple[int, int]] | None = None):
+        self.policy = policy
+        self.fg, self.bg = fg, bg  # (D, 6), (D, 128) demo features per sampled frame
+        D = len(fg)
+        self.segments = segments or [(0, D)]
+        self.features = [policy.set_demo(*demo_snippets(fg[a:b], bg[a:b])) for a, b in self.segments]
+        self._current = -1
+        self.status = {"segments": len(self.segments)}
+
+    def set_progress(self, u: float) -> None:
+        D = len(self.fg)
+        i = min(int(u * D), D - 1)
+        k = next((j for j, (a, b) in enumerate(self.segments) if a <= i < b), len(self.segments) - 1)
+        if k != self._current:
+            import torch
+
+            self.policy.style = torch.as_tensor(self.features[k], dtype=torch.float32)[None]
+            self._current = k
+
+    def step(self, obs: Observation, extras: dict | None = None) -> Command:
+        return self.policy.step(obs)
+
+
+def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, dt: float, demo_segments,
+                follow: dict, best_view: dict):
+    """The policy `name` (ALL_POLICIES) for `scene`; None for the expert. `models[name]`: (style.pt, motion.pt)."""
+    if name == "expert":
+        return None
+    if name == "follow":
+        return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, **follow)
+    if name == "best-view":
+        return BestViewBaseline(scene.K, scene.size, dt, scene.motion.height, **best_view)
+    style_pt, motion_pt = models[name]
+    pol = OneShotPolicy(style_pt, motion_pt, scene.K, scene.size, dt=dt, subject_height=scene.motion.height)
+    fg = np.asarray(demo_rec.fg, np.float32)  # (D, 6)
+    bg = np.asarray(demo_rec.bg_motion, np.float32).reshape(len(fg), 128)
+    return LearnedPolicy(pol, fg, bg, demo_segments)
+
+
+def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = None, keep_frames: bool = True,
+        progress: bool = False, desc: str = "") -> FlightRecord:
+    """Fly `policy` in `scene` (None: replay the scripted expert trajectory) and record the flight."""
+    W, H = scene.size
+    N = scene.n_frames
+    dt_frame = 1.0 / scene.fps
+    dt_dec = stride * dt_frame
+    per = GtPerception(W, H, seed=scene.seed, **(perception or {}))
+    feats = FeatureTracker(W, H)
+    rec = FlightRecord()
+    kp3 = scene.motion.keypoints3d  # (N, 13, 3)
+    R0 = scene.expert.R_c2w[0]
+    drone = SimDrone(scene.expert.positions[0], *yaw_pitch(R0), DroneLimits.from_limits(scene.spec.limits))
+    gimbal = FrameGimbal(scene.K)
+    fg_hist: deque = deque(maxlen=SNIPPET_LENGTH)
+    bg_hist: deque = deque(maxlen=SNIPPET_LENGTH)
+    poses: list[tuple[np.ndarray, np.ndarray]] = []
+    cmd: Command | None = None
+    t_traj = 0.0
+    for k in tqdm(range(N), desc=desc or f"flight {scene.name}", disable=not progress, leave=False):
+        if policy is None:
+            p, R = scene.expert.positions[k].copy(), scene.expert.R_c2w[k].copy()
+        else:
+            p, R = drone.p.copy(), drone.R_c2w
+        img, gt = render_frame(scene.world, scene.motion.body[k], scene.K, R, p, scene.look, (W, H))
+        c = skeleton_centre(kp3[k])  # (3,)
+        uv, depth = project(c[None], scene.K, R, p)
+        rec.screen_xy.append(uv[0] if depth[0] > 1e-3 else np.full(2, np.nan))
+        rec.box_h.append(float(gt.bbox_xywh[3]))
+        rec.orientation.append(float(upper_body_orientation(kp3[k], R)))
+        rec.positions.append(p)
+        rec.R_c2w.append(R)
+        rec.subject_centre.append(c)
+        if keep_frames:
+            rec.frames.append(img)
+        if k % stride == 0:
+            o = per(gt.keypoints2d, gt.visible, gt.bbox_xywh, kp3[k], R)
+            f = feats(img, o["bbox_xywh"], float(o["orientation"]))
+            rec.flow.append(f["flow"])
+            rec.bg_motion.append(f["bg_motion"])
+            rec.sampled.append(k)
+            fg_hist.append(f["fg"])
+            bg_hist.append(f["bg_motion"].reshape(128))
+            rec.fg.append(f["fg"])
+            poses.append((p, R))
+            if policy is not None:
+                motion = None
+                if len(poses) >= 2:  # the camera motion actually flown over the last interval
+                    Rs = np.stack([q[1] for q in poses[-2:]])
+                    ts = np.stack([q[0] for q in poses[-2:]])
+                    h_px = np.full(2, float(o["bbox_xywh"][3]))
+                    motion = camera_motion_labels(Rs, ts, np.array([0.0, dt_dec]), h_px, H)[-1]
+                obs = Observation(_window(fg_hist), _window(bg_hist), p, R,
+                                  bbox_xywh=o["bbox_xywh"] if o["detected"] else None,
+                                  velocity=drone.v.copy(), motion=motion)
+                if hasattr(policy, "set_progress"):
+                    policy.set_progress(k / max(N - 1, 1))
+                cmd = policy.step(obs, {"keypoints3d": o["keypoints3d"] if (o["detected"] or o["filled"]) else None})
+                rec.status.append(cmd.status)
+                rec.step_ms.append(float(cmd.timings_ms.get("total", np.nan)))
+                t_traj = 0.0
+                drone.yaw_offset = 0.0
+                gimbal.new_segment(cmd, drone.pitch, dt_dec)
+        if policy is not None and k < N - 1:
+            x, y, w, h = gt.bbox_xywh  # the subject's box in this frame (the gimbal runs at the frame rate)
+            uv = np.array([x + w / 2, y + h / 2]) if w > 0 and h > 0 else np.full(2, np.nan)
+            g = gimbal.step(uv, cmd.trajectory, t_traj + dt_frame, drone.pitch, dt_frame)
+            drone.advance(cmd.trajectory, t_traj, dt_frame, g)
+            t_traj += dt_frame
+    return rec

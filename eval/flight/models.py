@@ -1,0 +1,148 @@
+"""Which exported models the learned policies fly (read-only: nothing is trained here).
+
+`style_ckpt` / `motion_ckpt` / `duan_ckpt` given: used as they are (an exported `.pt`, or a checkpoint
+folder / training root exported on the fly with the exporter's parity check). Not given: found under
+`ckpt_root` by `mimicam.eval.runs.find_runs` from each checkpoint's identity (`run`): the style
+extractor of variant fg_bg_att, the motion predictors of variants proposed / duan, all without held-out
+styles, the lowest seed; a motion run trained on the chosen style extractor is preferred. A model that
+is neither given nor found skips its policy with a message naming the `mimicam-train` command that
+makes it.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from mimicam.eval.flight.fly import LEARNED
+from mimicam.eval.flight.sim import FlightError
+
+STYLE_VARIANT = "fg_bg_att"
+#: policy -> (motion predictor variant, extra mimicam-train overrides, default ckpt_dir name)
+MOTION_RUNS = {"proposed": ("proposed", "", "motion"), "duan": ("duan", " model=motion_predictor_duan", "motion_duan")}
+
+
+def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
+    """An exported `.pt` as is; a checkpoint (or training root: its `best`, else `last`) exported with the
+    parity check into out_dir."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix == ".pt":
+        if not p.is_file():
+            raise FlightError(f"exported model {p} not found")
+        return str(p)
+    from mimicam.export.main import export_checkpoint
+    from mimicam.export.torchscript import TorchScriptExporter
+
+    which = "best" if (p / "best").is_file() else "last"  # a training root: its best-validation checkpoint
+    return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name, which=which))
+
+
+def _identity(run: dict[str, Any]) -> dict[str, Any]:
+    return run.get("run") or {}
+
+
+def _plain(run: dict[str, Any], variant: str) -> bool:
+    """A run of `variant` trained on every style."""
+    ident = _identity(run)
+    return ident.get("variant") == variant and ident.get("heldout_styles") is not None \
+        and len(ident["heldout_styles"]) == 0
+
+
+def _seed_order(run: dict[str, Any]):
+    seed = _identity(run).get("seed")
+    return (seed is None, seed if seed is not None else 0, str(run["path"]))
+
+
+def _aliases(path: str | Path) -> set[Path]:
+    """A checkpoint root or folder, and the folders its `last` / `best` pointers name (absolute)."""
+    from mimicam.core import checkpoint as ck
+
+    out = {Path(path).resolve()}
+    for which in (ck.LAST, ck.BEST):
+        try:
+            out.add(ck.resolve_checkpoint(path, which).resolve())
+        except ck.CheckpointError:
+            pass
+    return out
+
+
+def same_checkpoint(a: str | Path | None, b: str | Path | None) -> bool:
+    """Whether two paths name the same trained model (a root and the checkpoint folder it points at match)."""
+    return a is not None and b is not None and bool(_aliases(a) & _aliases(b))
+
+
+def find_style(ckpt_root: str | None) -> str | None:
+    """The checkpoint root of the style extractor the flight uses (fg_bg_att, no held-out style, lowest seed)."""
+    from mimicam.eval import runs
+
+    found = sorted((r for r in runs.find_runs(ckpt_root, "style") if _plain(r, STYLE_VARIANT)), key=_seed_order)
+    return str(found[0]["path"]) if found else None
+
+
+def find_motion(ckpt_root: str | None, variant: str, style_ckpt: str) -> str | None:
+    """The checkpoint root of a motion predictor of `variant` (no held-out style), trained on `style_ckpt`
+    if one is, else the lowest seed (with a warning: its style features may not be this extractor's)."""
+    from mimicam.eval import runs
+
+    found = sorted((r for r in runs.find_runs(ckpt_root, "motion") if _plain(r, variant)), key=_seed_order)
+    if not found:
+        return None
+    match = [r for r in found if same_checkpoint(_identity(r).get("style_ckpt"), style_ckpt)]
+    if not match:
+        print(f"[flight] warning: no {variant} motion predictor under {ckpt_root} was trained on {style_ckpt}; "
+              f"using {found[0]['path']} (trained on {_identity(found[0]).get('style_ckpt')})", file=sys.stderr)
+    return str((match or found)[0]["path"])
+
+
+def _root_hint(ckpt_root: str | None) -> tuple[str, str]:
+    if ckpt_root:
+        return str(ckpt_root).rstrip("/"), ""
+    return "checkpoints", " and pass ckpt=checkpoints"
+
+
+def missing_style(ckpt_root: str | None) -> str:
+    root, tail = _root_hint(ckpt_root)
+    where = f"under ckpt={ckpt_root}" if ckpt_root else "(no style_ckpt and no ckpt given)"
+    return (f"no style extractor ({STYLE_VARIANT}, no held-out styles) {where}; make it with "
+            f"`mimicam-train recipe=style ckpt_dir={root}/style`{tail}, or pass style_ckpt=...")
+
+
+def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str) -> str:
+    variant, extra, name = MOTION_RUNS[policy]
+    root, tail = _root_hint(ckpt_root)
+    where = f"under ckpt={ckpt_root}" if ckpt_root else "(no ckpt given)"
+    arg = "motion_ckpt" if policy == "proposed" else "duan_ckpt"
+    return (f"no {variant} motion predictor (no held-out styles) {where}; make it with `mimicam-train recipe=motion"
+            f"{extra} recipe.data.style_ckpt={style_ckpt} ckpt_dir={root}/{name}`{tail}, or pass {arg}=...")
+
+
+def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: str | None, *,
+                   ckpt_root: str | None, export_dir: Path) -> dict[str, tuple[str, str] | str]:
+    """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "_style_ckpt": the style
+    extractor used (or absent)}; given paths first, then the runs found under `ckpt_root`."""
+    if style_ckpt is None:
+        style_ckpt = find_style(ckpt_root)
+        if style_ckpt is None:
+            return {m: missing_style(ckpt_root) for m in LEARNED}
+    style_ckpt = str(style_ckpt)
+    exported_style = Path(style_ckpt).suffix == ".pt"
+    out: dict[str, Any] = {}
+    style_pt = None
+    for method, given in (("proposed", motion_ckpt), ("duan", duan_ckpt)):
+        if given is None and exported_style:
+            arg = "motion_ckpt" if method == "proposed" else "duan_ckpt"
+            out[method] = (f"no {method} motion predictor given: with an exported style_ckpt (.pt) pass {arg}=... "
+                           "too (an exported file is not matched to the runs under ckpt)")
+            continue
+        if given is None:
+            given = find_motion(ckpt_root, MOTION_RUNS[method][0], style_ckpt)
+            if given is None:
+                out[method] = missing_motion(method, ckpt_root, style_ckpt)
+                continue
+        style_pt = style_pt or export_if_needed(style_ckpt, export_dir, "style_extractor")
+        out[method] = (style_pt, export_if_needed(str(given), export_dir, f"motion_{method}"))
+    out["_style_ckpt"] = style_ckpt
+    return out

@@ -1,0 +1,142 @@
+"""Flight scenes (issue #7): a world, a subject moving on its own and the style's scripted camera in it.
+
+A scene is made the way the synthetic dataset makes a clip, from the same config
+(configs/dataset/synthetic.yaml, read by `scene_spec`): subject height range, the scripted camera's
+drone limits (speed, acceleration, safety distance, minimum height), the style transition time, the
+field of view and the world's objects. What stays the flight's own: a clip of `seconds` at the render
+rate, the choice of subject motion (a moving subject for follow / super-dolly, another kind than the
+demo's, optionally slower), no camera shake or pixel effects, no objects placed near the camera path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
+from mimicam.datasets.synthetic.errors import TrajectoryError
+from mimicam.datasets.synthetic.motion import SubjectMotion, procedural_motion
+from mimicam.datasets.synthetic.render import random_look
+from mimicam.datasets.synthetic.styles import CameraTrajectory, Limits, make_trajectory, subject_ref
+from mimicam.datasets.synthetic.world import make_world
+from mimicam.eval.flight.sim import FlightError
+
+#: the synthetic dataset's config: the one place of the values flight scenes share with its clips
+SYNTHETIC_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "dataset" / "synthetic.yaml"
+#: styles whose scripted camera needs a moving subject
+MOVING = ("follow", "super-dolly")
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """What a flight scene takes from the synthetic dataset config."""
+
+    subject_height: tuple[float, float]  # m, uniform
+    limits: Limits  # the scripted camera's drone limits; limits.safety_distance is the flight's safety sphere
+    transition_seconds: float  # shortest style transition of a mixed demo
+    hfov_deg: float
+    world: dict = field(default_factory=dict)  # make_world keywords (n_objects, texture_size, texel), area, materials
+
+
+def scene_spec(overrides: dict | None = None) -> SceneSpec:
+    """The flight's share of configs/dataset/synthetic.yaml (`overrides`: a dict merged on top of it)."""
+    cfg = OmegaConf.load(SYNTHETIC_CONFIG)
+    if overrides:
+        cfg = OmegaConf.merge(cfg, overrides)
+    lo, hi = (float(x) for x in cfg.subject_height)
+    return SceneSpec((lo, hi), Limits(**OmegaConf.to_container(cfg.limits)), float(cfg.transition_seconds),
+                     float(cfg.hfov_deg), dict(OmegaConf.to_container(cfg.world)))
+
+
+@dataclass
+class Scene:
+    """A world, a subject moving on its own, and the style's scripted camera in it."""
+
+    name: str
+    styles: list[str]
+    seed: int
+    world: Any
+    motion: SubjectMotion
+    look: Any
+    K: np.ndarray
+    size: tuple[int, int]
+    fps: float
+    expert: CameraTrajectory
+    spec: SceneSpec
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.motion.times)
+
+
+def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, height: int, fps: float = 12.0,
+               hfov_deg: float | None = None, avoid_motion: str | None = None, speed_max: float | None = None,
+               name: str = "", spec: SceneSpec | None = None) -> Scene:
+    """A random scene for `styles` (a moving subject for follow / super-dolly); `avoid_motion` (a
+    procedural kind) is not used, so the flight's subject moves differently from the demo's;
+    `speed_max` (m/s) caps the subject's speed (the onboard planner flies at most 1.5 m/s).
+    `spec` (default: `scene_spec()`) and `hfov_deg` (default: the spec's) as the synthetic dataset."""
+    spec = spec or scene_spec()
+    for s in styles:
+        if s not in STYLE_NAMES:
+            raise FlightError(f"unknown style {s!r}; known: {', '.join(STYLE_NAMES)}")
+    rng = np.random.default_rng([int(seed), 7])
+    T = max(round(seconds * fps) + 1, 8)
+    times = np.arange(T) / fps
+    height_m = float(rng.uniform(*spec.subject_height))
+    look = random_look(rng, height_m)
+    pool = ["walk", "run"] if any(s in MOVING for s in styles) else ["walk", "stand_turn", "gesture", "jump"]
+    pool = [k for k in pool if k != avoid_motion] or pool
+    err = None
+    for _ in range(8):
+        kind = str(rng.choice(pool))
+        speed = None if speed_max is None or kind not in ("walk", "run") else float(rng.uniform(0.5, 1.0) * speed_max)
+        motion = procedural_motion(rng, times, height_m, kind, speed=speed)
+        try:
+            traj = make_trajectory(rng, subject_ref(motion), list(styles), spec.limits, spec.transition_seconds,
+                                   tries=6)
+            break
+        except TrajectoryError as e:
+            err = e
+    else:
+        raise FlightError(f"scene {name or styles} seed {seed}: no camera trajectory ({err})")
+    world = _world(rng, spec, motion, traj)
+    K = intrinsics(width, height, spec.hfov_deg if hfov_deg is None else hfov_deg)
+    return Scene(name or "+".join(styles), list(styles), int(seed), world, motion, look, K, (int(width), int(height)),
+                 float(fps), traj, spec)
+
+
+def _world(rng: np.random.Generator, spec: SceneSpec, motion: SubjectMotion, traj: CameraTrajectory):
+    """The dataset's world (datasets/synthetic/generate.py `build_scene`), without objects near the camera path."""
+    wcfg = dict(spec.world)
+    materials = wcfg.pop("materials", None)
+    material = str(rng.choice(materials)) if materials else None
+    extent = float(np.ptp(motion.root[:, :2], axis=0).max())
+    area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
+    return make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (traj.positions[:, :2], 1.8)], area=area,
+                      centre=motion.root[:, :2].mean(0), material=material, **wcfg)
+
+
+def demo_segments_gt(scene: Scene, stride: int) -> list[tuple[int, int]]:
+    """GT style segments of a demo in sampled frames [(start, end)]."""
+    n = (scene.n_frames + stride - 1) // stride
+    segs = []
+    for s in scene.expert.segments:
+        a, b = (s["start"] + stride - 1) // stride, min((s["end"] + stride - 1) // stride, n)
+        if b > a:
+            segs.append((a, b))
+    return segs or [(0, n)]
+
+
+def aligned_demo_path(demo: Scene, scene: Scene) -> np.ndarray:
+    """Demo camera path moved onto the new subject: same offset from the subject's start, rotated by
+    the difference of the subjects' initial headings. (M, 3)"""
+    rd, rs = subject_ref(demo.motion), subject_ref(scene.motion)
+    a = rs.heading[0] - rd.heading[0]
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+    return (demo.expert.positions - rd.smooth[0]) @ Rz.T + rs.smooth[0]

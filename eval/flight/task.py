@@ -1,0 +1,221 @@
+"""Closed-loop simulated field test (issue #7; thesis §4.4.3, Figs. 4.18-4.21): `mimicam-eval task=flight`.
+
+For every demo (one synthetic clip per style, plus mixed-style clips) a NEW scene is made (another
+seed: other world, subject, clothes and motion; eval/flight/scene.py). Each policy flies it
+(eval/flight/fly.py: the learned `proposed` / `duan` from exported models, eval/flight/models.py; the
+`follow` and `best-view` baselines; the scripted `expert`) and is scored against the demo
+(eval/flight/score.py).
+
+Outputs under `<run>/flight/`: metrics.json, table.md, `<demo>.mp4` (demo | each policy), plots.
+The 3D paths of subject, demo camera (aligned to the new subject's start) and flown cameras go to the
+run's rerun recording.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mimicam.core.jsonio import json_default
+from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.synthetic.styles import subject_ref
+from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, fly, make_policy
+from mimicam.eval.flight.models import resolve_models
+from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
+from mimicam.eval.flight.score import open_loop_errors, score, summarise
+from mimicam.eval.flight.sim import FlightError, FlightRecord
+from mimicam.eval.flight.video import write_side_by_side
+
+
+def segment_demo(style_ckpt: str, demo_rec: FlightRecord, styles: Sequence[str]) -> dict[str, Any]:
+    """Segments of a mixed demo from the style extractor checkpoint (eval/style.py `segment_clip`):
+    {"segments": [(start, end)] in sampled frames, "labels": [style names]}."""
+    from mimicam.core import checkpoint as ck
+    from mimicam.datasets.windows import Episode
+    from mimicam.eval.style import segment_clip
+
+    model = ck.load_model(style_ckpt)
+    fg = np.asarray(demo_rec.fg, np.float32)
+    data = {"observation.fg": fg, "observation.bg_motion": np.asarray(demo_rec.bg_motion, np.float32),
+            "style": np.full(len(fg), -1, np.int64)}
+    seg = segment_clip(model, Episode(0, "demo", "test", list(styles), data))
+    return {"segments": [(int(a), int(b)) for a, b, _ in seg["segments"]],
+            "labels": [STYLE_NAMES[int(c)] for _, _, c in seg["segments"]]}
+
+
+def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
+        styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
+        policies: Sequence[str] = ALL_POLICIES, style_ckpt: str | None = None, motion_ckpt: str | None = None,
+        duan_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
+        width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
+        perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
+        subject_speed_max: float | None = 1.4, video: bool = True, progress: bool = True) -> dict[str, Any]:
+    """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
+    `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
+    configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`."""
+    run_dir = Path(run_dir)
+    out_dir = run_dir / "flight"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stride = round(fps / dataset_fps)
+    if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
+        raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
+    dt = stride / fps
+    unknown = [p for p in policies if p not in ALL_POLICIES]
+    if unknown:
+        raise FlightError(f"unknown policies {unknown}; known: {', '.join(ALL_POLICIES)}")
+    spec = scene_spec()
+    radius = spec.limits.safety_distance
+    models = {}
+    if any(p in LEARNED for p in policies):
+        models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root, export_dir=out_dir / "export")
+        for p in policies:
+            if p in LEARNED and isinstance(models.get(p), str):
+                print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)
+    demos = [[s] for s in styles] + [list(m) for m in mixed]
+    results: dict[str, dict[str, Any]] = {}
+    for i, demo_styles in enumerate(tqdm(demos, desc="flight demos", disable=not progress)):
+        name = "+".join(demo_styles)
+        secs = seconds if len(demo_styles) == 1 else max(seconds, mixed_seconds)
+        demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}",
+                                spec=spec)
+        scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
+                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=subject_speed_max, name=name,
+                           spec=spec)
+        demo_rec = fly(demo_scene, None, stride, perception)
+        segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
+        if len(demo_styles) > 1:
+            seg_source = "gt"
+            eager = models.get("_style_ckpt")
+            if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
+                found = segment_demo(eager, demo_rec, demo_styles)
+                segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
+        per: dict[str, Any] = {"_scene": {"demo_motion": demo_scene.motion.kind, "flight_motion": scene.motion.kind,
+                                          "demo_seed": demo_scene.seed, "flight_seed": scene.seed,
+                                          "segments": seg_source,
+                                          "n_frames": scene.n_frames,
+                                          "flight_subject_speed": float(subject_ref(scene.motion).speed.mean())}}
+        flights = {}
+        for pol_name in policies:
+            if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
+                per[pol_name] = {"skipped": str(models.get(pol_name, "not requested"))}
+                continue
+            pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow or {}, best_view or {})
+            rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
+            flights[pol_name] = rec
+            per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
+        if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
+            for pol_name in (p for p in LEARNED if p in flights):
+                pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {})
+                per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
+        results[name] = per
+        if video and flights:
+            write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
+        if log is not None:
+            log.log_trajectory(f"flight/{name}/subject", np.asarray(scene.motion.centre()), color=(255, 200, 0))
+            log.log_trajectory(f"flight/{name}/demo_camera", aligned_demo_path(demo_scene, scene), color=(0, 120, 255))
+            for pol_name, rec in flights.items():
+                log.log_trajectory(f"flight/{name}/{pol_name}_camera", np.asarray(rec.positions),
+                                   color=(0, 200, 0) if pol_name in LEARNED else (200, 0, 200))
+    scored = {d: {p: r for p, r in per.items() if not p.startswith("_")} for d, per in results.items()}
+    summary = summarise(scored, policies)
+    plots = _plots(out_dir, scored, policies, log)
+    table = table_markdown(scored, policies, summary, radius)
+    (out_dir / "table.md").write_text(table + "\n")
+    metrics = {"summary": summary, "demos": results, "plots": plots,
+               "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
+                          "policies": list(policies),
+                          "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
+               "table_md": table}  # eval/report.py puts this markdown in the report (also flight/table.md)
+    tmp = out_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=1, default=json_default))
+    tmp.replace(out_dir / "metrics.json")
+    return metrics
+
+
+# ----------------------------------------------------------------------------------------- outputs
+def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str],
+                   summary: dict[str, dict[str, float]] | None = None, radius: float | None = None) -> str:
+    """Markdown: the mean over demos per policy (when `summary` is given), then one row per (demo, policy);
+    `radius`: the safety sphere the violations were counted in (m; default: the synthetic dataset's)."""
+    inside = f"in {scene_spec().limits.safety_distance if radius is None else radius:g} m"
+    cols = [("pos px", "position_error_px", 1), ("size", "size_error", 3), ("orient °", "orientation_error_deg", 1),
+            ("flow EPE", "flow_epe", 3), ("bg EPE px", "bg_epe_px", 2), ("lost", "lost_fraction", 2), ("centre px", "centre_offset_px", 1),
+            ("min dist m", "min_distance_m", 2), (inside, "safety_violations", 0), ("jerk rms", "jerk_rms", 1),
+            ("hover", "hover_fraction", 2), ("ms/step", "step_ms", 2)]
+    lines = []
+    if summary:
+        lines += [f"Mean over the {len(results)} demos (min distance: the worst demo; {inside}: frames, all demos):", "",
+                  "| policy | " + " | ".join(c[0] for c in cols[:-1]) + " |",
+                  "| --- | " + " | ".join("---" for _ in cols[:-1]) + " |"]
+        lines += [f"| {p} | " + " | ".join(f"{summary[p][k]:.{d}f}" for _, k, d in cols[:-1]) + " |"
+                  for p in policies if p in summary]
+        ol = [p for p in policies if p in summary and "open_loop_omega" in summary[p]]
+        if ol:
+            lines += ["", "Learned predictors without feedback, one step along the expert's flight of the same "
+                      "scenes (mean over demos): " + "; ".join(
+                          f"{p}: ω {summary[p]['open_loop_omega']:.3f} rad/s, direction "
+                          f"{summary[p]['open_loop_direction']:.3f} rad, scale {summary[p]['open_loop_scale']:.3f}"
+                          for p in ol)]
+        lines += ["", "Per demo (each flown in a new scene):", ""]
+    lines += ["| demo | policy | " + " | ".join(c[0] for c in cols) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in cols) + " |"]
+    for demo, per in results.items():
+        for pol in policies:
+            r = per.get(pol)
+            if r is None:
+                continue
+            if "skipped" in r:
+                lines.append(f"| {demo} | {pol} | " + " | ".join("—" for _ in cols) + " |")
+                continue
+            lines.append(f"| {demo} | {pol} | " + " | ".join(f"{r[k]:.{d}f}" for _, k, d in cols) + " |")
+    return "\n".join(lines)
+
+
+def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mimicam.eval.plots import grouped_bars
+
+    plots = {}
+    for key, ylabel in (("position_error_px", "on-screen position error (px)"), ("flow_epe", "flow EPE (cells)")):
+        vals = {p: {d: (per[p][key], 0.0) for d, per in results.items() if p in per and "skipped" not in per[p]}
+                for p in policies}
+        vals = {p: v for p, v in vals.items() if v}
+        if not vals:
+            continue
+        fig = grouped_bars(vals, ylabel, f"closed-loop flight vs demo: {key}")
+        path = out_dir / f"{key}_bars.png"
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        if log is not None:
+            log.log_plot(f"flight/{key}_bars", fig, save_png=False)
+        plt.close(fig)
+        plots[f"{key}_bars"] = str(path.relative_to(out_dir.parent))
+    # position error over progress (thesis Fig. 4.21 top), one panel per demo
+    demos = list(results)
+    fig, axes = plt.subplots(1, len(demos), figsize=(3.2 * len(demos), 2.8), squeeze=False)
+    for ax, d in zip(axes[0], demos):
+        for p in policies:
+            r = results[d].get(p)
+            if r is None or "skipped" in r:
+                continue
+            ys = np.asarray(r["series"]["position_error_px"])
+            ax.plot(np.linspace(0, 1, len(ys)), ys, label=p, lw=1)
+        ax.set_title(d, fontsize=8)
+        ax.set_xlabel("progress", fontsize=7)
+    axes[0][0].set_ylabel("position error (px)", fontsize=7)
+    axes[0][-1].legend(fontsize=6)
+    fig.tight_layout()
+    path = out_dir / "position_error_over_time.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    plots["position_error_over_time"] = str(path.relative_to(out_dir.parent))
+    return plots
