@@ -101,6 +101,12 @@ def _clip_frames(build_root: Path, clip_id: str) -> int:
     return int(keep[1] - keep[0])
 
 
+def _clip_pose_source(build_root: Path, clip_id: str) -> str:
+    """The camera-pose path of a built clip (stage-4 cache `pose_source`: sfm / rotation_only / gt)."""
+    p = Path(build_root) / "stages" / "camera" / f"{clip_id}.npz"
+    return str(load_npz(p)["pose_source"]) if p.is_file() else ""
+
+
 def run_clips(clips: list[ClipRef], stages: list, build_root: Path, workers: int = 1,
               progress: bool = True) -> list[dict[str, Any]]:
     """Run every clip's chain, `workers` processes at a time; results in the clips' order."""
@@ -136,7 +142,7 @@ def accuracy_inputs(build_root: Path, clips: list[ClipRef]) -> list[dict[str, An
         if not p.is_file():
             continue
         z = load_npz(p)
-        if str(z["pose_source"]) != "sfm" or not np.isfinite(z["camera_motion_gt"]).any():
+        if str(z["pose_source"]) not in ("sfm", "rotation_only") or not np.isfinite(z["camera_motion_gt"]).any():
             continue
         a, b = (int(v) for v in z["keep"])
         try:
@@ -147,7 +153,9 @@ def accuracy_inputs(build_root: Path, clips: list[ClipRef]) -> list[dict[str, An
                      "camera_motion_gt": z["camera_motion_gt"][a:b], "valid": z["valid"][a:b],
                      "registered_ratio": float(z["registered"].mean()),
                      "interpolated": int((z["valid"] & ~z["registered"])[a:b].sum()),
-                     "reproj_error": float(z["sfm_reproj_error"]), "gt_speed": z["gt_speed"][a:b]})
+                     "reproj_error": float(z["sfm_reproj_error"]), "gt_speed": z["gt_speed"][a:b],
+                     "pose_source": str(z["pose_source"]),
+                     "direction_valid": z["direction_valid"][a:b] if "direction_valid" in z else None})
     return rows
 
 
@@ -159,10 +167,17 @@ def summary_markdown(summary: dict[str, Any]) -> str:
              "| stage | clips run | seconds total | seconds per clip |", "| --- | --- | --- | --- |"]
     for name, s in summary["stage_seconds"].items():
         lines.append(f"| {name} | {s['clips']} | {s['total']:.2f} | {s['per_clip']:.2f} |")
-    lines += ["", "| clip | status | stage | frames | reason |", "| --- | --- | --- | --- | --- |"]
+    paths: dict[str, int] = {}
+    for r in summary["clips"]:
+        if r.get("pose_source"):
+            paths[r["pose_source"]] = paths.get(r["pose_source"], 0) + 1
+    if paths:  # which camera-pose path each built clip took (sfm / rotation_only / gt, issue #14)
+        lines += ["", "Pose paths: " + ", ".join(f"{k} {v}" for k, v in sorted(paths.items()))]
+    lines += ["", "| clip | status | stage | frames | reason | pose |", "| --- | --- | --- | --- | --- | --- |"]
     for r in summary["clips"]:
         reason = r["reason"].replace("|", "/").replace("\n", " ")
-        lines.append(f"| {r['clip_id']} | {r['status']} | {r['stage'] or ''} | {r.get('frames', 0)} | {reason} |")
+        lines.append(f"| {r['clip_id']} | {r['status']} | {r['stage'] or ''} | {r.get('frames', 0)} | {reason} | "
+                     f"{r.get('pose_source') or ''} |")
     if summary.get("write"):
         w = summary["write"]
         lines += ["", f"Dataset: `{w.get('root')}`: {w.get('episodes')} episodes, {w.get('frames')} frames"]
@@ -193,6 +208,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     results = run_clips(clips, stages, build_root, workers, progress)
     for r in results:
         r["frames"] = _clip_frames(build_root, r["clip_id"]) if r["status"] == "built" else 0
+        r["pose_source"] = _clip_pose_source(build_root, r["clip_id"]) if r["status"] == "built" else ""
     built = [c for c, r in zip(clips, results) if r["status"] == "built"]
     write_info: dict[str, Any] = {}
     if writer is not None and built:

@@ -27,6 +27,7 @@ L_FOOT, R_FOOT = 11, 12
 
 # thresholds of issue #4 for SfM labels against GT labels
 OMEGA_TOL = 0.02         # rad/s, median angular-velocity error
+OMEGA_REL_TOL = 0.05     # median ω error / median GT |ω| (issue #14: "0.02 rad/s or 5 % of |ω|"), reported
 DIRECTION_TOL_DEG = 5.0  # degrees, median velocity-direction error
 MIN_CLIPS_PER_STYLE = 5
 
@@ -164,8 +165,18 @@ def label_errors(motion: np.ndarray, motion_gt: np.ndarray, mask: np.ndarray | N
     return w_err, np.degrees(np.arccos(cos))
 
 
+def relative_error(err: np.ndarray, ref_norm: np.ndarray) -> float:
+    """Median error over median reference magnitude (NaN when the reference is ~0: a camera that does
+    not turn has no relative ω error). Robust to the frames where |ω_gt| passes through zero."""
+    ref = float(np.median(ref_norm)) if len(ref_norm) else 0.0
+    return float(np.median(err)) / ref if ref > 1e-6 and len(err) else math.nan
+
+
 def _why(row: dict[str, Any]) -> str:
     reasons = []
+    if row.get("pose_source") == "rotation_only":
+        reasons.append("rotation-only poses (SfM failed or no baseline): the camera's translation is "
+                       "ignored, ω is biased by about its lateral speed over the scene depth")
     if row.get("registered_ratio", 1.0) < 0.9:
         reasons.append(f"SfM registered only {row['registered_ratio']:.0%} of the frames")
     if row.get("interpolated", 0) > 0:
@@ -185,22 +196,39 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
 
     `clips`: dicts with clip_id, style (name; mixed clips "a+b"), camera_motion (T, 7),
     camera_motion_gt (T, 7), valid (T,) and optionally registered_ratio, interpolated, reproj_error,
-    gt_speed (T,). Returns {"clips": [...], "styles": {...}, "beyond": [...], "thresholds": {...}}:
-    per clip the median ω error (rad/s) and median direction error (deg); per style the median over
-    all frames of its clips, the number of clips, and whether every threshold holds.
+    gt_speed (T,), pose_source ("sfm" default, "rotation_only", ...), direction_valid (T,) (frames
+    whose direction label is measured; the rotation-only path has none). Returns {"clips": [...],
+    "styles": {...}, "beyond": [...], "thresholds": {...}}: per clip the median ω error (rad/s), the
+    same relative to the median GT |ω| (`relative_error`) and the median direction error (deg, over
+    the direction-valid frames; NaN when there are none, and the clip is then judged on ω alone);
+    per style the medians over all frames of its clips, the number of clips, and whether every
+    threshold holds (a style without any measured direction does not pass).
     """
     rows, per_style = [], {}
     for c in clips:
-        w_err, d_err = label_errors(c["camera_motion"], c["camera_motion_gt"], c.get("valid"))
+        w_err, _ = label_errors(c["camera_motion"], c["camera_motion_gt"], c.get("valid"))
         if len(w_err) == 0:
             continue
+        dmask = np.asarray(c["valid"] if c.get("valid") is not None else np.ones(len(c["camera_motion"])), bool)
+        if c.get("direction_valid") is not None:
+            dmask = dmask & np.asarray(c["direction_valid"], bool)
+        _, d_err = label_errors(c["camera_motion"], c["camera_motion_gt"], dmask)
+        m = np.asarray(c["camera_motion"], float)
         g = np.asarray(c["camera_motion_gt"], float)
         ok = np.all(np.isfinite(g), 1)
+        fr = ok & np.all(np.isfinite(m), 1)  # the frames of w_err
+        if c.get("valid") is not None:
+            fr &= np.asarray(c["valid"], bool)
+        g_norm = np.linalg.norm(g[fr, :3], axis=1)
         row = {
             "clip_id": c["clip_id"], "style": c["style"], "frames": len(w_err),
-            "omega_err": float(np.median(w_err)), "dir_err_deg": float(np.median(d_err)),
-            "omega_err_p90": float(np.percentile(w_err, 90)), "dir_err_p90": float(np.percentile(d_err, 90)),
+            "omega_err": float(np.median(w_err)),
+            "dir_err_deg": float(np.median(d_err)) if len(d_err) else math.nan,
+            "omega_err_p90": float(np.percentile(w_err, 90)),
+            "dir_err_p90": float(np.percentile(d_err, 90)) if len(d_err) else math.nan,
             "gt_omega_median": float(np.median(np.linalg.norm(g[ok, :3], axis=1))),
+            "omega_err_rel": relative_error(w_err, g_norm),
+            "pose_source": str(c.get("pose_source", "sfm")), "direction_frames": len(d_err),
         }
         for k in ("registered_ratio", "interpolated", "reproj_error"):
             if k in c:
@@ -208,11 +236,13 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
         if "gt_speed" in c:
             sp = np.asarray(c["gt_speed"], float)
             row["gt_speed_min"] = float(np.nanmin(sp)) if np.isfinite(sp).any() else math.nan
-        row["within"] = row["omega_err"] <= OMEGA_TOL and row["dir_err_deg"] <= DIRECTION_TOL_DEG
+        row["within"] = bool(row["omega_err"] <= OMEGA_TOL
+                             and (not len(d_err) or row["dir_err_deg"] <= DIRECTION_TOL_DEG))
         rows.append(row)
-        s = per_style.setdefault(c["style"], {"w": [], "d": [], "clips": 0, "within": 0})
+        s = per_style.setdefault(c["style"], {"w": [], "d": [], "g": [], "clips": 0, "within": 0})
         s["w"].append(w_err)
         s["d"].append(d_err)
+        s["g"].append(g_norm)
         s["clips"] += 1
         s["within"] += int(row["within"])
     styles = {}
@@ -220,15 +250,25 @@ def label_accuracy_report(clips: list[dict[str, Any]]) -> dict[str, Any]:
         w = np.concatenate(s["w"])
         d = np.concatenate(s["d"])
         styles[name] = {"clips": s["clips"], "clips_within": s["within"], "frames": len(w),
-                        "omega_err": float(np.median(w)), "dir_err_deg": float(np.median(d))}
+                        "omega_err": float(np.median(w)),
+                        "dir_err_deg": float(np.median(d)) if len(d) else math.nan,
+                        "omega_err_rel": relative_error(w, np.concatenate(s["g"]))}
         styles[name]["pass"] = bool(styles[name]["omega_err"] <= OMEGA_TOL
                                     and styles[name]["dir_err_deg"] <= DIRECTION_TOL_DEG
                                     and s["clips"] >= MIN_CLIPS_PER_STYLE)
     beyond = [{"clip_id": r["clip_id"], "style": r["style"], "omega_err": r["omega_err"],
-               "dir_err_deg": r["dir_err_deg"], "why": _why(r)} for r in rows if not r["within"]]
-    return {"clips": rows, "styles": styles, "beyond": beyond,
+               "omega_err_rel": r["omega_err_rel"], "dir_err_deg": r["dir_err_deg"],
+               "pose_source": r["pose_source"], "why": _why(r)} for r in rows if not r["within"]]
+    pose_sources: dict[str, int] = {}
+    for r in rows:
+        pose_sources[r["pose_source"]] = pose_sources.get(r["pose_source"], 0) + 1
+    return {"clips": rows, "styles": styles, "beyond": beyond, "pose_sources": pose_sources,
             "thresholds": {"omega_err": OMEGA_TOL, "dir_err_deg": DIRECTION_TOL_DEG,
-                           "min_clips_per_style": MIN_CLIPS_PER_STYLE}}
+                           "min_clips_per_style": MIN_CLIPS_PER_STYLE, "omega_err_rel": OMEGA_REL_TOL}}
+
+
+def _f(x: float, fmt: str) -> str:
+    return "–" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
 def report_markdown(report: dict[str, Any]) -> str:
@@ -236,21 +276,31 @@ def report_markdown(report: dict[str, Any]) -> str:
     th = report["thresholds"]
     lines = ["# Camera-motion label accuracy (SfM vs GT)", "",
              (f"Thresholds: median ω error ≤ {th['omega_err']} rad/s, median direction error ≤ "
-             f"{th['dir_err_deg']}°, ≥ {th['min_clips_per_style']} clips per style."), "",
-             "| style | clips | within | frames | median ω err (rad/s) | median dir err (°) | pass |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             f"{th['dir_err_deg']}°, ≥ {th['min_clips_per_style']} clips per style. Relative ω error: median "
+             f"‖ω − ω_gt‖ / median ‖ω_gt‖ (reported; {th.get('omega_err_rel', OMEGA_REL_TOL):.0%} is the "
+             "issue #14 target)."), ""]
+    if report.get("pose_sources"):
+        lines += ["Pose paths: " + ", ".join(f"{k} {v}" for k, v in sorted(report["pose_sources"].items()))
+                  + " (rotation_only: no direction label, directions over the other clips)", ""]
+    lines += ["| style | clips | within | frames | median ω err (rad/s) | median dir err (°) | pass "
+              "| median ω err rel |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     order = [s for s in STYLE_NAMES if s in report["styles"]] + sorted(
         s for s in report["styles"] if s not in STYLE_NAMES)
     for name in order:
         s = report["styles"][name]
         lines.append(f"| {name} | {s['clips']} | {s['clips_within']} | {s['frames']} | {s['omega_err']:.4f} | "
-                     f"{s['dir_err_deg']:.2f} | {'yes' if s['pass'] else 'no'} |")
-    lines += ["", "| clip | style | frames | ω err | dir err (°) |", "| --- | --- | --- | --- | --- |"]
+                     f"{_f(s['dir_err_deg'], '.2f')} | {'yes' if s['pass'] else 'no'} | "
+                     f"{_f(s.get('omega_err_rel', math.nan), '.1%')} |")
+    lines += ["", "| clip | style | frames | ω err | dir err (°) | ω err rel | pose |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in report["clips"]:
         lines.append(f"| {r['clip_id']} | {r['style']} | {r['frames']} | {r['omega_err']:.4f} | "
-                     f"{r['dir_err_deg']:.2f} |")
+                     f"{_f(r['dir_err_deg'], '.2f')} | {_f(r.get('omega_err_rel', math.nan), '.1%')} | "
+                     f"{r.get('pose_source', 'sfm')} |")
     if report["beyond"]:
         lines += ["", "Clips beyond the thresholds:", ""]
-        lines += [f"- {b['clip_id']} ({b['style']}): ω {b['omega_err']:.4f} rad/s, direction "
-                  f"{b['dir_err_deg']:.2f}°: {b['why']}" for b in report["beyond"]]
+        lines += [f"- {b['clip_id']} ({b['style']}, {b.get('pose_source', 'sfm')}): ω {b['omega_err']:.4f} rad/s "
+                  f"({_f(b.get('omega_err_rel', math.nan), '.1%')}), direction {_f(b['dir_err_deg'], '.2f')}°: "
+                  f"{b['why']}" for b in report["beyond"]]
     return "\n".join(lines) + "\n"

@@ -24,6 +24,14 @@ import numpy as np
 from mimicam.datasets.geometry import rotation_exp, rotation_log
 from mimicam.datasets.labels import REST_EPS, camera_motion_labels, shot_features, velocity_direction
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
+from mimicam.datasets.rotation import (
+    align_rotations,
+    camera_centres_from_subject,
+    clip_parallax,
+    estimate_rotations,
+)
+
+POSE_SOURCES = ("sfm", "gt", "rotation_only")
 
 
 class SfMError(Exception):
@@ -322,11 +330,19 @@ def frame3d_is_camera(per: dict[str, np.ndarray]) -> bool:
 
 
 class CameraStage(Stage):
-    """Stage 4: camera poses (pycolmap SfM, or GT for quick synthetic builds), labels and shot.
+    """Stage 4: camera poses (pycolmap SfM, rotation-only fallback, or GT for quick synthetic builds),
+    labels and shot.
 
     Output `stages/camera/<clip_id>.npz` (docs/interface.md §3). Frames SfM cannot register are
     interpolated when the gap is ≤ `max_gap` frames; a longer gap cuts the clip to its longest valid
-    run, and a run shorter than `min_frames` rejects the clip with the registered count.
+    run, and a run shorter than `min_frames` rejects the clip with the registered count, unless the
+    rotation-only fallback (`rotation_fallback`, datasets/rotation.py) labels it: ω from chained
+    frame-to-frame rotations, the direction unknown (rest convention, `direction_valid` false),
+    `pose_source` "rotation_only". The fallback is taken (1) before SfM when the clip's tracks show no
+    usable baseline: the parallax of frame pairs `parallax_stride` apart (`rotation.clip_parallax`) is
+    below `max_parallax` in at least `parallax_fraction` of them (GLOMAP registers such clips with
+    invented translations: a rendered pan gave 16/16 frames and 0.038 rad/s ω error), or (2) when SfM
+    fails or its longest valid run is shorter than `min_frames`.
     """
 
     name = "camera"
@@ -336,9 +352,13 @@ class CameraStage(Stage):
                  first_octave: int = 0, ransac_max_error: float = 1.0, max_H_inlier_ratio: float = 1.0,
                  mapper: str = "global", mask_subject: bool = False, num_threads: int = -1,
                  refine_focal: bool = False, seed: int = 0, height_prior: float = 1.8,
-                 rest_eps: float = REST_EPS, real_scene_depth: float = 10.0):
-        if pose_source not in ("sfm", "gt"):
-            raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected 'sfm' or 'gt'")
+                 rest_eps: float = REST_EPS, real_scene_depth: float = 10.0,
+                 rotation_fallback: bool = True, max_parallax: float = 0.002, parallax_stride: int = 4,
+                 parallax_fraction: float = 0.75, rotation_ransac_px: float = 1.0,
+                 rotation_min_inliers: int = 30, rotation_essential_ratio: float = 1.25):
+        if pose_source not in POSE_SOURCES:
+            raise ValueError(f"CameraStage: unknown pose_source {pose_source!r}; expected one of "
+                             f"{', '.join(repr(s) for s in POSE_SOURCES)}")
         self.pose_source, self.max_gap, self.min_frames = pose_source, int(max_gap), int(min_frames)
         self.sfm_options = {"overlap": int(overlap), "max_num_features": int(max_num_features),
                                 "max_image_size": int(max_image_size), "first_octave": int(first_octave),
@@ -348,9 +368,39 @@ class CameraStage(Stage):
         self.mask_subject = bool(mask_subject)
         self.height_prior, self.rest_eps = float(height_prior), float(rest_eps)
         self.real_scene_depth = float(real_scene_depth)
+        self.rotation_fallback = bool(rotation_fallback)
+        self.max_parallax = None if max_parallax is None else float(max_parallax)
+        self.parallax_stride, self.parallax_fraction = int(parallax_stride), float(parallax_fraction)
+        self.rotation_options = {"ransac_px": float(rotation_ransac_px), "min_inliers": int(rotation_min_inliers),
+                                 "essential_ratio": float(rotation_essential_ratio), "seed": int(seed)}
 
     def _reject(self, clip: ClipRef, reason: str):
         return ClipRejected(clip.clip_id, self.name, reason)
+
+    def _frames(self, frame_dir: Path, T: int) -> list[np.ndarray]:
+        import cv2
+
+        out = []
+        for k in range(T):
+            img = cv2.imread(str(frame_dir / f"{k:06d}.jpg"), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise SfMError(f"{frame_dir}: frame {k:06d}.jpg missing or unreadable")
+            out.append(img)
+        return out
+
+    def _low_parallax(self, frames, K, boxes) -> tuple[bool, str, np.ndarray]:
+        """Criterion (1) of the fallback: (rotation-dominant?, reason, per-pair parallax)."""
+        if not self.rotation_fallback or self.max_parallax is None or len(frames) <= self.parallax_stride:
+            return False, "", np.zeros(0)
+        par = clip_parallax(frames, K, boxes, stride=self.parallax_stride)
+        ok = np.isfinite(par)
+        if not ok.any():
+            return False, "", par
+        share = float((par[ok] < self.max_parallax).mean())
+        low = share >= self.parallax_fraction
+        reason = (f"baseline too small: parallax below max_parallax {self.max_parallax} rad in {share:.0%} of "
+                  f"{int(ok.sum())} frame pairs {self.parallax_stride} apart (median {np.median(par[ok]):.4f} rad)")
+        return low, reason if low else "", par
 
     def run(self, clip: ClipRef, build_root: Path) -> dict[str, Any]:
         build_root = Path(build_root)
@@ -371,6 +421,10 @@ class CameraStage(Stage):
             gt = load_npz(Path(clip.gt_path))
             R_gt, t_gt = gt["R_c2w"][gi].astype(float), gt["t_c2w"][gi].astype(float)  # (T, 3, 3), (T, 3)
         stats = {"n_registered": T, "n_points": 0, "reproj_error": float("nan"), "seconds": 0.0, "n_models": 0}
+        frame_dir = build_root / "stages" / "ingest" / clip.clip_id
+        source, fallback = self.pose_source, ""  # fallback: why the rotation-only path was taken
+        parallax = np.zeros(0)
+        frames = None
 
         if self.pose_source == "gt":
             if gt is None:
@@ -378,22 +432,41 @@ class CameraStage(Stage):
                                          f"(got kind {clip.kind!r}); use pose_source 'sfm'")
             R, t, reg = R_gt.copy(), t_gt.copy(), np.ones(T, bool)
         else:
-            frame_dir = build_root / "stages" / "ingest" / clip.clip_id
-            names = [f"{k:06d}.jpg" for k in range(T)]
-            work = build_root / "stages" / self.name / ".work"
-            work.mkdir(parents=True, exist_ok=True)
-            try:
-                boxes = per["bbox_xywh"] if self.mask_subject else None
-                res = run_sfm(frame_dir, names, K, (W, H), work_dir=work, subject_boxes=boxes, **self.sfm_options)
-            except SfMError as e:
-                raise self._reject(clip, str(e)) from None
-            R, t, reg = res.R_c2w, res.t_c2w, res.registered
-            stats = {"n_registered": int(reg.sum()), "n_points": res.n_points, "reproj_error": res.reproj_error,
-                     "seconds": res.seconds["total"], "n_models": res.n_models}
-        valid, keep, reason = fill_gaps(reg, self.max_gap, self.min_frames)
-        if keep is None:
-            where = f" (frames {frame_dir})" if self.pose_source == "sfm" else ""
-            raise self._reject(clip, reason + where)
+            stats["n_registered"] = 0  # until SfM runs
+        if self.pose_source == "rotation_only":
+            fallback = "pose_source rotation_only"
+        elif self.pose_source == "sfm":
+            if self.rotation_fallback and self.max_parallax is not None:
+                try:
+                    frames = self._frames(frame_dir, T)
+                except SfMError as e:
+                    raise self._reject(clip, str(e)) from None
+                _, fallback, parallax = self._low_parallax(frames, K, per["bbox_xywh"])
+            if not fallback:
+                names = [f"{k:06d}.jpg" for k in range(T)]
+                work = build_root / "stages" / self.name / ".work"
+                work.mkdir(parents=True, exist_ok=True)
+                try:
+                    boxes = per["bbox_xywh"] if self.mask_subject else None
+                    res = run_sfm(frame_dir, names, K, (W, H), work_dir=work, subject_boxes=boxes, **self.sfm_options)
+                except SfMError as e:
+                    if not self.rotation_fallback:
+                        raise self._reject(clip, str(e)) from None
+                    fallback = f"SfM failed: {e}"
+                else:
+                    R, t, reg = res.R_c2w, res.t_c2w, res.registered
+                    stats = {"n_registered": int(reg.sum()), "n_points": res.n_points,
+                             "reproj_error": res.reproj_error, "seconds": res.seconds["total"],
+                             "n_models": res.n_models}
+        if not fallback:
+            valid, keep, reason = fill_gaps(reg, self.max_gap, self.min_frames)
+            if keep is None:
+                where = f" (frames {frame_dir})" if self.pose_source == "sfm" else ""
+                if self.pose_source != "sfm" or not self.rotation_fallback:
+                    raise self._reject(clip, reason + where)
+                fallback = reason
+        if fallback:
+            return self._rotation_only(clip, build_root, ing, per, gt, frames, fallback, stats, parallax)
         a, b = keep
         R, t = interpolate_poses(R, t, reg, valid & (np.arange(T) >= a) & (np.arange(T) < b))
         use = reg.copy()
@@ -410,6 +483,51 @@ class CameraStage(Stage):
             if self.pose_source == "sfm" and np.isfinite(res.median_depth) and res.median_depth > 0:
                 t = t * (self.real_scene_depth / res.median_depth)  # nominal metres, see docs
         R[~valid], t[~valid] = np.eye(3), 0.0
+        return self._write(clip, build_root, ing, per, gt, R, t, t, reg, valid, (a, b), stats, source, parallax)
+
+    def _rotation_only(self, clip, build_root, ing, per, gt, frames, why: str, stats, parallax):
+        """The rotation-only path: chained rotations (rotation.estimate_rotations) → labels with an
+        unknown direction. Rejects when the longest chain is shorter than `min_frames`."""
+        frame_dir = build_root / "stages" / "ingest" / clip.clip_id
+        ts, K = ing["timestamps"].astype(float), ing["K"].astype(float)
+        T = len(ts)
+        try:
+            frames = frames if frames is not None else self._frames(frame_dir, T)
+        except SfMError as e:
+            raise self._reject(clip, str(e)) from None
+        rot = estimate_rotations(frames, K, per["bbox_xywh"], **self.rotation_options)
+        a, b = (int(np.flatnonzero(rot.valid)[0]), int(np.flatnonzero(rot.valid)[-1]) + 1)
+        if b - a < self.min_frames:
+            fails = "; ".join(rot.reasons)
+            raise self._reject(clip, f"{why}; rotation-only fallback: longest chain of rotations {b - a} < "
+                                     f"min_frames {self.min_frames} ({fails}) (frames {frame_dir})")
+        R = rot.R_c2w.copy()
+        valid = rot.valid.copy()
+        use = valid.copy()
+        if gt is not None:  # the world orientation of the chain from GT, as SfM's similarity does
+            gi = ing["gt_index"]
+            Rs = align_rotations(R[use], gt["R_c2w"][gi][use].astype(float))
+            R = np.einsum("ij,tjk->tik", Rs, R)
+        else:
+            up = subject_up(R, per["keypoints3d"], use) if frame3d_is_camera(per) else None
+            R, _, _ = gravity_align(R, np.zeros((T, 3)), use, up)
+        R[~valid] = np.eye(3)
+        t = np.zeros((T, 3))  # unknown: no translation on this path (labels: the rest convention)
+        t_shot = t
+        if str(per["keypoints3d_frame"]) == "world":  # the shot needs the camera in the subject's frame
+            t_shot = camera_centres_from_subject(R, per["keypoints3d"], per["keypoints2d"], per["confidence"], K)
+        stats = dict(stats, seconds=stats["seconds"] + rot.seconds)
+        extra = {"rotation_model": rot.model, "rotation_n_inliers": rot.n_inliers, "fallback_reason": why}
+        return self._write(clip, build_root, ing, per, gt, R, t, t_shot, rot.valid, valid, (a, b), stats,
+                           "rotation_only", parallax, extra)
+
+    def _write(self, clip, build_root, ing, per, gt, R, t, t_shot, reg, valid, keep, stats, source, parallax,
+               extra=None):
+        """Labels, shot and the stage-4 cache of poses R, t (t_shot: the camera centres for the shot)."""
+        ts, K = ing["timestamps"].astype(float), ing["K"].astype(float)
+        W, H = (int(v) for v in ing["image_size"])
+        T = len(ts)
+        a, b = keep
         sl = slice(a, b)
         height_px = per["bbox_xywh"][:, 3].astype(float)  # (T,)
         motion = np.full((T, 7), np.nan)
@@ -419,17 +537,21 @@ class CameraStage(Stage):
         shot_gt = np.full((T, 5), np.nan)
         gt_speed = np.full(T, np.nan)
         frame3d = str(per["keypoints3d_frame"])
-        shot[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R[sl], t[sl], K,
+        shot[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R[sl], t_shot[sl], K,
                                  (W, H), self.height_prior)
         if gt is not None:
+            gi = ing["gt_index"]
+            R_gt, t_gt = gt["R_c2w"][gi].astype(float), gt["t_c2w"][gi].astype(float)
             motion_gt[sl] = camera_motion_labels(R_gt[sl], t_gt[sl], ts[sl], height_px[sl], H, self.rest_eps)
             _, gt_speed[sl] = velocity_direction(R_gt[sl], t_gt[sl], ts[sl], self.rest_eps)
             shot_gt[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R_gt[sl],
                                         t_gt[sl], K, (W, H), self.height_prior)
+        extra = dict(extra or {})
+        n = max(T - 1, 0)
         atomic_save_npz(
             self.output_path(build_root, clip.clip_id),
             R_c2w=R.astype(np.float64),               # (T, 3, 3) identity where not valid
-            t_c2w=t.astype(np.float64),               # (T, 3)
+            t_c2w=t.astype(np.float64),               # (T, 3) zero where not valid and on the rotation-only path
             registered=reg,                           # (T,) bool
             valid=valid,                              # (T,) bool, registered or interpolated
             keep=np.array([a, b], np.int64),          # frames [a, b) are written
@@ -438,13 +560,18 @@ class CameraStage(Stage):
             shot=shot.astype(np.float32),             # (T, 5)
             shot_gt=shot_gt.astype(np.float32),
             gt_speed=gt_speed.astype(np.float32),     # (T,) GT camera speed (m/s), NaN for real clips
-            pose_source=np.array(self.pose_source),
+            pose_source=np.array(source),             # "sfm" | "gt" | "rotation_only"
+            direction_valid=valid & (source != "rotation_only"),  # (T,) the direction label is measured
+            fallback_reason=np.array(str(extra.get("fallback_reason", ""))),
+            parallax=np.asarray(parallax, np.float64),  # (n,) per frame pair `parallax_stride` apart, rad
+            rotation_model=np.asarray(extra.get("rotation_model", np.full(n, "", "<U9"))),  # (T-1,)
+            rotation_n_inliers=np.asarray(extra.get("rotation_n_inliers", np.zeros(n, np.int64)), np.int64),
             sfm_n_registered=np.int64(stats["n_registered"]), sfm_n_points=np.int64(stats["n_points"]),
             sfm_reproj_error=np.float64(stats["reproj_error"]), sfm_seconds=np.float64(stats["seconds"]),
             sfm_n_models=np.int64(stats["n_models"]),
         )
         return {"frames": b - a, "registered": f"{int(reg.sum())}/{T}", "interpolated": int((valid & ~reg).sum()),
-                "sfm_s": round(float(stats["seconds"]), 2)}
+                "sfm_s": round(float(stats["seconds"]), 2), "pose_source": source}
 
 
 # -- incremental mapping seeded from an essential-matrix pose -------------------------------------

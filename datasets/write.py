@@ -186,7 +186,7 @@ def clip_frames(build_root: Path, clip: ClipRef, default_styles: list[str] | Non
 
     meta = {"clip_id": clip.clip_id, "source": clip.source or clip.path, "kind": clip.kind,
             "styles": styles, "task": task, "segments": segments_of(sid[a:b]), "frames": b - a,
-            "keep": [a, b]}
+            "keep": [a, b], "pose_source": str(cam["pose_source"]) if "pose_source" in cam else "unknown"}
     return frames, meta
 
 
@@ -250,7 +250,7 @@ class WriteStage:
                 extras.append({"episode_index": ep, "clip_id": meta["clip_id"], "source": meta["source"],
                                "split": splits.get(clip.clip_id, "train"), "styles": meta["styles"],
                                "segments": meta["segments"], "fps": self.fps, "keep": meta["keep"],
-                               "kind": meta["kind"]})
+                               "kind": meta["kind"], "pose_source": meta["pose_source"]})
             ds.finalize()
         except BaseException:
             try:  # stop lerobot's writer threads and buffers before deleting what they write to

@@ -395,11 +395,6 @@ def plan_text(specs: Sequence[RunSpec], index: RunIndex) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_summary(hit: dict[str, Any]) -> dict[str, Any]:
-    """What a task records about a run it evaluated: its checkpoint and identity."""
-    return {"checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"]}
-
-
 # -- evaluation data -----------------------------------------------------------------------------
 def eval_episodes(root: str, repo_id: str, keys: list[str], split: str = "test") -> tuple[list[W.Episode], str]:
     """Episodes of the evaluation split; falls back to 'val' (then 'train') when it is empty, and says so.

@@ -21,7 +21,7 @@ motions:
   bvh_fraction: 0.4            # share of clips animated from BVH files
   procedural: [stand_turn, walk, run, jump, gesture]
   aliases: {}                  # extra joint-name aliases per body joint, e.g. {l_shoulder: [LArm]}
-  up_axis: y
+  up_axis: auto                # auto: the file axis along which head and feet are farthest apart; or x/y/z/-y ...
 limits:
   v_max: 8.0                   # m/s
   a_max: 4.0                   # m/s^2

@@ -4,6 +4,11 @@
 # on the fly); null = the runs found under `ckpt` (style fg_bg_att, motion proposed / duan, no held-out styles,
 # lowest seed); nothing is trained: a missing model skips its policy with the mimicam-train command that makes it.
 # Subject height, drone limits, safety radius, field of view and world come from configs/dataset/synthetic.yaml.
+# Imitation score (issue #17): style success = the geometric test of the demo's style on the flown path
+# relative to the subject (thresholds: datasets/synthetic/style_tests.py StyleThresholds, shared with the
+# renderer's style checks), subject-frame path error, lost fraction minus the demo's; the learned judge
+# uses the learned policies' style extractor (or style_ckpt) when there is one. Calibration of the
+# model-free policies: `python -m mimicam.eval.flight.task <out> --seeds 4 --seconds 6`.
 _target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]

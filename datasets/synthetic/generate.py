@@ -25,7 +25,7 @@ import numpy as np
 
 from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
-from mimicam.datasets.synthetic.bvh import joint_map, load_bvh
+from mimicam.datasets.synthetic.bvh import bvh_body, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
 from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth
 from mimicam.datasets.synthetic.render import postprocess, random_look, render_frame
@@ -110,8 +110,8 @@ class SyntheticDataset:
         for f in self.bvh_files():
             if not Path(f).is_file():
                 raise SynthConfigError(f"BVH file {f} does not exist")
-            # parse and map now, so a bad file fails before any rendering (BvhError names it)
-            joint_map(load_bvh(f), self.motions.get("aliases") or None)
+            # parse, map and check plausibility now, so a bad file fails before any rendering (BvhError names it)
+            bvh_body(load_bvh(f), 1.75, self.motions.get("aliases") or None, self.motions.get("up_axis", "auto"))
 
     def bvh_files(self) -> list[str]:
         files = self.motions.get("bvh_files")
@@ -183,7 +183,7 @@ def _subject_motion(spec: SyntheticDataset, rng, times, height, styles):
     if bvh_files and rng.uniform() < bvh_fraction:
         f = str(rng.choice(bvh_files))
         return bvh_motion(rng, times, height, f, aliases=spec.motions.get("aliases") or None,
-                          up_axis=spec.motions.get("up_axis", "y"))
+                          up_axis=spec.motions.get("up_axis", "auto"))
     pool = [k for k in procedural if k in MOVING_MOTIONS] if need_moving else procedural
     kind = str(rng.choice(pool or procedural))
     return procedural_motion(rng, times, height, kind)

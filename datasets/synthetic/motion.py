@@ -197,9 +197,10 @@ def procedural_motion(rng: np.random.Generator, times: np.ndarray, height: float
 
 # ---------------------------------------------------------------- BVH motions re-rooted on a path
 def bvh_motion(rng: np.random.Generator, times: np.ndarray, height: float, bvh_path: str,
-               path: str | None = None, aliases: dict | None = None, up_axis: str = "y") -> SubjectMotion:
+               path: str | None = None, aliases: dict | None = None, up_axis: str = "auto") -> SubjectMotion:
     """A BVH motion, its own root path and heading replaced by a generated path at the BVH's mean
-    horizontal speed (so the feet do not slide); looped with a short cross-fade when too short."""
+    horizontal speed (so the feet do not slide); looped with a short cross-fade when too short.
+    An implausible motion (see `bvh.bvh_body`) raises `BvhError` naming the file and the check."""
     bvh = load_bvh(bvh_path)
     body = bvh_body(bvh, height, aliases, up_axis)                   # (F, 16, 3)
     F, dt = body.shape[0], bvh.frame_time

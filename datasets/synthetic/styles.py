@@ -6,6 +6,11 @@ Every style is a function `(rng, ref, i0, start, limits) -> (positions (T, 3), R
 given (mixed clips) the style starts from that camera position. Mixed clips blend consecutive
 styles over a transition window in polar coordinates around the subject (so the camera goes round
 the subject, never through it) with a smoothstep weight: position and velocity stay continuous.
+
+The geometric test of each style, restating the parameters below with the slack a flown camera needs,
+lives in `style_tests.py` (shared with the flight score, eval/flight/score.py); change a style's
+parameters here and its thresholds there together (tests/datasets/synthetic/test_styles.py checks that
+every style's clips pass their own test and fail the others').
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ from mimicam.eval.flight.fly import LEARNED
 from mimicam.eval.flight.sim import FlightError
 
 STYLE_VARIANT = "fg_bg_att"
-#: policy -> (motion predictor variant, extra mimicam-train overrides, default ckpt_dir name)
-MOTION_RUNS = {"proposed": ("proposed", "", "motion"), "duan": ("duan", " model=motion_predictor_duan", "motion_duan")}
+#: policy -> motion predictor variant
+MOTION_RUNS = {"proposed": "proposed", "duan": "duan"}
 
 
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
@@ -97,36 +97,46 @@ def find_motion(ckpt_root: str | None, variant: str, style_ckpt: str) -> str | N
     return str((match or found)[0]["path"])
 
 
-def _root_hint(ckpt_root: str | None) -> tuple[str, str]:
-    if ckpt_root:
-        return str(ckpt_root).rstrip("/"), ""
-    return "checkpoints", " and pass ckpt=checkpoints"
+def _command(spec, ckpt_root: str | None, dataset: dict | None, style_ckpt: str | None = None) -> str:
+    """The `mimicam-train` command of a missing run: the same one `mimicam-eval task=plan` prints."""
+    import shlex
+
+    root = str(ckpt_root).rstrip("/") if ckpt_root else "checkpoints"
+    ds = dataset or {}
+    argv = spec.argv(root, ds.get("root") or "<dataset root>", ds.get("repo_id") or "mimicam/synthetic",
+                     style_ckpt=style_ckpt)
+    tail = "" if ckpt_root else " and pass ckpt=checkpoints"
+    return f"`{shlex.join(argv)}`{tail}"
 
 
-def missing_style(ckpt_root: str | None) -> str:
-    root, tail = _root_hint(ckpt_root)
+def missing_style(ckpt_root: str | None, dataset: dict | None = None) -> str:
+    from mimicam.eval.runs import RunSpec
+
     where = f"under ckpt={ckpt_root}" if ckpt_root else "(no style_ckpt and no ckpt given)"
     return (f"no style extractor ({STYLE_VARIANT}, no held-out styles) {where}; make it with "
-            f"`mimicam-train recipe=style ckpt_dir={root}/style`{tail}, or pass style_ckpt=...")
+            f"{_command(RunSpec('style', STYLE_VARIANT, 0), ckpt_root, dataset)}, or pass style_ckpt=...")
 
 
-def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str) -> str:
-    variant, extra, name = MOTION_RUNS[policy]
-    root, tail = _root_hint(ckpt_root)
+def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str, dataset: dict | None = None) -> str:
+    from mimicam.eval.runs import RunSpec
+
+    variant = MOTION_RUNS[policy]
     where = f"under ckpt={ckpt_root}" if ckpt_root else "(no ckpt given)"
     arg = "motion_ckpt" if policy == "proposed" else "duan_ckpt"
-    return (f"no {variant} motion predictor (no held-out styles) {where}; make it with `mimicam-train recipe=motion"
-            f"{extra} recipe.data.style_ckpt={style_ckpt} ckpt_dir={root}/{name}`{tail}, or pass {arg}=...")
+    spec = RunSpec("motion", variant, 0, style=RunSpec("style", STYLE_VARIANT, 0))
+    return (f"no {variant} motion predictor (no held-out styles) {where}; make it with "
+            f"{_command(spec, ckpt_root, dataset, style_ckpt)}, or pass {arg}=...")
 
 
 def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: str | None, *,
-                   ckpt_root: str | None, export_dir: Path) -> dict[str, tuple[str, str] | str]:
+                   ckpt_root: str | None, export_dir: Path, dataset: dict | None = None
+                   ) -> dict[str, tuple[str, str] | str]:
     """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "_style_ckpt": the style
     extractor used (or absent)}; given paths first, then the runs found under `ckpt_root`."""
     if style_ckpt is None:
         style_ckpt = find_style(ckpt_root)
         if style_ckpt is None:
-            return {m: missing_style(ckpt_root) for m in LEARNED}
+            return {m: missing_style(ckpt_root, dataset) for m in LEARNED}
     style_ckpt = str(style_ckpt)
     exported_style = Path(style_ckpt).suffix == ".pt"
     out: dict[str, Any] = {}
@@ -138,9 +148,9 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
                            "too (an exported file is not matched to the runs under ckpt)")
             continue
         if given is None:
-            given = find_motion(ckpt_root, MOTION_RUNS[method][0], style_ckpt)
+            given = find_motion(ckpt_root, MOTION_RUNS[method], style_ckpt)
             if given is None:
-                out[method] = missing_motion(method, ckpt_root, style_ckpt)
+                out[method] = missing_motion(method, ckpt_root, style_ckpt, dataset)
                 continue
         style_pt = style_pt or export_if_needed(style_ckpt, export_dir, "style_extractor")
         out[method] = (style_pt, export_if_needed(str(given), export_dir, f"motion_{method}"))

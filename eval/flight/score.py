@@ -8,6 +8,13 @@ camera-subject distance, safety-sphere violations (frames inside `limits.safety_
 configs/dataset/synthetic.yaml, 2 m), RMS jerk (m/s³, third differences at the render rate), hover
 fraction and decision time. Without feedback: the learned predictor's one-step errors along the
 expert's flight (`open_loop_errors`).
+
+The imitation score (issue #17, `imitation`): `style_success`, whether the flown camera path relative to
+the subject passes the geometric test of the demo's style (datasets/synthetic/style_tests.py, the
+definitions the renderer makes the styles with; a mixed demo per segment); the subject-frame path error
+(`path_error`: DTW-aligned azimuth change, elevation, distance ratio and on-screen size of flown vs demo
+camera); `lost_vs_demo` (lost fraction minus the demo's own); and, given a style extractor, the learned
+judge (`judge_clip`: its class of the flown clip, and its agreement with the geometric verdict).
 """
 
 from __future__ import annotations
@@ -18,6 +25,12 @@ from typing import Any
 import numpy as np
 
 from mimicam.datasets.labels import camera_motion_labels
+from mimicam.datasets.synthetic.style_tests import (
+    SubjectFramePath,
+    segment_frames,
+    style_passes,
+    subject_frame_path,
+)
 from mimicam.eval.flight.sim import FlightRecord
 from mimicam.models.style_extractor import SNIPPET_LENGTH
 
@@ -133,7 +146,10 @@ def open_loop_errors(learned, expert: FlightRecord, fps: float, height: int, str
 
 def summarise(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]) -> dict[str, dict[str, float]]:
     """Per policy over the demos it flew: the mean of each SUMMARY_KEYS metric, except min distance (the
-    worst demo) and safety violations (frames, all demos); the open-loop errors' means where every demo has them."""
+    worst demo) and safety violations (frames, all demos); the open-loop errors' means where every demo has them.
+    Where every demo has the imitation score: the means of IMITATION_KEYS and PATH_KEYS, `style_success_single`
+    (single-style demos) and `style_success_mixed` (share of the mixed demos' segments that pass); the
+    learned judge's JUDGE_KEYS likewise."""
     summary = {}
     for p in policies:
         rows = [per[p] for per in scored.values() if p in per and "skipped" not in per[p]]
@@ -144,4 +160,200 @@ def summarise(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[s
             for k in OPEN_LOOP_KEYS:
                 if all(k in r for r in rows):
                     summary[p][k] = float(np.mean([r[k] for r in rows]))
+            if all("style_segments" in r for r in rows):
+                summary[p] |= {k: float(np.mean([r[k] for r in rows])) for k in IMITATION_KEYS + PATH_KEYS}
+                single = [r["style_success"] for r in rows if len(r["style_segments"]) == 1]
+                mixed = [s["passed"] for r in rows if len(r["style_segments"]) > 1 for s in r["style_segments"]]
+                if single:
+                    summary[p]["style_success_single"] = float(np.mean(single))
+                if mixed:
+                    summary[p]["style_success_mixed"] = float(np.mean(mixed))
+            for k in JUDGE_KEYS:
+                if all(k in r for r in rows):
+                    summary[p][k] = float(np.mean([r[k] for r in rows]))
     return summary
+
+
+def style_success_by_style(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]
+                           ) -> dict[str, dict[str, float]]:
+    """Per policy: the share of passing demos per demo style (single-style demos), `mixed` (share of the
+    mixed demos' segments that pass), `all` (mean style_success over the demos) and `n` per style."""
+    out: dict[str, dict[str, Any]] = {}
+    for p in policies:
+        by: dict[str, list[float]] = {}
+        for per in scored.values():
+            r = per.get(p)
+            if r is None or "skipped" in r or "style_segments" not in r:
+                continue
+            segs = r["style_segments"]
+            key = segs[0]["style"] if len(segs) == 1 else "mixed"
+            by.setdefault(key, []).extend([float(s["passed"]) for s in segs])
+            by.setdefault("all", []).append(float(r["style_success"]))
+        if by:
+            out[p] = {k: float(np.mean(v)) for k, v in by.items()} | {"n": {k: len(v) for k, v in by.items()}}
+    return out
+
+
+# ------------------------------------------------------------------------- imitation score (issue #17)
+#: what the table and the report's summary add per policy (metrics.json summary.<policy>.<key>)
+IMITATION_KEYS = ("style_success", "path_error", "lost_vs_demo")
+PATH_KEYS = ("path_error", "path_azimuth_deg", "path_elevation_deg", "path_distance_ratio", "path_size")
+JUDGE_KEYS = ("judge_success", "judge_agreement")
+#: the subject-frame path error's units: a difference of one unit in every component costs 1
+#: (azimuth change 90°, elevation 30°, distance a factor 2, on-screen height a quarter of the frame)
+PATH_SCALES = {"azimuth_deg": 90.0, "elevation_deg": 30.0, "log_distance": float(np.log(2.0)), "size": 0.25}
+#: Sakoe-Chiba band of the path DTW, as a share of the longer path: the alignment may shift progress,
+#: not map a clip's start onto its end
+PATH_DTW_BAND = 0.25
+
+
+def subject_path(rec: FlightRecord, scene) -> SubjectFramePath:
+    """The flown (or demo) camera path of `rec` relative to the subject of `scene` (datasets/synthetic/
+    style_tests.py `SubjectFramePath`: the renderer's smoothed subject centre and heading)."""
+    from mimicam.datasets.synthetic.styles import subject_ref
+
+    n = len(rec.positions)
+    return subject_frame_path(scene.motion.times[:n], np.asarray(rec.positions, float), np.asarray(rec.R_c2w, float),
+                              _take_ref(subject_ref(scene.motion), n))
+
+
+def _take_ref(ref, n: int):
+    from dataclasses import replace
+
+    return replace(ref, times=ref.times[:n], centre=ref.centre[:n], smooth=ref.smooth[:n], heading=ref.heading[:n],
+                   speed=ref.speed[:n])
+
+
+def judged_segments(segments: Sequence[dict], n_labelled: int, n_flown: int) -> list[tuple[str, np.ndarray]]:
+    """(style, flown frame indices) per labelled segment ({"style", "start", "end", "transition"} of a
+    clip of n_labelled frames, as `styles.CameraTrajectory.segments`), the frames mapped onto a flight of
+    n_flown frames at the same relative progress; `style_tests.segment_frames` picks the frames."""
+    out = []
+    for k, seg in enumerate(segments):
+        idx = segment_frames(list(segments), k)
+        if n_labelled != n_flown:
+            idx = np.unique(np.rint(idx * (n_flown - 1) / max(n_labelled - 1, 1)).astype(int))
+        out.append((str(seg["style"]), idx[(idx >= 0) & (idx < n_flown)]))
+    return out
+
+
+def style_success(path: SubjectFramePath, segments: Sequence[tuple[str, np.ndarray]]) -> dict[str, Any]:
+    """The geometric verdict (style_tests.style_passes) of a flown path: a single-style clip on all its
+    frames, a mixed one per segment (amounts scaled by the segment's share). `style_success` = the share
+    of segments that pass; `style_segments`: each segment's style, frames, verdict and failed criteria."""
+    n = len(path)
+    rows = []
+    for style, idx in segments:
+        if len(segments) == 1:
+            ok, det = style_passes(style, path)
+        else:
+            ok, det = style_passes(style, path, idx, n)
+        rows.append({"style": style, "start": int(idx[0]) if len(idx) else 0, "end": int(idx[-1]) + 1 if len(idx) else 0,
+                     "passed": bool(ok), "failed": {k: [d["value"], d["op"], d["threshold"]] for k, d in det.items()
+                                                    if not d["ok"]}})
+    return {"style_success": float(np.mean([r["passed"] for r in rows])) if rows else 0.0, "style_segments": rows}
+
+
+def path_features(path: SubjectFramePath, box_h: Sequence[float], height: int) -> np.ndarray:
+    """Per frame (T, 4): azimuth change since the first frame (deg, about the subject from its direction
+    of travel, as the orbit test), elevation (deg), log distance (m), on-screen box height / H."""
+    P = path.travel_positions()
+    az = np.degrees(np.unwrap(np.arctan2(P[:, 1], P[:, 0])))
+    el = np.degrees(path.elevation())
+    d = np.log(np.maximum(path.distance(), 1e-3))
+    size = np.asarray(box_h, float)[:len(P)] / float(height)
+    return np.stack([az - az[0], el, d, size], 1)
+
+
+def path_error(flown: np.ndarray, demo: np.ndarray) -> dict[str, float]:
+    """DTW-aligned subject-frame path error of flown vs demo `path_features` (N, 4), (M, 4): the warping
+    path of multi-dimensional DTW on the features in PATH_SCALES units (band PATH_DTW_BAND), then along it
+    the mean |Δ azimuth change| (deg), |Δ elevation| (deg), distance ratio (mean of max(d_f/d_d, d_d/d_f)),
+    |Δ size| (share of H), and `path_error` = the mean over the four of their differences in PATH_SCALES
+    units. The flown path is also compared mirrored (azimuth change negated: an orbit the other way
+    round, a pass on the other side) and the better of the two kept."""
+    from mimicam.models.matching import match_snippets_dtw
+
+    scale = np.array([PATH_SCALES["azimuth_deg"], PATH_SCALES["elevation_deg"], PATH_SCALES["log_distance"],
+                      PATH_SCALES["size"]])
+    band = max(2, int(np.ceil(PATH_DTW_BAND * max(len(flown), len(demo)))) + abs(len(flown) - len(demo)))
+    best = None
+    for sign in (1.0, -1.0):
+        f = flown * np.array([sign, 1.0, 1.0, 1.0])
+        wp = np.asarray(match_snippets_dtw(f / scale, demo / scale, window=band))  # (L, 2)
+        diff = np.abs(f[wp[:, 0]] - demo[wp[:, 1]])  # (L, 4)
+        cost = float(np.mean(diff / scale))
+        if best is None or cost < best[0]:
+            best = (cost, diff)
+    cost, diff = best
+    return {"path_error": cost, "path_azimuth_deg": float(diff[:, 0].mean()), "path_elevation_deg": float(diff[:, 1].mean()),
+            "path_distance_ratio": float(np.exp(diff[:, 2]).mean()), "path_size": float(diff[:, 3].mean())}
+
+
+def lost_mask(rec: FlightRecord, size: tuple[int, int]) -> np.ndarray:
+    """Frames (N,) whose skeleton centre is behind the camera or off the frame (as `screen_errors`)."""
+    W, H = size
+    xy = np.asarray(rec.screen_xy, float)
+    return ~np.isfinite(xy).all(1) | (xy[:, 0] < 0) | (xy[:, 0] >= W) | (xy[:, 1] < 0) | (xy[:, 1] >= H)
+
+
+def imitation(flown: FlightRecord, demo: FlightRecord, scene, demo_scene, segments: Sequence[tuple[str, np.ndarray]],
+              size: tuple[int, int]) -> dict[str, Any]:
+    """The imitation score of one flight (issue #17): `style_success` (+ `style_segments`), the path
+    error (PATH_KEYS) of the flown vs the demo camera path in the subject frame, and `lost_vs_demo` =
+    the flight's lost fraction minus the demo's own (`demo_lost_fraction`). `segments`: (style, flown
+    frames) to judge (`judged_segments`)."""
+    fp, dp = subject_path(flown, scene), subject_path(demo, demo_scene)
+    out = style_success(fp, segments)
+    out |= path_error(path_features(fp, flown.box_h, size[1]), path_features(dp, demo.box_h, size[1]))
+    lost_f, lost_d = float(np.mean(lost_mask(flown, size))), float(np.mean(lost_mask(demo, size)))
+    out["demo_lost_fraction"] = lost_d
+    out["lost_vs_demo"] = lost_f - lost_d
+    return out
+
+
+# --------------------------------------------------------------------------------- the learned judge
+def load_judge(path: str | None):
+    """The style extractor that judges flown clips: an exported `.pt` (torch.jit.load) or a checkpoint
+    folder / root (eager); None stays None (no learned judge)."""
+    if path is None:
+        return None
+    import torch
+
+    if str(path).endswith(".pt"):
+        return torch.jit.load(str(path), map_location="cpu").eval()
+    from mimicam.core import checkpoint as ck
+
+    return ck.load_model(path).eval()
+
+
+def judge_clip(extractor, rec: FlightRecord, segments: Sequence[tuple[str, np.ndarray]]) -> list[str]:
+    """The style extractor's class of each segment of a flown clip (its fg / bg_motion features at the
+    sampled frames inside the segment's frames, cut into snippets as the policy's demo): style names."""
+    import torch
+
+    from mimicam.datasets.geometry import STYLE_NAMES
+    from mimicam.eval.flight.fly import demo_snippets
+
+    sampled = np.asarray(rec.sampled)
+    fg = np.asarray(rec.fg, np.float32)  # (D, 6)
+    bg = np.asarray(rec.bg_motion, np.float32).reshape(len(fg), -1)  # (D, 128)
+    out = []
+    for _, idx in segments:
+        keep = np.isin(sampled, idx) if len(segments) > 1 else np.ones(len(sampled), bool)
+        if not keep.any():
+            keep = np.ones(len(sampled), bool)
+        f, b = demo_snippets(fg[keep], bg[keep])
+        with torch.no_grad():
+            logits = extractor(torch.from_numpy(f)[None], torch.from_numpy(b)[None], torch.ones(1, len(f), dtype=torch.bool))
+        out.append(STYLE_NAMES[int(torch.as_tensor(logits).reshape(-1).argmax())])
+    return out
+
+
+def judge_scores(judged: Sequence[str], style_rows: Sequence[dict]) -> dict[str, Any]:
+    """`judge_styles` (the extractor's class per segment), `judge_success` (share of segments it calls
+    the demo's style) and `judge_agreement` (share where that verdict equals the geometric one)."""
+    hit = [j == r["style"] for j, r in zip(judged, style_rows)]
+    agree = [h == r["passed"] for h, r in zip(hit, style_rows)]
+    return {"judge_styles": list(judged), "judge_success": float(np.mean(hit)) if hit else 0.0,
+            "judge_agreement": float(np.mean(agree)) if agree else 0.0}

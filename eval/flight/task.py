@@ -9,6 +9,14 @@ seed: other world, subject, clothes and motion; eval/flight/scene.py). Each poli
 Outputs under `<run>/flight/`: metrics.json, table.md, `<demo>.mp4` (demo | each policy), plots.
 The 3D paths of subject, demo camera (aligned to the new subject's start) and flown cameras go to the
 run's rerun recording.
+
+The imitation score (issue #17; eval/flight/score.py `imitation`): each flight's style success (the
+geometric test of the demo's style, datasets/synthetic/style_tests.py), subject-frame path error and
+lost fraction relative to the demo's, plus the learned judge when a style extractor is at hand (the
+learned policies' exported extractor, else `style_ckpt`). A mixed demo is judged per segment: a policy
+on the demo's labelled segments at the same relative progress (what it was told to imitate), the
+expert on its own scene's labelled segments (the scripted camera switches there). `calibrate` flies the
+baselines over several seeds and reports their pass rates.
 """
 
 from __future__ import annotations
@@ -24,11 +32,23 @@ from tqdm import tqdm
 
 from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.synthetic.style_tests import thresholds_dict
 from mimicam.datasets.synthetic.styles import subject_ref
 from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
-from mimicam.eval.flight.score import open_loop_errors, score, summarise
+from mimicam.eval.flight.score import (
+    imitation,
+    judge_clip,
+    judge_scores,
+    judged_segments,
+    load_judge,
+    open_loop_errors,
+    score,
+    style_success_by_style,
+    subject_path,
+    summarise,
+)
 from mimicam.eval.flight.sim import FlightError, FlightRecord
 from mimicam.eval.flight.video import write_side_by_side
 
@@ -73,12 +93,15 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     radius = spec.limits.safety_distance
     models = {}
     if any(p in LEARNED for p in policies):
-        models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root, export_dir=out_dir / "export")
+        models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root,
+                                export_dir=out_dir / "export", dataset=dataset)
         for p in policies:
             if p in LEARNED and isinstance(models.get(p), str):
                 print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)
+    judge, judge_info = _judge(models, style_ckpt)
     demos = [[s] for s in styles] + [list(m) for m in mixed]
     results: dict[str, dict[str, Any]] = {}
+    topview: dict[str, dict[str, Any]] = {}
     for i, demo_styles in enumerate(tqdm(demos, desc="flight demos", disable=not progress)):
         name = "+".join(demo_styles)
         secs = seconds if len(demo_styles) == 1 else max(seconds, mixed_seconds)
@@ -109,10 +132,23 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
             flights[pol_name] = rec
             per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
+            # what the flight is judged on: the expert its own scene's segments, a policy the demo's
+            labelled = scene if pol_name == "expert" else demo_scene
+            judged = judged_segments(labelled.expert.segments, labelled.n_frames, len(rec.positions))
+            per[pol_name] |= imitation(rec, demo_rec, scene, demo_scene, judged, scene.size)
+            if judge is not None:
+                per[pol_name] |= judge_scores(judge_clip(judge, rec, judged), per[pol_name]["style_segments"])
         if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
             for pol_name in (p for p in LEARNED if p in flights):
                 pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {})
                 per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
+        if judge is not None:
+            per["_scene"]["demo_judged"] = judge_clip(judge, demo_rec, judged_segments(
+                demo_scene.expert.segments, demo_scene.n_frames, demo_scene.n_frames))
+        if name not in topview and flights:
+            topview[name] = {"demo": subject_path(demo_rec, demo_scene).travel_positions(),
+                             "flown": {p: subject_path(r, scene).travel_positions() for p, r in flights.items()},
+                             "passed": {p: per[p]["style_success"] for p in flights}}
         results[name] = per
         if video and flights:
             write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
@@ -124,10 +160,14 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
                                    color=(0, 200, 0) if pol_name in LEARNED else (200, 0, 200))
     scored = {d: {p: r for p, r in per.items() if not p.startswith("_")} for d, per in results.items()}
     summary = summarise(scored, policies)
+    by_style = style_success_by_style(scored, policies)
     plots = _plots(out_dir, scored, policies, log)
-    table = table_markdown(scored, policies, summary, radius)
+    if topview:
+        plots["subject_frame_paths"] = _topview_plot(out_dir, topview, policies, log)
+    table = table_markdown(scored, policies, summary, radius, by_style, judge_info)
     (out_dir / "table.md").write_text(table + "\n")
-    metrics = {"summary": summary, "demos": results, "plots": plots,
+    metrics = {"summary": summary, "demos": results, "plots": plots, "style_success_by_style": by_style,
+               "judge": judge_info, "style_thresholds": thresholds_dict(),
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
                           "policies": list(policies),
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
@@ -138,22 +178,45 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     return metrics
 
 
+def _judge(models: dict, style_ckpt: str | None) -> tuple[Any, dict[str, Any]]:
+    """The learned judge: the style extractor the learned policies fly with (exported), else the one
+    found or given (`style_ckpt`); (None, why) when there is none or it does not load."""
+    path = next((v[0] for k, v in models.items() if k in LEARNED and isinstance(v, tuple)), None)
+    path = path or models.get("_style_ckpt") or style_ckpt
+    if path is None:
+        return None, {"extractor": None, "note": "no style extractor given or found: no learned judge"}
+    try:
+        return load_judge(str(path)), {"extractor": str(path)}
+    except Exception as e:  # a judge that does not load must not stop the flights
+        print(f"[flight] learned judge off: {path} does not load ({e})", file=sys.stderr)
+        return None, {"extractor": None, "note": f"{path} does not load: {e}"}
+
+
 # ----------------------------------------------------------------------------------------- outputs
 def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str],
-                   summary: dict[str, dict[str, float]] | None = None, radius: float | None = None) -> str:
-    """Markdown: the mean over demos per policy (when `summary` is given), then one row per (demo, policy);
-    `radius`: the safety sphere the violations were counted in (m; default: the synthetic dataset's)."""
+                   summary: dict[str, dict[str, float]] | None = None, radius: float | None = None,
+                   by_style: dict[str, dict[str, Any]] | None = None, judge: dict[str, Any] | None = None) -> str:
+    """Markdown: the mean over demos per policy (when `summary` is given), the style success per demo
+    style (`by_style`, score.style_success_by_style), then one row per (demo, policy); `radius`: the safety
+    sphere the violations were counted in (m; default: the synthetic dataset's); `judge`: the learned
+    judge's source (task `_judge`), named under the style-success table."""
     inside = f"in {scene_spec().limits.safety_distance if radius is None else radius:g} m"
     cols = [("pos px", "position_error_px", 1), ("size", "size_error", 3), ("orient °", "orientation_error_deg", 1),
             ("flow EPE", "flow_epe", 3), ("bg EPE px", "bg_epe_px", 2), ("lost", "lost_fraction", 2), ("centre px", "centre_offset_px", 1),
             ("min dist m", "min_distance_m", 2), (inside, "safety_violations", 0), ("jerk rms", "jerk_rms", 1),
             ("hover", "hover_fraction", 2), ("ms/step", "step_ms", 2)]
+    # the imitation score (issue #17), where the rows have it
+    rows_all = [r for per in results.values() for r in per.values() if isinstance(r, dict) and "skipped" not in r]
+    extra = [c for c in (("style ok", "style_success", 2), ("path err", "path_error", 3), ("lost − demo", "lost_vs_demo", 2),
+                         ("judge ok", "judge_success", 2), ("judge agrees", "judge_agreement", 2))
+             if rows_all and all(c[1] in r for r in rows_all)]
     lines = []
     if summary:
+        head = cols[:-1] + extra
         lines += [f"Mean over the {len(results)} demos (min distance: the worst demo; {inside}: frames, all demos):", "",
-                  "| policy | " + " | ".join(c[0] for c in cols[:-1]) + " |",
-                  "| --- | " + " | ".join("---" for _ in cols[:-1]) + " |"]
-        lines += [f"| {p} | " + " | ".join(f"{summary[p][k]:.{d}f}" for _, k, d in cols[:-1]) + " |"
+                  "| policy | " + " | ".join(c[0] for c in head) + " |",
+                  "| --- | " + " | ".join("---" for _ in head) + " |"]
+        lines += [f"| {p} | " + " | ".join(f"{summary[p][k]:.{d}f}" for _, k, d in head) + " |"
                   for p in policies if p in summary]
         ol = [p for p in policies if p in summary and "open_loop_omega" in summary[p]]
         if ol:
@@ -162,19 +225,67 @@ def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequ
                           f"{p}: ω {summary[p]['open_loop_omega']:.3f} rad/s, direction "
                           f"{summary[p]['open_loop_direction']:.3f} rad, scale {summary[p]['open_loop_scale']:.3f}"
                           for p in ol)]
+        if by_style:
+            keys = [k for k in list(STYLE_NAMES) + ["mixed", "all"] if any(k in v for v in by_style.values())]
+            lines += ["", "Style success (geometric test of the demo's style, datasets/synthetic/style_tests.py; "
+                      "mixed: share of the segments; n: demos or segments):", "",
+                      "| policy | " + " | ".join(keys) + " |", "| --- | " + " | ".join("---" for _ in keys) + " |"]
+            lines += [f"| {p} | " + " | ".join(f"{v[k]:.2f} (n {v['n'][k]})" if k in v else "—" for k in keys) + " |"
+                      for p, v in by_style.items()]
+        if judge is not None:
+            lines += ["", f"Learned judge (the style extractor's class of the flown clip): {judge['extractor']}"
+                      if judge.get("extractor") else f"Learned judge: off ({judge.get('note', 'no style extractor')})"]
         lines += ["", "Per demo (each flown in a new scene):", ""]
-    lines += ["| demo | policy | " + " | ".join(c[0] for c in cols) + " |",
-              "| --- | --- | " + " | ".join("---" for _ in cols) + " |"]
+    body = cols + extra
+    lines += ["| demo | policy | " + " | ".join(c[0] for c in body) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in body) + " |"]
     for demo, per in results.items():
         for pol in policies:
             r = per.get(pol)
             if r is None:
                 continue
             if "skipped" in r:
-                lines.append(f"| {demo} | {pol} | " + " | ".join("—" for _ in cols) + " |")
+                lines.append(f"| {demo} | {pol} | " + " | ".join("—" for _ in body) + " |")
                 continue
-            lines.append(f"| {demo} | {pol} | " + " | ".join(f"{r[k]:.{d}f}" for _, k, d in cols) + " |")
+            lines.append(f"| {demo} | {pol} | " + " | ".join(f"{r[k]:.{d}f}" for _, k, d in body) + " |")
     return "\n".join(lines)
+
+
+def _topview_plot(out_dir: Path, paths: dict[str, dict[str, Any]], policies: Sequence[str], log=None) -> str:
+    """Top view of the demo and flown camera paths relative to the subject (x: its direction of travel,
+    y: its left, metres; the subject at the origin), one panel per demo."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(paths)
+    fig, axes = plt.subplots(1, len(names), figsize=(3.3 * len(names), 3.4), squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, name in zip(axes[0], names):
+        d = paths[name]["demo"]
+        ax.plot(d[:, 0], d[:, 1], "k--", lw=1.4, label="demo")
+        ax.plot(d[:1, 0], d[:1, 1], "ko", ms=3)
+        for i, p in enumerate(q for q in policies if q in paths[name]["flown"]):
+            f = paths[name]["flown"][p]
+            ok = paths[name]["passed"][p]
+            ax.plot(f[:, 0], f[:, 1], color=colours[i % len(colours)], lw=1, label=f"{p} ({ok:.0%} pass)")
+            ax.plot(f[:1, 0], f[:1, 1], "o", color=colours[i % len(colours)], ms=3)
+        ax.plot([0], [0], marker=(3, 0, -90), color="orange", ms=9)  # the subject, facing +x
+        ax.set_aspect("equal", "datalim")
+        ax.set_title(name, fontsize=8)
+        ax.set_xlabel("along travel (m)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.legend(fontsize=5, loc="best")
+    axes[0][0].set_ylabel("left (m)", fontsize=7)
+    fig.suptitle("camera paths relative to the subject (top view; dots: start)", fontsize=8)
+    fig.tight_layout()
+    path = out_dir / "subject_frame_paths.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    if log is not None:
+        log.log_plot("flight/subject_frame_paths", fig, save_png=False)
+    plt.close(fig)
+    return str(path.relative_to(out_dir.parent))
 
 
 def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> dict[str, str]:
@@ -219,3 +330,50 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
     plt.close(fig)
     plots["position_error_over_time"] = str(path.relative_to(out_dir.parent))
     return plots
+
+
+# ----------------------------------------------------------------------------------------- calibration
+def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3), policies: Sequence[str] = ("follow", "best-view", "expert"),
+              styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
+              seconds: float = 6.0, width: int = 160, height: int = 120, progress: bool = False, **kw) -> dict[str, Any]:
+    """The style success of policies that need no model over len(seeds) demos per style (one `run` per
+    seed, each with new demo and flight scenes): {"pass_rate": {policy: {style | "mixed" | "all": share}},
+    "n": {style: demos}, "table_md"}; written to `<run_dir>/calibration.json` and `.md`."""
+    run_dir = Path(run_dir)
+    per_seed = [run(run_dir=run_dir / f"seed_{s}", styles=styles, mixed=mixed, policies=policies, seconds=seconds,
+                    width=width, height=height, seed=int(s), video=False, progress=progress, **kw) for s in seeds]
+    merged = {f"{d} #{s}": per for s, m in zip(seeds, per_seed) for d, per in m["demos"].items()}
+    scored = {d: {p: r for p, r in per.items() if not p.startswith("_")} for d, per in merged.items()}
+    by_style = style_success_by_style(scored, policies)
+    keys = [k for k in list(styles) + ["mixed", "all"] if any(k in v for v in by_style.values())]
+    lines = [f"Style success over {len(seeds)} demos per style ({seconds:g} s, {width}x{height}; mixed: share of "
+             "segments; n: demos or segments)", "", "| policy | " + " | ".join(keys) + " |",
+             "| --- | " + " | ".join("---" for _ in keys) + " |"]
+    lines += [f"| {p} | " + " | ".join(f"{v[k]:.2f} (n {v['n'][k]})" if k in v else "—" for k in keys) + " |"
+              for p, v in by_style.items()]
+    out = {"pass_rate": {p: {k: v[k] for k in keys if k in v} for p, v in by_style.items()},
+           "n": next(iter(by_style.values()))["n"] if by_style else {}, "seeds": list(seeds),
+           "config": {"seconds": seconds, "size": [width, height], "policies": list(policies)},
+           "thresholds": thresholds_dict(), "table_md": "\n".join(lines)}
+    (run_dir / "calibration.json").write_text(json.dumps(out, indent=1, default=json_default))
+    (run_dir / "calibration.md").write_text(out["table_md"] + "\n")
+    return out
+
+
+def _main(argv: Sequence[str] | None = None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="style success of the model-free policies (issue #17 calibration)")
+    ap.add_argument("out", help="folder for the runs, calibration.json and calibration.md")
+    ap.add_argument("--seeds", type=int, default=4, help="demos per style")
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--size", type=int, nargs=2, default=(160, 120))
+    ap.add_argument("--policies", nargs="+", default=["follow", "best-view", "expert"])
+    a = ap.parse_args(argv)
+    res = calibrate(a.out, range(a.seeds), a.policies, seconds=a.seconds, width=a.size[0], height=a.size[1],
+                    progress=True)
+    print(res["table_md"])
+
+
+if __name__ == "__main__":
+    _main()

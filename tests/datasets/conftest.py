@@ -27,7 +27,7 @@ from mimicam.datasets.pipeline import ClipRef
 from mimicam.datasets.sources import IngestStage, discover_clips
 from mimicam.datasets.synthetic.generate import SyntheticDataset, save_npz_deterministic
 from mimicam.datasets.synthetic.generate import write_video as write_bgr_video
-from mimicam.datasets.synthetic.motion import procedural_local
+from mimicam.datasets.synthetic.motion import procedural_local, procedural_motion
 from mimicam.datasets.synthetic.render import postprocess, random_look, render_frame
 from mimicam.datasets.synthetic.world import make_world
 
@@ -255,3 +255,102 @@ def write_video():
     """`write_video(path, frames_rgb, fps)`: RGB frames as an mp4v video (parent folders made)."""
     return _write_video
 
+
+
+# ------------------------------------------------- a given camera path (rotation-only labels, #14)
+
+@dataclass
+class PathClip:
+    """A synthetic clip rendered from a given camera path (`_render_camera_path`)."""
+
+    root: Path        # synthetic dataset folder (manifest.json, clips/<clip_id>)
+    clip: ClipRef
+    fps: float
+    size: tuple[int, int]
+
+
+def _render_camera_path(root: Path, clip_id: str, camera, seconds: float = 4.0, fps: float = 4.0, size=SIZE,
+                        walk_speed: float = 1.2, n_objects: int = 14, height: float = 1.75, seed: int = 0,
+                        style: str = "follow") -> PathClip:
+    """Render with `render_frame` a subject walking a straight line at `walk_speed` m/s, filmed by
+    the camera path `camera(times (T,), subject_centre (T, 3)) -> (R_c2w (T, 3, 3), t_c2w (T, 3))`,
+    in a world whose objects keep clear of both paths; written in the synthetic clip format
+    (docs/interface.md §2) like `_render_nadir`. Rendered at the build's sampling rate (4 fps) so
+    that ingest keeps every frame."""
+    W, H = size
+    K = intrinsics(W, H, float(CONFIG.hfov_deg))
+    rng = np.random.default_rng(seed)
+    n = int(round(seconds * fps))
+    times = np.arange(n) / fps
+    motion = procedural_motion(rng, times, height, "walk", path="straight", speed=walk_speed)
+    R, t_c2w = camera(times, motion.centre())
+    R, t_c2w = np.asarray(R, float), np.asarray(t_c2w, float)
+    world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (t_c2w[:, :2], 2.0)], n_objects=n_objects,
+                       texture_size=1024, centre=0.5 * (motion.root[:, :2].mean(0) + t_c2w[:, :2].mean(0)),
+                       area=60.0, material="grass")
+    look = random_look(rng, height)
+    frames = np.zeros((n, H, W, 3), np.uint8)
+    kp2, vis, inf, box = np.zeros((n, 13, 2)), np.zeros((n, 13), bool), np.zeros((n, 13), bool), np.zeros((n, 4))
+    for i in range(n):
+        img, g = render_frame(world, motion.body[i], K, R[i], t_c2w[i], look, size)
+        frames[i] = postprocess(img, rng, float(CONFIG.effects.noise_sigma))
+        kp2[i], vis[i], inf[i], box[i] = g.keypoints2d, g.visible, g.in_frame, g.bbox_xywh
+    kp3 = motion.keypoints3d
+    gt = {"K": K, "image_size": np.array([W, H], np.int64), "fps": np.float64(fps), "timestamps": times,
+          "R_c2w": R, "t_c2w": t_c2w, "keypoints3d": kp3, "root3d": motion.root, "keypoints2d": kp2,
+          "visible": vis, "in_frame": inf, "bbox_xywh": box, "orientation": upper_body_orientation(kp3, R),
+          "style": np.full(n, STYLE_IDS[style], np.int64), "subject_height": np.float64(height)}
+    d = root / "clips" / clip_id
+    d.mkdir(parents=True)
+    save_npz_deterministic(d / "gt.npz", gt)
+    write_bgr_video(d / "video.mp4", frames, fps)
+    meta = {"clip_id": clip_id, "seed": seed, "index": 0, "styles": [style], "fps": fps, "size": [W, H],
+            "n_frames": n, "segments": [{"style": style, "style_id": STYLE_IDS[style], "start": 0, "end": n}]}
+    (d / "meta.json").write_text(json.dumps(meta))
+    (root / "manifest.json").write_text(json.dumps({"clips": [{"clip_id": clip_id, "styles": [style],
+                                                               "n_frames": n, "fps": fps, "seed": seed}]}))
+    return PathClip(root, discover_clips(root)[0], fps, size)
+
+
+def _walk_axes(centre):
+    """Unit walking direction (3,) of a subject's centre path (T, 3) and the horizontal normal (3,)."""
+    d = centre[-1] - centre[0]
+    d = np.array([d[0], d[1], 0.0]) / max(np.hypot(d[0], d[1]), 1e-9)
+    return d, np.array([-d[1], d[0], 0.0])
+
+
+def _pan_camera(times, centre, distance: float = 9.0, altitude: float = 3.0):
+    """A camera fixed `distance` m beside the middle of the subject's path that pans after it, with
+    a pan and tilt wobble: it only rotates."""
+    from mimicam.datasets.geometry import look_at, rotation_exp
+
+    _, side = _walk_axes(centre)
+    eye = centre.mean(0) * [1.0, 1.0, 0.0] + distance * side + [0.0, 0.0, altitude]
+    wobble = np.stack([0.12 * np.sin(1.6 * times), 0.1 * np.sin(1.1 * times), np.zeros_like(times)], 1)
+    R = np.stack([look_at(eye, c) @ rotation_exp(w) for c, w in zip(centre, wobble)])
+    return R, np.repeat(eye[None], len(times), 0)
+
+
+def _far_follow_camera(times, centre, distance: float = 25.0, altitude: float = 7.0, speed: float = 0.35):
+    """A camera `distance` m from the subject, drifting along its path at `speed` m/s while it pans
+    after it: little translation against the scene depth (low parallax)."""
+    from mimicam.datasets.geometry import look_at
+
+    fwd, side = _walk_axes(centre)
+    eye = centre[0] * [1.0, 1.0, 0.0] + distance * side + [0.0, 0.0, altitude] + speed * times[:, None] * fwd
+    return np.stack([look_at(e, c) for e, c in zip(eye, centre)]), eye
+
+
+@pytest.fixture(scope="session")
+def pan_clip(tmp_path_factory) -> PathClip:
+    """16 frames at 4 fps, 320x240: a camera that only rotates (pans after a subject walking past 9 m
+    away, with a pan and tilt wobble) from a fixed point 3 m above the ground."""
+    return _render_camera_path(tmp_path_factory.mktemp("pan") / "synthetic", "pan", _pan_camera)
+
+
+@pytest.fixture(scope="session")
+def far_follow_clip(tmp_path_factory) -> PathClip:
+    """16 frames at 4 fps, 320x240: a low-parallax follow (camera 25 m away, 7 m up, drifting at
+    0.1 m/s along the walking subject's path while it pans after it, like a hand-held camera)."""
+    return _render_camera_path(tmp_path_factory.mktemp("farfollow") / "synthetic", "farfollow",
+                               lambda times, centre: _far_follow_camera(times, centre, speed=0.1))

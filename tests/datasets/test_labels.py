@@ -135,3 +135,41 @@ def test_accuracy_report_flags_bad_clip():
     assert [b["clip_id"] for b in rep["beyond"]] == ["b"]
     assert "registered only 50%" in rep["beyond"][0]["why"]
     assert "| follow | 5 | 5 |" in report_markdown(rep)
+
+
+def test_accuracy_report_relative_omega_error_and_pose_path():
+    T = 20
+    gt = np.zeros((T, 7))
+    gt[:, 1] = -0.4
+    gt[:, 5] = 1.0
+    sfm_lab = gt.copy()
+    sfm_lab[:, 1] += 0.01                     # 0.01 rad/s off: 2.5 % of |ω|
+    rot_lab = gt.copy()
+    rot_lab[:, 1] += 0.03                     # 0.03 rad/s off: 7.5 %, beyond 0.02
+    rot_lab[:, 3:6] = [0.0, 0.0, 1.0]         # direction unknown: the rest convention
+    still = gt.copy()
+    still[:, :3] = 0.0                        # a camera that does not turn: no relative error
+    clips = [{"clip_id": "s", "style": "follow", "camera_motion": sfm_lab, "camera_motion_gt": gt,
+              "valid": np.ones(T, bool)},
+             {"clip_id": "r", "style": "follow", "camera_motion": rot_lab, "camera_motion_gt": gt,
+              "valid": np.ones(T, bool), "pose_source": "rotation_only", "direction_valid": np.zeros(T, bool)},
+             {"clip_id": "z", "style": "fly-by", "camera_motion": still, "camera_motion_gt": still,
+              "valid": np.ones(T, bool)}]
+    rep = label_accuracy_report(clips)
+    rows = {r["clip_id"]: r for r in rep["clips"]}
+    # the existing keys stay; the relative error and the pose path are added
+    assert rows["s"]["omega_err"] == pytest.approx(0.01) and rows["s"]["omega_err_rel"] == pytest.approx(0.025)
+    assert rows["s"]["pose_source"] == "sfm" and rows["s"]["dir_err_deg"] == pytest.approx(0.0) and rows["s"]["within"]
+    assert rows["r"]["omega_err_rel"] == pytest.approx(0.075) and rows["r"]["pose_source"] == "rotation_only"
+    assert np.isnan(rows["r"]["dir_err_deg"]) and rows["r"]["direction_frames"] == 0 and not rows["r"]["within"]
+    assert np.isnan(rows["z"]["omega_err_rel"])
+    # per style: ω over every frame (median of 0.01 and 0.03 over 40 frames), direction only where measured
+    st = rep["styles"]["follow"]
+    assert st["omega_err"] == pytest.approx(0.02) and st["omega_err_rel"] == pytest.approx(0.05)
+    assert st["dir_err_deg"] == pytest.approx(0.0) and st["frames"] == 2 * T
+    assert rep["pose_sources"] == {"sfm": 2, "rotation_only": 1} and rep["thresholds"]["omega_err_rel"] == 0.05
+    assert [b["clip_id"] for b in rep["beyond"]] == ["r"] and "rotation-only" in rep["beyond"][0]["why"]
+    md = report_markdown(rep)
+    assert "| r | follow | 20 | 0.0300 | – | 7.5% | rotation_only |" in md
+    assert "| follow | 2 | 1 | 40 | 0.0200 | 0.00 | no | 5.0% |" in md
+    assert "Pose paths: rotation_only 1, sfm 2" in md

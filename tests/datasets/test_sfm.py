@@ -134,7 +134,14 @@ def test_camera_stage_interpolates_and_rejects(tmp_path, monkeypatch, orbit_clip
 
     monkeypatch.setattr(sfm, "run_sfm", fake("11100011100111"))
     with pytest.raises(ClipRejected, match="registered 9 of 14.*longest valid run 8 < min_frames 9"):
-        CameraStage(min_frames=9).run(clip, tmp_path)
+        CameraStage(min_frames=9, rotation_fallback=False).run(clip, tmp_path)
+    # with the rotation-only fallback (default) the clip is labelled instead (issue #14)
+    CameraStage(min_frames=9).run(clip, tmp_path)
+    z = load_npz(tmp_path / "stages" / "camera" / "c0.npz")
+    assert str(z["pose_source"]) == "rotation_only" and "registered 9 of 14" in str(z["fallback_reason"])
+    assert int(z["sfm_n_registered"]) == 9 and not z["direction_valid"].any()
+    w, _ = label_errors(z["camera_motion"], z["camera_motion_gt"], z["valid"])
+    assert z["valid"].sum() >= 9 and np.median(w) < 0.05
 
 
 def test_sfm_on_short_rendered_clip(tmp_path, orbit_clip, run_stages):

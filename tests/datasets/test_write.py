@@ -60,6 +60,8 @@ def test_write_reload_and_windows(tmp_path, stage_caches):
     assert [e["split"] for e in extra] == ["train", "val", "test"]
     assert extra[1]["segments"] == [{"style": "fly-by", "style_id": STYLE_IDS["fly-by"], "start": 0, "end": 8}]
     assert extra[0]["source"] == "synthetic:clip0" and extra[0]["fps"] == 4
+    assert [e["pose_source"] for e in extra] == [str(load_npz(tmp_path / "stages" / "camera" / f"clip{i}.npz")
+                                                 ["pose_source"]) for i in range(3)]
     assert not list(tmp_path.glob(".lerobot.tmp-*"))  # temp dir swapped in, nothing left
 
 

@@ -157,6 +157,31 @@ def test_outputs_video_table_report(flown):
     assert "Closed-loop flight" in text and "| orbiting | follow |" in text and "| follow | " in text
 
 
+def test_imitation_score_in_metrics_table_and_plots(flown, models):
+    """Issue #17: style success, subject-frame path error and lost fraction relative to the demo per
+    (demo, policy) and in the summary, the learned judge (the exported extractor the policies fly with),
+    the table's columns and the top-view plot."""
+    run_dir, m = flown
+    for pol in ("proposed", "follow"):
+        s = m["summary"][pol]
+        assert all(math.isfinite(s[k]) for k in ("style_success", "path_error", "lost_vs_demo", "judge_agreement"))
+        assert 0 <= s["style_success"] <= 1 and s["path_error"] >= 0
+        for demo, per in m["demos"].items():
+            r = per[pol]
+            assert len(r["style_segments"]) == (2 if "+" in demo else 1), demo
+            assert [x["style"] for x in r["style_segments"]] == demo.split("+")
+            assert r["style_success"] == np.mean([x["passed"] for x in r["style_segments"]])
+            assert r["lost_vs_demo"] == pytest.approx(r["lost_fraction"] - r["demo_lost_fraction"])
+            assert len(r["judge_styles"]) == len(r["style_segments"]) and set(r["judge_styles"]) <= set(STYLE_NAMES)
+        assert m["style_success_by_style"][pol]["n"]["mixed"] == 2
+    assert m["judge"]["extractor"] == models["style"] and "demo_judged" in m["demos"]["orbiting"]["_scene"]
+    assert m["style_thresholds"]["orbit_sweep_deg"] == 90.0
+    for col in ("| style ok |", "| path err |", "| lost − demo |", "| judge ok |"):
+        assert col in m["table_md"], col
+    assert "| follow | " in m["table_md"].split("Style success")[1]
+    assert (run_dir / m["plots"]["subject_frame_paths"]).stat().st_size > 1000
+
+
 def _scene(style="follow", seed=11):
     return make_scene([style], seed, SECONDS, W, H)
 
@@ -375,11 +400,12 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     got = M.resolve_models(None, None, None, ckpt_root=str(empty), export_dir=r)
     assert set(got) == {"proposed", "duan"} and not calls  # nothing exported, nothing trained
     for m in ("proposed", "duan"):
-        assert f"mimicam-train recipe=style ckpt_dir={empty}/style" in got[m] and "fg_bg_att" in got[m]
+        assert "mimicam-train recipe=style model=style_fg_bg_att seed=0" in got[m]
+        assert f"ckpt_dir={empty}/style/fg_bg_att/seed_0" in got[m]
     assert "ckpt=checkpoints" in M.resolve_models(None, None, None, ckpt_root=None, export_dir=r)["proposed"]
     listed[:] = [x for x in listed if x["run"]["variant"] != "duan"]
     got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r)
     assert isinstance(got["proposed"], tuple)
-    assert (f"mimicam-train recipe=motion model=motion_predictor_duan recipe.data.style_ckpt={r / 'style_s0'} "
-            f"ckpt_dir={r}/motion_duan") in got["duan"]
+    assert "mimicam-train recipe=motion model=motion_predictor_duan seed=0" in got["duan"]
+    assert f"ckpt_dir={r}/motion/duan/seed_0 recipe.data.style_ckpt={r / 'style_s0'}" in got["duan"]
 

@@ -20,3 +20,19 @@ seed: ${seed}
 height_prior: 1.8       # metres, subject height for the shot feature of real clips (thesis §4.2.3)
 rest_eps: 1.0e-3        # speed (units/s) below which the direction label repeats the previous one
 real_scene_depth: 10.0  # real clips: SfM scale set so the median point depth is this (nominal metres)
+# rotation-only fallback (datasets/rotation.py, issue #14): ω from chained frame-to-frame rotations of
+# tracked corners (pure-rotation homography K R K⁻¹, or the essential matrix where the tracks show
+# parallax), the direction unknown (rest convention (0, 0, 1), `direction_valid` false), pose_source
+# rotation_only. Taken (1) before SfM when the clip has no baseline: in at least `parallax_fraction` of
+# the frame pairs `parallax_stride` apart the tracks fit a pure rotation to within `max_parallax`
+# (median residual); or (2) when SfM fails or its longest valid run is shorter than min_frames.
+# Measured at 320x240: a camera that only rotates 0.0013-0.0016 rad (tracking noise), a camera 25 m
+# away drifting 0.1 m/s 0.0014-0.0016, at 0.35 m/s 0.0045, the five styles 0.04-0.33. GLOMAP registers
+# a pure pan with invented translations (ω error 0.009-0.04 rad/s vs 0.0006 on this path).
+rotation_fallback: true        # false: SfM only, clips it cannot reconstruct are rejected as before
+max_parallax: 0.002            # rad; null: no parallax test (the fallback then only follows SfM failures)
+parallax_stride: 4             # frames (1 s at 4 fps)
+parallax_fraction: 0.75
+rotation_ransac_px: 1.0        # inlier threshold of both models, px
+rotation_min_inliers: 30       # fewer inliers: the pair fails and splits the chain of rotations
+rotation_essential_ratio: 1.25 # essential matrix instead of the pure rotation above this inlier ratio

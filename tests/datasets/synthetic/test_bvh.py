@@ -28,6 +28,25 @@ def test_cmu_files_load_and_scale(mocap_dir):
         assert (nose_fwd > 0).mean() > 0.99
 
 
+# sum and sum of squares of bvh_body(file, 1.8), (F, 16, 3), as loaded before issue #14's loader changes
+CMU_BODY_1_8 = {"cmu_131_01_walk": (8276.408231502248, 71121.26790187813),
+                "cmu_131_02_walk": (22953.895985260573, 49298.54105696578),
+                "cmu_131_03_hop": (20299.969006601095, 66930.06343261676)}
+
+
+def test_cmu_files_unchanged_and_plausible(mocap_dir):
+    """The CMU files load as before #14 (auto up axis = y, upright rest pose gives the height) and pass
+    every plausibility check; the frames' standing height agrees with the rest pose within 1.5 %."""
+    for f in sorted(mocap_dir.glob("*.bvh")):
+        b = load_bvh(f)
+        body = bvh_body(b, 1.8)
+        np.testing.assert_allclose([body.sum(), (body * body).sum()], CMU_BODY_1_8[f.stem], rtol=1e-12)
+        np.testing.assert_array_equal(bvh_body(b, 1.8, up_axis="y"), body)
+        ext = (body[:, 0, 2] - body[:, [11, 12], 2].min(axis=1)) * 1.06
+        assert abs(np.percentile(ext, 90) / 1.8 - 1) < 0.015
+        assert not any(len(c) == 6 for c in b.channels[1:]) and len(b.channels[0]) == 6
+
+
 def test_bvh_motion_rerooted_on_path(mocap_dir):
     t = np.arange(0, 12, 1 / 12)
     m = bvh_motion(np.random.default_rng(0), t, 1.7, str(mocap_dir / "cmu_131_01_walk.bvh"), path="straight")

@@ -1,11 +1,20 @@
-"""Geometric checks of the camera styles on many random subject motions (no rendering)."""
+"""Geometric checks of the camera styles on many random subject motions (no rendering), and the known
+answers of the shared style tests (datasets/synthetic/style_tests.py, also the flight score's): every
+style clip the renderer makes passes its own style's test and fails the others'."""
 
 import numpy as np
 import pytest
 
-from mimicam.datasets.geometry import STYLE_IDS, camera_in_subject_frame
+from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES, camera_in_subject_frame
 from mimicam.datasets.synthetic.errors import SynthConfigError
 from mimicam.datasets.synthetic.motion import procedural_motion
+from mimicam.datasets.synthetic.style_tests import (
+    THRESHOLDS,
+    segment_frames,
+    style_passes,
+    style_verdicts,
+    subject_frame_path,
+)
 from mimicam.datasets.synthetic.styles import (
     Limits,
     TrajectoryError,
@@ -20,15 +29,18 @@ MOTIONS = ("walk", "run", "stand_turn", "jump", "gesture")
 LIM = Limits()
 
 
-def _clips(style, n=25, seconds=12.0, motions=MOTIONS):
+def _clips(style, n=25, seconds=12.0, motions=MOTIONS, speed_max=None):
     """(motion, ref, trajectory) for n random clips of a style; a clip whose subject motion admits
-    no trajectory is redrawn (as the generator does)."""
+    no trajectory is redrawn (as the generator does). `speed_max`: walkers and runners at 0.5-1 times
+    it (as eval/flight/scene.py makes flight scenes)."""
     out = []
     t = np.arange(int(seconds * FPS)) / FPS
     for seed in range(n):
         rng = np.random.default_rng(1000 + seed)
         for _ in range(5):
-            m = procedural_motion(rng, t, rng.uniform(1.6, 1.9), motions[seed % len(motions)])
+            kind = motions[seed % len(motions)]
+            speed = None if speed_max is None or kind not in ("walk", "run") else rng.uniform(0.5, 1.0) * speed_max
+            m = procedural_motion(rng, t, rng.uniform(1.6, 1.9), kind, speed=speed)
             ref = subject_ref(m)
             try:
                 out.append((m, ref, make_trajectory(rng, ref, [style], LIM)))
@@ -105,11 +117,53 @@ def test_fly_through_translates_without_rotating():
         _assert_limits(m, traj)
 
 
-SHAPES = {
-    "fly-through": lambda m, P, R: np.ptp(camera_yaw(R)) <= np.deg2rad(5),
-    "orbiting": lambda m, P, R: np.ptp(np.hypot(*(P - m.centre())[:, :2].T)) < 0.2 * np.median(np.hypot(*(P - m.centre())[:, :2].T)),
-    "follow": lambda m, P, R: np.ptp(np.linalg.norm(P - m.centre(), axis=1)) < 0.3 * np.median(np.linalg.norm(P - m.centre(), axis=1)),
-}
+def _path(m, ref, traj):
+    return subject_frame_path(m.times, traj.positions, traj.R_c2w, ref)
+
+
+#: the subject motions flight scenes give each style (eval/flight/scene.py: a walker for follow and
+#: super-dolly, no runner otherwise, at most 1.4 m/s)
+FLIGHT_MOTIONS = {s: ("walk", "run") if s in ("follow", "super-dolly") else ("walk", "stand_turn", "gesture", "jump")
+                  for s in STYLE_NAMES}
+
+
+@pytest.mark.parametrize("seconds", [6.0, 12.0])
+def test_style_tests_known_answers_on_renderer_clips(seconds):
+    """Each renderer style clip, with the flight's subject motions, passes its own style's test and
+    fails every other style's (demo lengths of `make demo` and the default flight)."""
+    for style in STYLE_NAMES:
+        for m, ref, traj in _clips(style, n=20, seconds=seconds, motions=FLIGHT_MOTIONS[style], speed_max=1.4):
+            verdict = style_verdicts(_path(m, ref, traj))
+            assert verdict == {s: s == style for s in STYLE_NAMES}, (style, m.kind, verdict,
+                                                                     style_passes(style, _path(m, ref, traj))[1])
+
+
+def test_style_tests_on_the_datasets_motions():
+    """Over every procedural motion the dataset uses (runners too), the renderer's clips still pass their
+    own test (>= 90 %) and rarely another's (<= 5 %): an orbit of a subject whose path turns with it
+    by about the orbit's sweep is, relative to the subject, a follow or a front dolly."""
+    for style in STYLE_NAMES:
+        clips = _clips(style, n=30, motions=MOTIONS if style not in ("follow", "super-dolly") else ("walk", "run"))
+        verdicts = [style_verdicts(_path(m, ref, traj)) for m, ref, traj in clips]
+        own = np.mean([v[style] for v in verdicts])
+        other = np.mean([v[s] for v in verdicts for s in STYLE_NAMES if s != style])
+        assert own >= 0.9 and other <= 0.05, (style, own, other)
+
+
+def test_style_tests_reject_a_hover_and_know_their_thresholds():
+    """A camera that hovers where the scripted one starts fails every style (a walking subject passes it
+    by, a standing one is never circled); the thresholds sit under the renderer's own guarantees."""
+    for style in STYLE_NAMES:
+        for m, ref, traj in _clips(style, n=4, seconds=6.0, motions=FLIGHT_MOTIONS[style], speed_max=1.4):
+            still = np.repeat(traj.positions[:1], len(traj.positions), 0)
+            R = np.repeat(traj.R_c2w[:1], len(traj.positions), 0)
+            assert not any(style_verdicts(subject_frame_path(m.times, still, R, ref)).values()), (style, m.kind)
+    assert THRESHOLDS.orbit_sweep_deg < 95 and THRESHOLDS.fly_by_yaw_deg < 35  # check_style_shape's limits
+
+
+#: segment styles whose renderer segments always pass their test (fly-by / super-dolly segments in a mix
+#: may hold only the start or the end of the style: a pass before the segment, a swing to the front)
+SEGMENT_CHECKED = ("fly-through", "orbiting", "follow")
 
 
 def test_mixed_clips_switch_at_labelled_frames():
@@ -128,6 +182,7 @@ def test_mixed_clips_switch_at_labelled_frames():
                 continue
         else:
             pytest.fail(f"no mixed trajectory {styles}")
+        path = _path(m, subject_ref(m), traj)
         # labels: contiguous segments covering [0, T) in order
         assert traj.segments[0]["start"] == 0 and traj.segments[-1]["end"] == len(t)
         for k, seg in enumerate(traj.segments):
@@ -138,10 +193,13 @@ def test_mixed_clips_switch_at_labelled_frames():
                 a, b = seg["transition"]
                 assert a < seg["start"] < b                              # the switch is inside the blend
             idx = pure_frames(traj, k)
-            if styles[k] in SHAPES and len(idx) >= 6:
-                P, R = traj.positions[idx], traj.R_c2w[idx]
-                mm = type(m)(m.times[idx], m.body[idx], m.root[idx], m.height, m.kind)
-                assert SHAPES[styles[k]](mm, P, R), (styles, k)
+            assert np.array_equal(segment_frames(traj.segments, k), idx if len(idx) >= 6 else
+                                  np.arange(seg["start"], seg["end"]))
+            if styles[k] in SEGMENT_CHECKED and len(idx) >= 6:  # judged per segment as the flight score does
+                ok, det = style_passes(styles[k], path, idx, len(t))
+                assert ok, (styles, k, det)
+                if styles[k] == "follow":  # (a short orbit segment may look like a follow: not the converse)
+                    assert not style_passes("orbiting", path, idx, len(t))[0], (styles, k)
                 checked += 1
         # continuous position and velocity: bounded acceleration, no jumps
         _assert_limits(m, traj)
