@@ -205,6 +205,9 @@ def headline(report_dir: Path, sfm_root: Path | None = None) -> dict[str, Any]:
         out["flight (position error px, lost fraction)"] = {
             k: [round(r.get("position_error_px", float("nan")), 1), round(r.get("lost_fraction", float("nan")), 2)]
             for k, r in (m.get("summary") or {}).items()}
+        out["flight imitation (style success, subject-frame path error, lost vs demo)"] = {
+            k: [round(r[key], 2) if key in r else None for key in ("style_success", "path_error", "lost_vs_demo")]
+            for k, r in (m.get("summary") or {}).items()}
     return out
 
 
