@@ -1,4 +1,4 @@
-"""`mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|report|all|plan> ckpt=<root>`.
+"""`mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|real|report|all|plan> ckpt=<root>`.
 
 Runs the chosen evaluation(s) into the Hydra run folder: `<task>/metrics.json`, `plots/*.png`, the
 rerun recording `eval_<task>.rrd`, `metrics.jsonl`, and `report.md` over everything in the folder.
@@ -24,7 +24,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
-ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight")
+ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real")
 
 
 def _tasks(cfg: DictConfig) -> dict[str, dict[str, Any]]:
@@ -64,6 +64,9 @@ def run_eval(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         return {"plan": str(run_dir / "train_plan.sh")}
     if task == "all":
         names = [t for t in ORDER if t in tasks]
+        if "real" in names and not tasks["real"].get("labels"):  # real clips need human labels
+            names.remove("real")
+            print("[eval] real skipped: no labels (labels=<csv of clip,style> adds it)")
     elif task in tasks:
         names = [task]
     else:

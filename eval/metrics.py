@@ -5,7 +5,10 @@ Seeds: mean ± std of repeated runs. Camera motion (docs/interface.md §3 `actio
 angular-speed error ‖ω̂ - ω‖ (rad/s), direction error = angle between unit vectors (rad), scale error
 |ŝ - s|. Planner: flow end-point error and keypoint-map errors. Viewpoint: screen-position error in
 pixels and relative camera-position error in metres. Segmentation of mixed clips: frame accuracy and
-boundary error (frames).
+boundary error (frames). Comparisons: `bootstrap_compare`, the one place where an interval (bootstrap over
+clips, paired when both are scored on the same samples) and the verdict "lower" / "higher" / "not
+separable" are computed; `per_clip_means` makes the per-clip records it reads; `training_budget` reads a
+checkpoint's steps / epochs.
 """
 
 from __future__ import annotations
@@ -198,3 +201,140 @@ def segmentation_scores(pred: Sequence[int], true: Sequence[int]) -> dict[str, f
         b_err = float(np.mean([np.abs(bp - b).min() for b in bt]))
     return {"frame_accuracy": float((pred == true).mean()), "boundary_error": b_err,
             "n_true_segments": int(len(bt) + 1), "n_pred_segments": int(len(bp) + 1)}
+
+
+# -- intervals and verdicts ------------------------------------------------------------------------
+VERDICTS = ("lower", "higher", "not separable")
+
+
+def _clip_sums(values, clips, weights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sorted unique clip ids, Σ w·x per clip, Σ w per clip) of the finite values."""
+    x = np.asarray([np.nan if v is None else v for v in values], np.float64).reshape(-1)
+    c = np.arange(len(x)) if clips is None else np.asarray(clips)
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, np.float64).reshape(-1)
+    if not len(x) == len(c) == len(w):
+        raise ValueError(f"{len(x)} values, {len(c)} clip ids and {len(w)} weights")
+    keep = np.isfinite(x) & (w > 0)
+    uc, inv = np.unique(c[keep], return_inverse=True)
+    return (uc, np.bincount(inv, weights=w[keep] * x[keep], minlength=len(uc)),
+            np.bincount(inv, weights=w[keep], minlength=len(uc)))
+
+
+def bootstrap_compare(a: Sequence[float], b: Sequence[float], clips: Sequence | None = None, *,
+                      weights: Sequence[float] | None = None, b_clips: Sequence | None = None,
+                      b_weights: Sequence[float] | None = None, n_boot: int = 1000, seed: int = 0,
+                      level: float = 0.95) -> dict[str, Any]:
+    """Mean of `a` minus mean of `b` with a percentile bootstrap interval over clips, and the verdict.
+
+    Each value stands for `weights` samples (a per-clip mean over n pairs has weight n; default 1) of the
+    clip `clips` (default: every value its own clip); a mean is Σ w·x / Σ w over the finite values.
+    Paired (`b_clips` None): `b` is scored on the same samples as `a` (same clips and weights; a value
+    that is NaN in either is dropped from both). Clips are the sorted unique ids; each of `n_boot`
+    resamples draws as many clips with replacement, `np.random.default_rng(seed).integers(0, C, (n_boot,
+    C))`, and takes the difference of the two means over the drawn clips' values. Unpaired (`b_clips`
+    given): `a`'s clips are drawn first, then `b`'s from the same generator, `integers(0, C_b, (n_boot,
+    C_b))`. Interval: `np.quantile` of the differences at (1 ∓ level) / 2.
+
+    Verdict of `a` against `b`: "lower" when the whole interval is below 0, "higher" when above, else
+    "not separable" (the interval contains 0). Returns {"a", "b", "diff", "rel" (diff / |b|), "ci" [lo,
+    hi], "verdict", "paired", "n_clips", "n_boot", "level"}."""
+    a_arr = np.asarray([np.nan if v is None else v for v in a], np.float64).reshape(-1)
+    b_arr = np.asarray([np.nan if v is None else v for v in b], np.float64).reshape(-1)
+    paired = b_clips is None
+    if paired:
+        if len(a_arr) != len(b_arr):
+            raise ValueError(f"paired comparison of {len(a_arr)} and {len(b_arr)} values")
+        both = np.isfinite(a_arr) & np.isfinite(b_arr)
+        a_arr, b_arr = np.where(both, a_arr, np.nan), np.where(both, b_arr, np.nan)
+        b_clips, b_weights = clips, weights
+    ua, sa, wa = _clip_sums(a_arr, clips, weights)
+    ub, sb, wb = _clip_sums(b_arr, b_clips, b_weights)
+    out: dict[str, Any] = {"paired": paired, "n_boot": int(n_boot), "level": float(level),
+                           "n_clips": int(len(ua)) if paired else [int(len(ua)), int(len(ub))]}
+    if len(ua) == 0 or len(ub) == 0:
+        return out | {"a": float("nan"), "b": float("nan"), "diff": float("nan"), "rel": float("nan"),
+                      "ci": [float("nan"), float("nan")], "verdict": "not separable"}
+    rng = np.random.default_rng(seed)
+    ia = rng.integers(0, len(ua), (int(n_boot), len(ua)))
+    ib = ia if paired else rng.integers(0, len(ub), (int(n_boot), len(ub)))
+    diffs = sa[ia].sum(1) / wa[ia].sum(1) - sb[ib].sum(1) / wb[ib].sum(1)    # (n_boot,)
+    lo, hi = (float(q) for q in np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2]))
+    ma, mb = float(sa.sum() / wa.sum()), float(sb.sum() / wb.sum())
+    verdict = "lower" if hi < 0 else "higher" if lo > 0 else "not separable"
+    return out | {"a": ma, "b": mb, "diff": ma - mb, "rel": (ma - mb) / abs(mb) if mb != 0 else float("nan"),
+                  "ci": [lo, hi], "verdict": verdict}
+
+
+def assign_clips(rows: np.ndarray, clips: Sequence[tuple[Any, np.ndarray]]) -> list[Any]:
+    """Clip id of each sample, for samples cut from the clips in order (each clip's samples contiguous,
+    clips without samples skipped): row i (d,) belongs to the first clip at or after the previous
+    sample's whose rows (T, d) contain it exactly (float32 bytes)."""
+    rows = np.ascontiguousarray(np.asarray(rows, np.float32))
+    keys = [{np.ascontiguousarray(np.asarray(r, np.float32)).tobytes() for r in np.asarray(arr).reshape(len(arr), -1)}
+            for _, arr in clips]
+    out, k = [], 0
+    for r in rows.reshape(len(rows), -1):
+        b = r.tobytes()
+        while k < len(clips) and b not in keys[k]:
+            k += 1
+        if k == len(clips):
+            raise ValueError(f"sample {len(out)} is in none of the remaining clips: not cut from them in order")
+        out.append(clips[k][0])
+    return out
+
+
+def _none_for_nan(x: np.ndarray) -> Any:
+    """Nested lists of floats, None where not finite (JSON has no NaN)."""
+    obj = np.asarray(x, np.float64).astype(object)
+    obj[~np.isfinite(np.asarray(x, np.float64))] = None
+    return obj.tolist()
+
+
+def per_clip_means(clip_ids: Sequence[Any], values: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Per-clip record of per-sample values (N,) or (N, S): {"clip_ids" (in order of first appearance),
+    "n" (samples per clip), <name>: mean per clip over its finite samples (None where it has none), and
+    "n_<name>" (finite samples per clip) where NaNs leave fewer than n}. Weighted by those counts, the
+    per-clip means give back the pooled sample mean (`bootstrap_compare(..., weights=n)`)."""
+    ids = list(dict.fromkeys(clip_ids))
+    index = {c: j for j, c in enumerate(ids)}
+    cid = np.asarray([index[c] for c in clip_ids], np.int64)
+    n = np.bincount(cid, minlength=len(ids))
+    out: dict[str, Any] = {"clip_ids": [str(c) for c in ids], "n": n.astype(int).tolist()}
+    for name, v in values.items():
+        v = np.asarray(v, np.float64)
+        if len(v) != len(cid):
+            raise ValueError(f"{name}: {len(v)} values for {len(cid)} clip ids")
+        flat = v.reshape(len(v), -1)
+        ok = np.isfinite(flat)
+        sums, cnt = np.zeros((len(ids), flat.shape[1])), np.zeros((len(ids), flat.shape[1]))
+        np.add.at(sums, cid, np.where(ok, flat, 0.0))
+        np.add.at(cnt, cid, ok)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(cnt > 0, sums / np.maximum(cnt, 1), np.nan)
+        shape = (len(ids),) + v.shape[1:]
+        out[name] = _none_for_nan(mean.reshape(shape))
+        if (cnt != n[:, None]).any():
+            out[f"n_{name}"] = cnt.astype(int).reshape(shape).tolist()
+    return out
+
+
+def training_budget(meta: dict[str, Any]) -> dict[str, Any]:
+    """Training budget of a checkpoint from its config.json: {"steps" (trained), "epochs", "max_steps"
+    (configured: the resolved `train.*`, else `size.*`; None where unset)}."""
+    cfg = meta.get("config") or {}
+    train, size = cfg.get("train") or {}, cfg.get("size") or {}
+    pick = lambda k: train.get(k) if train.get(k) is not None else size.get(k)
+    return {"steps": None if meta.get("step") is None else int(meta["step"]),
+            "epochs": None if pick("epochs") is None else int(pick("epochs")),
+            "max_steps": None if pick("max_steps") is None else int(pick("max_steps"))}
+
+
+def budgets_differ(budgets: dict[str, dict[str, Any] | None]) -> str | None:
+    """'budgets differ: 76 vs 621 steps' (and/or epochs) when the named runs' budgets differ, else None."""
+    known = {k: b for k, b in budgets.items() if b}
+    parts = []
+    for key, unit in (("steps", "steps"), ("epochs", "epochs")):
+        vals = [b.get(key) for b in known.values()]
+        if len(set(vals)) > 1:
+            parts.append(" vs ".join("?" if v is None else str(v) for v in vals) + f" {unit}")
+    return ("budgets differ: " + ", ".join(parts) + " (" + " vs ".join(known) + ")") if parts else None

@@ -6,7 +6,9 @@ frozen extractor's snippet embeddings. The predictor sees the demo's style featu
 snippet's embeddings and the current motion a_t, and predicts a_{t+1}. Errors per pair: ‖ω̂ - ω‖
 (rad/s), angle between directions (rad), |ŝ - s|; per style the mean over its pairs, then mean ± std
 over seeds. Methods: the proposed loss (Eq. 4.15), Duan et al.'s content-only loss, and the
-constant-motion baseline a_{t+1} = a_t (no training).
+constant-motion baseline a_{t+1} = a_t (no training). Per seed, `per_clip` holds each content clip's
+mean error over its pairs (with the pair count, its style and the pair set) for the bootstrap intervals
+of report.md, and each learned run's `budget` (steps, epochs) is recorded with its checkpoint.
 
 Held-out styles: for each style h, the extractor and the predictors trained on the clips of the other
 four styles only (`mimicam-train experiment=train_heldout_style|train_heldout_motion
@@ -34,7 +36,7 @@ from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
 from mimicam.eval import runs as R
 from mimicam.eval.runs import EvalError, RunIndex, RunSpec, eval_episodes, heldout_ids, motion_specs
-from mimicam.eval.style import _save
+from mimicam.eval.style import _save, budget_of
 from mimicam.models.motion_predictor import ConstantMotionBaseline
 
 KEYS = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
@@ -55,7 +57,20 @@ def pair_errors(model, data: W.MotionData, batch_size: int = 512) -> dict[str, n
     pred = np.concatenate(preds)                                           # (N, 7)
     err = M.camera_motion_errors(pred, data.tensors["motion_next"].numpy())
     err["style_id"] = data.tensors["style_id"].numpy()
+    if getattr(data, "clip_ids", None) is not None:
+        err["clip_id"] = np.asarray(data.clip_ids)
     return err
+
+
+def clip_record(err: dict[str, np.ndarray], pairs: str) -> dict[str, Any] | None:
+    """Per content clip: mean error over its pairs and their count (`M.per_clip_means`), its style id,
+    and `pairs` (which pair set: the extractor that embedded it), for the bootstrap over
+    clips in report.md; None when the pairs carry no clip ids."""
+    if "clip_id" not in err:
+        return None
+    rec = M.per_clip_means(err["clip_id"].tolist(), {k: err[k] for k in ERRORS})
+    style = {str(c): int(s) for c, s in zip(err["clip_id"].tolist(), err["style_id"].tolist())}  # one per clip
+    return rec | {"style_id": [style[c] for c in rec["clip_ids"]], "pairs": pairs}
 
 
 def per_style(err: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
@@ -75,8 +90,15 @@ def eval_pairs(style_ckpt: str, episodes: Sequence[W.Episode], pairs_per_clip: i
     embeddings = {e.clip_id: style_model.embed_clip(e.data["observation.fg"], e.data["observation.bg_motion"])
                   for e in eps if e.single_style is not None}  # the embedding step (no flips in evaluation)
     spec = style_model.window_spec
-    return W.MotionData(eps, embeddings, pairs_per_clip, flip=False, seed=seed,
+    data = W.MotionData(eps, embeddings, pairs_per_clip, flip=False, seed=seed,
                         snippet_length=spec["snippet_length"], snippet_stride=spec["snippet_stride"])
+    try:  # content clip of every pair: pairs are cut clip by clip, in order, from the content embeddings
+        data.clip_ids = M.assign_clips(data.tensors["fg_embed"].numpy(),
+                                       [(e.clip_id, embeddings[e.clip_id]["fg"]) for e in eps if e.clip_id in embeddings])
+    except ValueError as e:
+        print(f"[eval] motion pairs without clip ids ({e}): no per-clip values, no intervals")
+        data.clip_ids = None
+    return data
 
 
 def _ckpt_key(path: str) -> str:
@@ -85,13 +107,14 @@ def _ckpt_key(path: str) -> str:
 
 
 def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec, episodes, pairs_per_clip: int,
-                 seed: int, pairs_cache: dict[str, W.MotionData]) -> tuple[dict[str, dict], dict[str, dict]]:
+                 seed: int, pairs_cache: dict[str, W.MotionData]) -> tuple[dict[str, dict], dict[str, dict], dict[str, dict]]:
     """Per-style errors {method: per_style} of the found runs of `specs` (one seed) and of constant motion,
-    and what was evaluated {method: {"motion", "style", "seed", "run"}}. Each predictor is tested on pairs
-    embedded by the extractor it was trained on; constant motion on the first one's pairs (else the pairs
-    of `const_style`'s extractor)."""
+    what was evaluated {method: {"motion", "style", "seed", "run", "budget"}} and the per-clip records
+    {method: clip_record}. Each predictor is tested on pairs embedded by the extractor it was trained on;
+    constant motion on the first one's pairs (else the pairs of `const_style`'s extractor)."""
     errs: dict[str, dict] = {}
     used: dict[str, dict] = {}
+    clips: dict[str, dict | None] = {}
     first = None
     for spec in specs:
         hit = index.need_motion(spec)
@@ -102,9 +125,11 @@ def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec
         if key not in pairs_cache:
             pairs_cache[key] = eval_pairs(style, episodes, pairs_per_clip, seed)
         first = first or key
-        errs[spec.variant] = per_style(pair_errors(ck.load_model(run["path"]), pairs_cache[key]))
+        err = pair_errors(ck.load_model(run["path"]), pairs_cache[key])
+        errs[spec.variant] = per_style(err)
+        clips[spec.variant] = clip_record(err, key)
         used[spec.variant] = {"motion": str(ck.resolve_checkpoint(run["path"])), "style": str(ck.resolve_checkpoint(style)),
-                              "seed": seed, "run": run["run"]}
+                              "seed": seed, "run": run["run"], "budget": budget_of(run["path"])}
     if first is None:  # no learned method: constant motion still needs the matched pairs
         hit = index.need(const_style)
         if hit is not None:
@@ -112,8 +137,10 @@ def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec
             if first not in pairs_cache:
                 pairs_cache[first] = eval_pairs(hit["path"], episodes, pairs_per_clip, seed)
     if first is not None:
-        errs["constant"] = per_style(pair_errors(ConstantMotionBaseline(), pairs_cache[first]))
-    return errs, used
+        err = pair_errors(ConstantMotionBaseline(), pairs_cache[first])
+        errs["constant"] = per_style(err)
+        clips["constant"] = clip_record(err, first)
+    return errs, used, clips
 
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None = None, seeds: int = 3,
@@ -129,15 +156,17 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
     episodes, used_split = eval_episodes(dataset["root"], dataset["repo_id"], KEYS, split)
     runs: dict[str, list[dict]] = {m: [] for m in list(methods) + ["constant"]}
     seeds_of: dict[str, list[int]] = {m: [] for m in runs}
+    clips_of: dict[str, list[dict | None]] = {m: [] for m in runs}
     used: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
     pairs_cache: dict[str, W.MotionData] = {}
     for seed in tqdm(seed_list, desc="motion seeds"):
-        errs, seed_used = _seed_errors(index, [s for s in specs if s.seed == seed],
-                                       RunSpec("style", R.MOTION_STYLE_VARIANT, seed), episodes, pairs_per_clip, seed,
-                                       pairs_cache)
+        errs, seed_used, seed_clips = _seed_errors(index, [s for s in specs if s.seed == seed],
+                                                   RunSpec("style", R.MOTION_STYLE_VARIANT, seed), episodes,
+                                                   pairs_per_clip, seed, pairs_cache)
         for m, e in errs.items():
             runs[m].append(e)
             seeds_of[m].append(seed)
+            clips_of[m].append(seed_clips.get(m))
         for m, u in seed_used.items():
             used[m].append(u)
     if not any(runs[m] for m in methods) and (methods or not runs["constant"]):
@@ -155,6 +184,8 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
                 for m, r in result["methods"].items()}
         result["plots"][k] = _save(log, f"motion/{k}", P.grouped_bars(vals, f"{k} error ({unit})",
                                                                      f"next camera-motion error: {k}"))
+    for m, r in result["methods"].items():  # per seed, for the bootstrap over clips (report.md)
+        r["per_clip"] = clips_of[m]
     (run_dir / "motion" / "metrics.json").write_text(json.dumps(result, indent=2, default=json_default))
     return result
 
@@ -176,19 +207,21 @@ def run_heldout(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str
         name = STYLE_NAMES[h]
         specs = motion_specs(methods, seed_list, [h])
         per_method: dict[str, list[dict]] = {m: [] for m in list(methods) + ["constant"]}
+        clips_of: dict[str, list[dict | None]] = {m: [] for m in per_method}
         used: dict[str, list[dict]] = {m: [] for m in methods}
         pairs_cache: dict[str, W.MotionData] = {}
         for seed in seed_list:
-            errs, seed_used = _seed_errors(index, [s for s in specs if s.seed == seed],
-                                           RunSpec("style", R.MOTION_STYLE_VARIANT, seed, (h,)), episodes,
-                                           pairs_per_clip, seed, pairs_cache)
+            errs, seed_used, seed_clips = _seed_errors(index, [s for s in specs if s.seed == seed],
+                                                       RunSpec("style", R.MOTION_STYLE_VARIANT, seed, (h,)), episodes,
+                                                       pairs_per_clip, seed, pairs_cache)
             for m, e in errs.items():
                 per_method[m].append(_seen_unseen(e, name))
+                clips_of[m].append(seed_clips.get(m))
             for m, u in seed_used.items():
                 used[m].append(u)
         if not any(per_method[m] for m in methods) and (methods or not per_method["constant"]):
             continue
-        result["held_out"][name] = {m: {"per_seed": r, "mean_std": M.aggregate_seeds(r)}
+        result["held_out"][name] = {m: {"per_seed": r, "mean_std": M.aggregate_seeds(r), "per_clip": clips_of[m]}
                                     for m, r in per_method.items() if r}
         result["checkpoints"][name] = {m: u for m, u in used.items() if u}
         for m in methods:

@@ -4,7 +4,8 @@ for several numbers of observed (M) and predicted (N) frames, against a copy-las
 
 Errors per test window and horizon step k = 1..N: flow EPE (cells per frame interval, the unit of
 `observation.flow`), keypoint-map MSE, and the distance (cells) between predicted and true keypoint
-peaks of the present keypoints; per (M, N) the mean per step, then mean ± std over seeds.
+peaks of the present keypoints; per (M, N) the mean per step, then mean ± std over seeds. Per-clip
+means per step (`per_clip` per seed, `copy_last_per_clip`) feed the bootstrap intervals of report.md.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from mimicam.datasets import windows as W
 from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
 from mimicam.eval.runs import EvalError, RunIndex, eval_episodes, planner_specs
-from mimicam.eval.style import _save
+from mimicam.eval.style import _save, budget_of
 
 KEYS = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
 ERRORS = ("flow_epe", "keypoint_mse", "keypoint_peak_cells")
@@ -37,8 +38,9 @@ def _step_errors(kp_pred, flow_pred, batch) -> dict[str, np.ndarray]:
 
 
 @torch.no_grad()
-def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> dict[str, dict[str, list[float]]]:
-    """Mean error per horizon step (N,) of the model and of the copy-last-frame baseline."""
+def window_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> dict[str, dict[str, np.ndarray]]:
+    """Error of every window and horizon step (windows, N) of the model (None: skipped) and of the
+    copy-last-frame baseline; keypoint peak error NaN where no keypoint is present."""
     acc: dict[str, dict[str, list[np.ndarray]]] = {"model": {}, "copy_last": {}}
     if model is not None:
         model.eval()
@@ -53,8 +55,20 @@ def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> 
         for name, (kp, flow) in outs.items():
             for k, v in _step_errors(kp, flow, b).items():
                 acc[name].setdefault(k, []).append(v)
-    return {name: {k: np.nanmean(np.concatenate(v), axis=0).tolist() for k, v in d.items()}
-            for name, d in acc.items() if d}
+    return {name: {k: np.concatenate(v) for k, v in d.items()} for name, d in acc.items() if d}
+
+
+def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16,
+                   windows: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, dict[str, list[float]]]:
+    """Mean error per horizon step (N,) of the model and of the copy-last-frame baseline (from
+    `windows`, the output of `window_errors`, when given)."""
+    windows = window_errors(model, data, n, batch_size) if windows is None else windows
+    return {name: {k: np.nanmean(v, axis=0).tolist() for k, v in d.items()} for name, d in windows.items()}
+
+
+def window_clip_ids(data: W.PlannerData) -> list[str]:
+    """Clip id of every window of `data`."""
+    return [data.episodes[e].clip_id for e, _ in data.index]
 
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = None, ckpt_root: str | None = None,
@@ -75,15 +89,20 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = Non
         except W.DatasetError as e:
             result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "skipped": str(e)}
             continue
-        per_seed, base, used = [], None, []
+        per_seed, base, used, clips_model, clips_base = [], None, [], [], None
+        clip_ids = window_clip_ids(data)
         for spec in (s for s in specs if s.mn == (m, n)):
             hit = index.need(spec)
             if hit is None:
                 continue
-            errs = horizon_errors(ck.load_model(hit["path"]), data, n)
+            windows = window_errors(ck.load_model(hit["path"]), data, n)
+            errs = horizon_errors(None, data, n, windows=windows)
             per_seed.append(errs["model"])
-            used.append({"seed": spec.seed, "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"]})
+            used.append({"seed": spec.seed, "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"],
+                         "budget": budget_of(hit["path"])})
             base = errs["copy_last"]
+            clips_model.append(M.per_clip_means(clip_ids, windows["model"]))
+            clips_base = M.per_clip_means(clip_ids, windows["copy_last"])
         if not per_seed:
             result["choices"][f"M{m}_N{n}"] = {"m": m, "n": n, "skipped": "no trained run (see missing_runs)"}
             continue
@@ -92,7 +111,8 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, root: str | None = Non
                                            "checkpoints": used, "mean_std": agg, "copy_last": base,
                                            "mean_over_steps": {k: float(np.nanmean([s["mean"] for s in agg[k]]))
                                                                for k in ERRORS},
-                                           "copy_last_mean_over_steps": {k: float(np.nanmean(base[k])) for k in ERRORS}}
+                                           "copy_last_mean_over_steps": {k: float(np.nanmean(base[k])) for k in ERRORS},
+                                           "per_clip": clips_model, "copy_last_per_clip": clips_base}
         for k in ERRORS:
             curves[k][f"M={m}, N={n}"] = [s["mean"] for s in agg[k]]
             curves[k][f"copy-last baseline (N={n})"] = base[k]

@@ -3,7 +3,9 @@ the segmentation of mixed-style clips into single-style parts.
 
 Classification: every single-style clip of the evaluation split is cut into snippets (8 frames,
 stride 4) and classified as a whole; confusion matrix, per-class P/R/F1 and accuracy per seed, then
-mean ± std over seeds.
+mean ± std over seeds. Baseline: the majority class (the most frequent style of the runs' training split,
+`majority_baseline`). Per clip and seed, `per_clip` records the labels and whether each was right, and
+`budget` the run's training budget, for the bootstrap intervals and budget checks of report.md.
 
 Segmentation (the thesis decomposes a mixed demo "by motion coherency" and gives no algorithm): a
 sliding-window classifier. Each snippet i is classified from the window of snippets i-h..i+h; the
@@ -188,6 +190,10 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             scores["confusion"] = cm.tolist()
             scores["checkpoint"], scores["seed"] = str(ck.resolve_checkpoint(path)), seed
             scores["run"] = read_run(path)
+            scores["budget"] = budget_of(path)
+            scores["per_clip"] = {"clip_ids": list(cls["clip_ids"]), "y_true": cls["y_true"].tolist(),
+                                  "y_pred": cls["y_pred"].tolist(),
+                                  "correct": (cls["y_true"] == cls["y_pred"]).astype(int).tolist()}
             per_seed.append(scores)
             seg = evaluate_segmentation(model, episodes, **seg_cfg)
             seg_runs.append(seg)
@@ -208,6 +214,9 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
             fig = P.segmentation_timeline({"true": tl["true"], "predicted": tl["predicted"]},
                                           title=f"mixed clip {clip_id}: {STYLE_VARIANTS[v][1]} segmentation")
             result["plots"]["segmentation"] = _save(log, "style/segmentation", fig)
+    first = next(iter(next(iter(ckpts.values())).values()))
+    result["majority"] = majority_baseline(episodes, read_run(first).get("dataset") or {}, dataset["repo_id"])
+    log.log_scalar("eval/style/majority/accuracy", result["majority"]["accuracy"])
     result["plots"]["confusion"] = _save(log, "style/confusion",
                                          P.confusion_matrices(cms, title=f"style classification, {used_split} clips, "
                                                                           f"summed over {len(seed_list)} seed(s)"))
@@ -221,6 +230,41 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, ckpt_root: str | None 
     result["plots"].update(insight_plots(model, episodes, log))
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=json_default))
     return result
+
+
+def budget_of(path: str | Path) -> dict[str, Any]:
+    """Training budget of a checkpoint root or folder: steps trained, configured epochs / max_steps."""
+    meta = json.loads((ck.resolve_checkpoint(path) / "config.json").read_text())
+    return M.training_budget(meta)
+
+
+def majority_baseline(episodes: Sequence[W.Episode], trained_on: dict, repo_id: str) -> dict[str, Any]:
+    """Majority-class baseline of the clip classification: every evaluated single-style clip gets the most
+    frequent style of the training split of the dataset the runs were trained on (`run.dataset.root`;
+    the lowest style id on a tie), or of the evaluated clips when that split is not readable (`source`
+    says which)."""
+    evaluated = [e for e in episodes if e.single_style is not None and e.length >= SNIPPET_LENGTH]
+    root = trained_on.get("root")
+    counts, source = None, None
+    if root:
+        try:
+            train = [e.single_style for e in W.load_episodes(Path(root), trained_on.get("repo_id") or repo_id,
+                                                             keys=["style"], splits=["train"])
+                     if e.split == "train" and e.single_style is not None]
+            if train:
+                counts, source = np.bincount(train, minlength=len(STYLE_NAMES)), f"training split of {root}"
+        except Exception as e:  # noqa: BLE001 - any unreadable dataset: fall back, and say so
+            source = f"evaluated clips (training split of {root} not readable: {type(e).__name__})"
+    if counts is None:
+        counts = np.bincount([e.single_style for e in evaluated], minlength=len(STYLE_NAMES))
+        source = source or ("evaluated clips (the runs name no training dataset)" if not root else
+                            f"evaluated clips (no single-style training clips in {root})")
+    cls = int(np.argmax(counts))
+    correct = [int(e.single_style == cls) for e in evaluated]
+    return {"label": f"majority class ({STYLE_NAMES[cls]})", "style": STYLE_NAMES[cls], "style_id": cls,
+            "source": source, "counts": {STYLE_NAMES[i]: int(c) for i, c in enumerate(counts)},
+            "accuracy": float(np.mean(correct)) if correct else float("nan"),
+            "per_clip": {"clip_ids": [e.clip_id for e in evaluated], "correct": correct}}
 
 
 def insight_plots(model, episodes: Sequence[W.Episode], log, fps: float = 4.0) -> dict[str, str]:

@@ -4,7 +4,9 @@ clips vs clips with random camera motion, both tested on the professional test c
 Test tuples are the thesis' sliding windows (`ViewpointData` without flips): the last K shots and the
 desired shot give the next shot. Errors per tuple: screen position of the skeleton centre in pixels
 (x̂, ŷ are normalised by half the frame size, so pixels = x̂ · W/2, ŷ · H/2) and the camera position in
-the subject frame in metres; mean per model and seed, then mean ± std over seeds.
+the subject frame in metres; mean per model and seed, then mean ± std over seeds. Baseline "keep the
+current shot": the next shot = the last past shot, scored the same way on the same tuples. Per-clip means
+(`per_clip`) feed the bootstrap intervals of report.md.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from mimicam.datasets import windows as W
 from mimicam.eval import metrics as M
 from mimicam.eval import plots as P
 from mimicam.eval.runs import EvalError, RunIndex, eval_episodes, viewpoint_specs
-from mimicam.eval.style import _save
+from mimicam.eval.style import _save, budget_of
 
 KEYS = ["observation.shot", "frame_valid", "style"]
 SOURCES = {"professional": "style-conforming clips", "random": "random camera motion"}
@@ -40,6 +42,37 @@ def shot_errors(model, data: W.ViewpointData, width: int, height: int, batch_siz
     true = data.tensors["shot_next"].numpy()                               # (N, 5)
     return {"screen_px": M.screen_position_error_px(pred, true, width, height),
             "position_m": M.camera_position_error_m(pred[:, 2:], true[:, 2:])}
+
+
+def keep_current_errors(data: W.ViewpointData, width: int, height: int) -> dict[str, np.ndarray]:
+    """Per-tuple errors of the "keep the current shot" baseline: shot_next = the last past shot, scored
+    as the model is (screen px, camera position m)."""
+    pred = data.tensors["shot_past"][:, -1].numpy()                       # (N, 5)
+    true = data.tensors["shot_next"].numpy()                               # (N, 5)
+    return {"screen_px": M.screen_position_error_px(pred, true, width, height),
+            "position_m": M.camera_position_error_m(pred[:, 2:], true[:, 2:])}
+
+
+def eval_tuples(episodes, k: int, min_window: int, max_tuples_per_clip: int | None) -> W.ViewpointData:
+    """The test tuples (no flips), with the clip id of each tuple (`clip_ids`, None if not recoverable):
+    tuples are cut clip by clip, in order, so each tuple's K past shots are K consecutive shots of its clip."""
+    data = W.ViewpointData(episodes, k, min_window, False, max_tuples_per_clip, 0)
+    def windows(shot: np.ndarray) -> np.ndarray:                            # (T - K + 1, K * 5)
+        shot = np.asarray(shot, np.float32)
+        return np.lib.stride_tricks.sliding_window_view(shot, (k, shot.shape[1])).reshape(-1, k * shot.shape[1])
+
+    try:
+        data.clip_ids = M.assign_clips(data.tensors["shot_past"].numpy().reshape(len(data), -1),
+                                       [(e.clip_id, windows(e.data["observation.shot"])) for e in episodes
+                                        if len(e.data["observation.shot"]) >= k])
+    except ValueError as e:
+        print(f"[eval] viewpoint tuples without clip ids ({e}): no per-clip values, no intervals")
+        data.clip_ids = None
+    return data
+
+
+def _per_clip(data: W.ViewpointData, err: dict[str, np.ndarray]) -> dict[str, Any] | None:
+    return None if data.clip_ids is None else M.per_clip_means(data.clip_ids, err)
 
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | None = None,
@@ -69,14 +102,15 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
                 continue
             k, min_window = _window(hit)
             if (k, min_window) not in tests:
-                tests[(k, min_window)] = W.ViewpointData(episodes, k, min_window, False, max_tuples_per_clip, 0)
+                tests[(k, min_window)] = eval_tuples(episodes, k, min_window, max_tuples_per_clip)
             result.setdefault("k", k)
             result.setdefault("min_window", min_window)
             result.setdefault("n_tuples", len(tests[(k, min_window)]))
             err = shot_errors(ck.load_model(hit["path"]), tests[(k, min_window)], width, height)
             per_seed.append({"screen_px": float(err["screen_px"].mean()), "position_m": float(err["position_m"].mean()),
                              "seed": spec.seed, "k": k, "min_window": min_window,
-                             "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"]})
+                             "checkpoint": str(ck.resolve_checkpoint(hit["path"])), "run": hit["run"],
+                             "budget": budget_of(hit["path"]), "per_clip": _per_clip(tests[(k, min_window)], err)})
         if not per_seed:
             continue
         agg = M.aggregate_seeds([{k2: s[k2] for k2 in ("screen_px", "position_m")} for s in per_seed])
@@ -86,8 +120,16 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
         log.log_scalar(f"eval/viewpoint/{src}/position_m", agg["position_m"]["mean"])
     if not result["sources"]:
         raise index.error("viewpoint")
+    data = tests[(result["k"], result["min_window"])]
+    base = keep_current_errors(data, width, height)
+    result["keep_current"] = {"label": "keep the current shot", "k": result["k"], "min_window": result["min_window"],
+                              "n_tuples": len(data), "screen_px": float(base["screen_px"].mean()),
+                              "position_m": float(base["position_m"].mean()), "per_clip": _per_clip(data, base)}
+    log.log_scalar("eval/viewpoint/keep_current/screen_px", result["keep_current"]["screen_px"])
+    log.log_scalar("eval/viewpoint/keep_current/position_m", result["keep_current"]["position_m"])
     result["missing_runs"] = index.missing_list()
     panels = {title: {src: (r["mean_std"][key]["mean"], r["mean_std"][key]["std"]) for src, r in result["sources"].items()}
+              | {"keep current shot": (result["keep_current"][key], 0.0)}
               for key, title in (("screen_px", "screen position error (px)"),
                                  ("position_m", "relative camera position error (m)"))}
     result["plots"]["errors"] = _save(log, "viewpoint/errors", P.panel_bars(

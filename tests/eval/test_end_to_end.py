@@ -345,3 +345,66 @@ def test_cli_rewrites_the_report(eval_run, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert (run_dir / "report.md").exists() and "Table 4.8" in (run_dir / "report.md").read_text()
     assert "report:" in out.stdout
+
+
+def _wmean(rec, key, step=None):
+    v = np.array([x if step is None else x[step] for x in rec[key]], np.float64)
+    n = np.array(rec["n"], np.float64)
+    return float((v * n).sum() / n.sum())
+
+
+def _steps(ckpt):
+    return json.loads((Path(ckpt) / "config.json").read_text())["step"]
+
+
+def test_baselines_per_clip_values_and_budgets(eval_run, eval_datasets):
+    """The baselines beside every model, the per-clip values the report bootstraps (they give back each
+    task's own means), and the training budgets read from the checkpoints."""
+    run_dir = eval_run[0]
+    s = _load(run_dir, "style")
+    maj = s["majority"]   # fixture training split: 2 clips per style, a tie -> the lowest id; 2 of 10 test clips
+    assert maj["source"] == f"training split of {Path(eval_datasets['main']).resolve()}"
+    assert (maj["style"], maj["accuracy"], set(maj["counts"].values())) == ("fly-by", 0.2, {2})
+    for v in s["variants"].values():
+        for p in v["per_seed"]:
+            assert np.mean(p["per_clip"]["correct"]) == p["accuracy"] and p["per_clip"]["clip_ids"] == maj["per_clip"]["clip_ids"]
+            assert p["budget"]["steps"] == _steps(p["checkpoint"]) > 0
+    m = _load(run_dir, "motion")
+    test_clips = {e.clip_id: e.single_style for e in load_episodes(eval_datasets["main"], eval_datasets["repo_id"],
+                                                                   keys=["style"]) if e.split == "test"}
+    for name, x in m["methods"].items():
+        (rec,) = x["per_clip"]
+        assert sum(rec["n"]) == x["per_seed"][0]["all"]["n_pairs"]
+        assert [test_clips[c] for c in rec["clip_ids"]] == rec["style_id"]
+        for k in ("omega", "direction", "scale"):
+            assert _wmean(rec, k) == pytest.approx(x["per_seed"][0]["all"][k], rel=1e-9)
+        assert rec["pairs"] == m["methods"]["constant"]["per_clip"][0]["pairs"]    # the same pairs: paired
+    for name, (used,) in m["checkpoints"].items():
+        assert used["budget"]["steps"] == _steps(used["motion"])
+    assert _load(run_dir, "heldout")["held_out"]["orbiting"]["proposed"]["per_clip"][0]["clip_ids"]
+    v = _load(run_dir, "viewpoint")
+    kc = v["keep_current"]
+    assert sum(kc["per_clip"]["n"]) == kc["n_tuples"] == v["n_tuples"]
+    assert _wmean(kc["per_clip"], "screen_px") == pytest.approx(kc["screen_px"], rel=1e-9)
+    shots = {e.clip_id: e.data["observation.shot"].astype(np.float64)
+             for e in load_episodes(eval_datasets["main"], eval_datasets["repo_id"], keys=["observation.shot", "style"])}
+    for c, mean in zip(kc["per_clip"]["clip_ids"], kc["per_clip"]["screen_px"]):   # within the clip's frame-to-frame moves
+        d = np.diff(shots[c], axis=0)[4:]                                             # targets at frames >= K = 5
+        px = np.hypot(d[:, 0] * v["width"] / 2, d[:, 1] * v["height"] / 2)
+        assert px.min() - 1e-3 <= mean <= px.max() + 1e-3
+    for src in v["sources"].values():
+        (p,) = src["per_seed"]
+        assert _wmean(p["per_clip"], "screen_px") == pytest.approx(p["screen_px"], rel=1e-9)
+        assert p["budget"]["steps"] == _steps(p["checkpoint"])
+    c = _load(run_dir, "planner")["choices"]["M4_N3"]
+    for i in range(3):
+        assert _wmean(c["per_clip"][0], "flow_epe", i) == pytest.approx(c["per_seed"][0]["flow_epe"][i], rel=1e-9)
+        assert _wmean(c["copy_last_per_clip"], "flow_epe", i) == pytest.approx(c["copy_last"]["flow_epe"][i], rel=1e-9)
+    assert c["checkpoints"][0]["budget"]["steps"] == _steps(c["checkpoints"][0]["checkpoint"])
+    text = (run_dir / "report.md").read_text()
+    for want in ("| majority class (fly-by) baseline | 0.200 |", "| FG+BG+Att vs majority class |",
+                 "| keep the current shot (baseline) |", "| professional vs keep the current shot |",
+                 "| proposed (Eq. 4.15) |", "flow EPE verdict per step"):
+        assert want in text, want
+    assert "n/a (no per-clip values)" not in text
+    assert len(re.findall(r"\*\*(lower|higher|not separable)\*\*", text)) > 20

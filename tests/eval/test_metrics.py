@@ -92,3 +92,74 @@ def test_segmentation_scores_on_hand_made_labels():
     assert s["boundary_error"] == 20.0 and s["frame_accuracy"] == 0.5
     with pytest.raises(ValueError, match="differ in length"):
         M.segmentation_scores([1, 2], [1])
+
+
+# -- bootstrap intervals and verdicts ----------------------------------------------------------------
+def test_identical_inputs_are_not_separable_with_a_zero_width_interval():
+    x = np.random.default_rng(1).normal(size=30)
+    clips = np.repeat(np.arange(10), 3)
+    r = M.bootstrap_compare(x, x.copy(), clips)
+    assert r["verdict"] == "not separable" and r["ci"] == [0.0, 0.0] and r["diff"] == 0.0
+    assert r["paired"] and r["n_clips"] == 10 and r["n_boot"] == 1000
+
+
+def test_a_constant_shift_far_above_the_noise_is_lower_or_higher():
+    rng = np.random.default_rng(2)
+    b = rng.normal(1.0, 0.01, size=40)
+    lo = M.bootstrap_compare(b - 0.5, b, np.arange(40) // 4)
+    assert lo["verdict"] == "lower" and lo["ci"][1] < 0 and lo["diff"] == pytest.approx(-0.5)
+    hi = M.bootstrap_compare(b + 0.5, b, b_clips=np.arange(40) // 4, clips=np.arange(40) // 4)   # unpaired
+    assert hi["verdict"] == "higher" and hi["ci"][0] > 0 and not hi["paired"]
+    assert lo["rel"] == pytest.approx(-0.5 / b.mean())
+
+
+def test_seeded_interval_computed_by_hand():
+    # 4 clips of 2, 1, 3, 2 samples (clip ids out of order), paired; then the unpaired case
+    a = np.array([1.0, 2.0, 0.5, 3.0, 2.5, 2.0, 4.0, 1.0])
+    b = np.array([0.5, 1.5, 1.0, 2.0, 2.0, 2.5, 1.0, 1.5])
+    clips = np.array(["c", "c", "a", "d", "d", "d", "b", "b"])
+    r = M.bootstrap_compare(a, b, clips, n_boot=200, seed=7, level=0.9)
+    uc = np.unique(clips)                                              # sorted: a b c d
+    sa = np.array([a[clips == c].sum() for c in uc])
+    sb = np.array([b[clips == c].sum() for c in uc])
+    n = np.array([(clips == c).sum() for c in uc], np.float64)
+    idx = np.random.default_rng(7).integers(0, 4, (200, 4))
+    d = sa[idx].sum(1) / n[idx].sum(1) - sb[idx].sum(1) / n[idx].sum(1)
+    np.testing.assert_allclose(r["ci"], np.quantile(d, [0.05, 0.95]))
+    assert r["diff"] == pytest.approx(a.mean() - b.mean())
+    assert r["verdict"] == ("lower" if r["ci"][1] < 0 else "higher" if r["ci"][0] > 0 else "not separable")
+    # per-clip means with weights = counts give the same interval as the samples
+    pc = M.per_clip_means(clips, {"a": a, "b": b})
+    assert pc["clip_ids"] == ["c", "a", "d", "b"] and pc["n"] == [2, 1, 3, 2]
+    r2 = M.bootstrap_compare(pc["a"], pc["b"], pc["clip_ids"], weights=pc["n"], n_boot=200, seed=7, level=0.9)
+    np.testing.assert_allclose(r2["ci"], r["ci"])
+    # unpaired: a's clips drawn first, then b's from the same generator
+    ru = M.bootstrap_compare(a, b[:3], clips, b_clips=["x", "x", "y"], n_boot=200, seed=7)
+    g = np.random.default_rng(7)
+    ia, ib = g.integers(0, 4, (200, 4)), g.integers(0, 2, (200, 2))
+    sbu, nbu = np.array([2.0, 1.0]), np.array([2.0, 1.0])
+    du = sa[ia].sum(1) / n[ia].sum(1) - sbu[ib].sum(1) / nbu[ib].sum(1)
+    np.testing.assert_allclose(ru["ci"], np.quantile(du, [0.025, 0.975]))
+    assert ru["n_clips"] == [4, 2] and ru["b"] == pytest.approx(1.0)
+
+
+def test_nan_samples_are_dropped_and_budgets_are_read():
+    a = [1.0, float("nan"), 3.0, None]
+    b = [0.0, 5.0, 1.0, 2.0]
+    r = M.bootstrap_compare(a, b)                                      # NaN / None in a: dropped from both
+    assert r["a"] == 2.0 and r["b"] == 0.5 and r["n_clips"] == 2
+    pc = M.per_clip_means(["u", "u", "v"], {"x": [[1.0, np.nan], [3.0, 2.0], [np.nan, np.nan]]})
+    assert pc["x"] == [[2.0, 2.0], [None, None]] and pc["n_x"] == [[2, 1], [0, 0]]
+    meta = {"step": 76, "config": {"train": {"epochs": None, "max_steps": 500}, "size": {"epochs": 3, "max_steps": 2}}}
+    assert M.training_budget(meta) == {"steps": 76, "epochs": 3, "max_steps": 500}
+    assert M.budgets_differ({"random": {"steps": 76, "epochs": 3}, "professional": {"steps": 621, "epochs": 3}}) \
+        == "budgets differ: 76 vs 621 steps (random vs professional)"
+    assert M.budgets_differ({"a": {"steps": 5, "epochs": 1}, "b": {"steps": 5, "epochs": 1}}) is None
+
+
+def test_assign_clips_follows_the_order_of_the_clips():
+    c1, c2, c3 = np.arange(6.0).reshape(3, 2), np.arange(6.0, 12).reshape(3, 2), np.arange(12.0, 14).reshape(1, 2)
+    rows = np.array([c1[2], c1[0], c3[0], c3[0]])                     # c2 has no samples
+    assert M.assign_clips(rows, [("p", c1), ("q", c2), ("r", c3)]) == ["p", "p", "r", "r"]
+    with pytest.raises(ValueError, match="in order"):
+        M.assign_clips(np.array([c3[0], c1[0]]), [("p", c1), ("q", c2), ("r", c3)])
