@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,10 +25,6 @@ from mimicam.core.checkpoint import CheckpointError, resolve_checkpoint
 RUN = "run"
 RUN_FIELDS = ("recipe", "variant", "heldout_styles", "seed", "dataset", "style_ckpt")
 HASHED_FOLDERS = ("meta", "data")
-
-# (root, ((relative path, size, mtime_ns), ...)) -> hash: a second call on an unchanged dataset only stats
-_HASH_CACHE: dict[tuple[str, tuple[tuple[str, int, int], ...]], str] = {}
-_RACY_NS = 2_000_000_000
 
 
 def _dataset_files(root: Path) -> list[tuple[str, Path]]:
@@ -43,15 +38,11 @@ def _dataset_files(root: Path) -> list[tuple[str, Path]]:
 
 def dataset_hash(root: str | Path) -> str:
     """Content hash ("sha256:<hex>") of a LeRobot dataset: relative path + bytes of every file under
-    `meta/` and `data/`, sorted. Cached on (path, size, mtime) of those files."""
+    `meta/` and `data/`, sorted (read once per training run; `eval/runs.RunIndex` keeps one per root)."""
     root = Path(root).resolve()
     files = _dataset_files(root)
     if not files:
         raise CheckpointError(f"no LeRobot dataset at {root} (no files under meta/ or data/) to hash")
-    stats = tuple((rel, p.stat().st_size, p.stat().st_mtime_ns) for rel, p in files)
-    key = (str(root), stats)
-    if key in _HASH_CACHE:
-        return _HASH_CACHE[key]
     h = hashlib.sha256()
     for rel, p in files:
         h.update(rel.encode() + b"\0")
@@ -59,12 +50,7 @@ def dataset_hash(root: str | Path) -> str:
             for chunk in iter(lambda: f.read(1 << 20), b""):
                 h.update(chunk)
         h.update(b"\0")
-    digest = "sha256:" + h.hexdigest()
-    # file times are coarse (a few ms): a file changed within the last seconds could change again
-    # unseen by its (size, mtime), so only datasets older than that are cached
-    if max(m for _, _, m in stats) < time.time_ns() - _RACY_NS:
-        _HASH_CACHE[key] = digest
-    return digest
+    return "sha256:" + h.hexdigest()
 
 
 def make_run(recipe: str, variant: str, seed: int, dataset_root: str | Path | None, repo_id: str | None,

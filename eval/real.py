@@ -217,11 +217,9 @@ def score(per_clip: Sequence[dict[str, Any]], labels: dict[str, dict[str, Any]])
 # -- the task ------------------------------------------------------------------------------------
 def find_style(ckpt_root: str | None) -> str | None:
     """The checkpoint root of the style extractor to use: fg_bg_att, no held-out style, lowest seed."""
-    from mimicam.eval.runs import find_runs
+    from mimicam.eval.runs import plain_runs
 
-    found = [r for r in find_runs(ckpt_root, "style")
-             if r["run"].get("variant") == STYLE_VARIANT and not r["run"].get("heldout_styles")]
-    found.sort(key=lambda r: (int(r["run"].get("seed") or 0), str(r["path"])))
+    found = plain_runs(ckpt_root, "style", STYLE_VARIANT)
     return str(found[0]["path"]) if found else None
 
 

@@ -258,6 +258,14 @@ def find_runs(root: str | Path | None, recipe: str | None = None) -> list[dict[s
     return out
 
 
+def plain_runs(root: str | Path | None, recipe: str, variant: str) -> list[dict[str, Any]]:
+    """The runs of `variant` under `root` trained on every style (no held-out styles), lowest seed first:
+    what the flight and real-clip tasks use when no checkpoint is given."""
+    found = [r for r in find_runs(root, recipe)
+             if r["run"].get("variant") == variant and not r["run"].get("heldout_styles")]
+    return sorted(found, key=lambda r: (int(r["run"].get("seed") or 0), str(r["path"])))
+
+
 def _resolved(p: str | Path | None) -> str | None:
     return str(Path(p).resolve()) if p else None
 

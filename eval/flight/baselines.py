@@ -11,11 +11,11 @@ import time
 
 import numpy as np
 
-from mimicam.export.runtime.camera_motion import Waypoint, level_rotation, track_subject, yaw_pitch
+from mimicam.export.runtime.camera_motion import Waypoint, level_rotation
 from mimicam.export.runtime.gimbal import PDGimbal
 from mimicam.export.runtime.kalman import ConstantVelocityKalman
-from mimicam.export.runtime.minsnap import MinSnapPlanner, hover
-from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
+from mimicam.export.runtime.minsnap import MinSnapPlanner
+from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy, observe_subject
 
 
 class _SegmentPlanner:
@@ -51,16 +51,9 @@ class _TrackingBaseline:
     def step(self, obs: Observation, extras: dict | None = None) -> Command:
         t0 = time.perf_counter()
         extras = extras or {}
-        p, R = np.asarray(obs.position, float), np.asarray(obs.R_c2w, float)
-        yaw, pitch = yaw_pitch(R)
-        pose = np.array([*p, yaw])
-        if not self._gimbal_ready:
-            self.gimbal.reset(pitch)
-            self._gimbal_ready = True
-        track_subject(self.kalman, obs.bbox_xywh, self.K, R, p, self.subject_height, self.dt)
-        if not self.kalman.initialised:
-            return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan), np.full(3, np.nan),
-                           "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
+        p, R, pose, no_subject = observe_subject(self, obs, t0)
+        if no_subject is not None:
+            return no_subject
         subject = self.kalman.predict_position(self.dt)
         goal = self.goal(p, subject, self.kalman.velocity, extras)  # (3,)
         d = goal - p

@@ -40,22 +40,6 @@ def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
     return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name, which=which))
 
 
-def _identity(run: dict[str, Any]) -> dict[str, Any]:
-    return run.get("run") or {}
-
-
-def _plain(run: dict[str, Any], variant: str) -> bool:
-    """A run of `variant` trained on every style."""
-    ident = _identity(run)
-    return ident.get("variant") == variant and ident.get("heldout_styles") is not None \
-        and len(ident["heldout_styles"]) == 0
-
-
-def _seed_order(run: dict[str, Any]):
-    seed = _identity(run).get("seed")
-    return (seed is None, seed if seed is not None else 0, str(run["path"]))
-
-
 def _aliases(path: str | Path) -> set[Path]:
     """A checkpoint root or folder, and the folders its `last` / `best` pointers name (absolute)."""
     from mimicam.core import checkpoint as ck
@@ -78,7 +62,7 @@ def find_style(ckpt_root: str | None) -> str | None:
     """The checkpoint root of the style extractor the flight uses (fg_bg_att, no held-out style, lowest seed)."""
     from mimicam.eval import runs
 
-    found = sorted((r for r in runs.find_runs(ckpt_root, "style") if _plain(r, STYLE_VARIANT)), key=_seed_order)
+    found = runs.plain_runs(ckpt_root, "style", STYLE_VARIANT)
     return str(found[0]["path"]) if found else None
 
 
@@ -87,13 +71,13 @@ def find_motion(ckpt_root: str | None, variant: str, style_ckpt: str) -> str | N
     if one is, else the lowest seed (with a warning: its style features may not be this extractor's)."""
     from mimicam.eval import runs
 
-    found = sorted((r for r in runs.find_runs(ckpt_root, "motion") if _plain(r, variant)), key=_seed_order)
+    found = runs.plain_runs(ckpt_root, "motion", variant)
     if not found:
         return None
-    match = [r for r in found if same_checkpoint(_identity(r).get("style_ckpt"), style_ckpt)]
+    match = [r for r in found if same_checkpoint(r["run"].get("style_ckpt"), style_ckpt)]
     if not match:
         print(f"[flight] warning: no {variant} motion predictor under {ckpt_root} was trained on {style_ckpt}; "
-              f"using {found[0]['path']} (trained on {_identity(found[0]).get('style_ckpt')})", file=sys.stderr)
+              f"using {found[0]['path']} (trained on {found[0]['run'].get('style_ckpt')})", file=sys.stderr)
     return str((match or found)[0]["path"])
 
 

@@ -66,6 +66,25 @@ def load_torchscript(path_or_module: str | Path | torch.jit.ScriptModule) -> tor
     return module.eval()
 
 
+def observe_subject(policy, obs: Observation, t0: float):
+    """The start of every decision step (the one-shot policy's and the flight baselines'): the camera
+    pose, the gimbal initialised on the first step, and one subject-tracking step. Returns (p (3,),
+    R_c2w (3, 3), pose (x, y, z, yaw), a hover Command when no subject is tracked yet, else None);
+    `policy` has `kalman`, `gimbal`, `_gimbal_ready`, `K`, `subject_height` and `dt`."""
+    p = np.asarray(obs.position, float)
+    R = np.asarray(obs.R_c2w, float)
+    yaw, pitch = yaw_pitch(R)
+    pose = np.array([*p, yaw])
+    if not policy._gimbal_ready:
+        policy.gimbal.reset(pitch)
+        policy._gimbal_ready = True
+    track_subject(policy.kalman, obs.bbox_xywh, policy.K, R, p, policy.subject_height, policy.dt)
+    if policy.kalman.initialised:
+        return p, R, pose, None
+    return p, R, pose, Command(hover(pose, "no-subject", policy.dt), None, None, np.full(7, np.nan),
+                               np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
+
+
 class OneShotPolicy:
     """The onboard decision step of the one-shot imitation policy (perception excluded)."""
 
@@ -134,20 +153,10 @@ class OneShotPolicy:
         if self.style is None:
             raise RuntimeError("set_demo() must run before the first step (the style feature is missing)")
         t0 = time.perf_counter()
-        p = np.asarray(obs.position, float)
-        R = np.asarray(obs.R_c2w, float)
-        yaw, pitch = yaw_pitch(R)
-        pose = np.array([*p, yaw])
-        if not self._gimbal_ready:
-            self.gimbal.reset(pitch)
-            self._gimbal_ready = True
-
-        # subject: localise, filter, predict one step ahead
-        track_subject(self.kalman, obs.bbox_xywh, self.K, R, p, self.subject_height, self.dt)
+        p, R, pose, no_subject = observe_subject(self, obs, t0)  # subject: localise, filter
         t1 = time.perf_counter()
-        if not self.kalman.initialised:
-            return Command(hover(pose, "no-subject", self.dt), None, None, np.full(7, np.nan),
-                           np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (t1 - t0)})
+        if no_subject is not None:
+            return no_subject
         subject_next = self.kalman.predict_position(self.dt)
 
         # network
