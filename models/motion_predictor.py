@@ -30,7 +30,9 @@ a_t - a_{t-1} (in ``delta_std`` units): the thesis feeds "the current camera mot
 (``motion_history=1``), but at 4 fps one motion sample carries no trend, and measured on held-out
 synthetic clips the trend is what lets a learned predictor beat constant motion at all (README).
 ``context_dropout`` (default 0.5) drops units of C_t while training: with a few dozen training clips
-the context otherwise memorises per-clip scale changes. Normalisation buffers ``motion_mean`` /
+the context otherwise memorises per-clip scale changes. ``history_noise`` / ``history_dropout``
+(default 0, training only; issue #17) perturb the content's motion history so that it gives the answer
+away less: measured in closed loop on the demo's data they were not separable from 0 (README). Normalisation buffers ``motion_mean`` /
 ``motion_std`` / ``delta_std`` (7,) from the training split.
 
 Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 128), ``motion_prev``,
@@ -89,7 +91,8 @@ class MotionPredictor(nn.Module):
     def __init__(self, style_dim: int = 160, fg_dim: int = 64, bg_dim: int = 128,
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
-                 residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5):
+                 residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
+                 history_noise: float = 0.0, history_dropout: float = 0.0):
         super().__init__()
         if motion_history not in (1, 2):
             raise ValueError(f"MotionPredictor: motion_history must be 1 (a_t) or 2 (a_t and a_t - a_t-1), "
@@ -100,6 +103,7 @@ class MotionPredictor(nn.Module):
             raise ValueError(f"MotionPredictor: style_context must be 'content' or 'style', got {style_context!r}")
         self.loss_kind, self.style_weight, self.style_context = loss, style_weight, style_context
         self.dir_weight, self.residual, self.motion_history = dir_weight, residual, int(motion_history)
+        self.history_noise, self.history_dropout = float(history_noise), float(history_dropout)
         layers: list[nn.Module] = []
         width = style_dim + fg_dim + bg_dim
         for size in context_sizes:
@@ -172,10 +176,31 @@ class MotionPredictor(nn.Module):
     def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"], batch["motion_prev"]
 
+    def perturb_history(self, motion: Tensor, motion_prev: Tensor) -> tuple[Tensor, Tensor]:
+        """Training only: the content's motion history made less of a give-away. ``history_noise`` (in
+        motion_std units) shifts a_t and a_{t-1} together (the trend stays, the level is off, as after a
+        closed-loop error); ``history_dropout`` replaces both by rest (ω 0, the same direction and size)."""
+        if self.history_noise > 0:
+            shift = torch.randn_like(motion) * self.motion_std * self.history_noise
+            shift[:, 6] = 0.0  # the size is measured onboard, not flown
+            motion, motion_prev = motion + shift, motion_prev + shift
+            motion = torch.cat([motion[:, :3], F.normalize(motion[:, 3:6], dim=1, eps=1e-6), motion[:, 6:]], 1)
+            motion_prev = torch.cat([motion_prev[:, :3], F.normalize(motion_prev[:, 3:6], dim=1, eps=1e-6),
+                                     motion_prev[:, 6:]], 1)
+        if self.history_dropout > 0:
+            drop = (torch.rand(motion.shape[0], 1, device=motion.device) < self.history_dropout).to(motion.dtype)
+            rest = torch.cat([torch.zeros_like(motion[:, :3]), motion[:, 3:]], 1)
+            motion = drop * rest + (1 - drop) * motion
+            motion_prev = drop * rest + (1 - drop) * motion_prev
+        return motion, motion_prev
+
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
         ctx = self.context(batch["style_feature"], batch["fg_embed"], batch["bg_embed"])  # (B, 64)
-        pred = self.act(ctx, batch["motion"], batch["motion_prev"])
+        motion, motion_prev = batch["motion"], batch["motion_prev"]
+        if self.training:
+            motion, motion_prev = self.perturb_history(motion, motion_prev)
+        pred = self.act(ctx, motion, motion_prev)
         loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
         loss = loss_c
         metrics["loss_content"] = loss_c.detach()

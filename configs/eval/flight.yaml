@@ -12,7 +12,7 @@
 _target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
-policies: [proposed, duan, follow, best-view, expert]
+policies: [proposed, duan, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect predictor
 # top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
@@ -36,6 +36,12 @@ best_view:             # thesis chapter 3 heuristic
   k: 0.4
   ratio_min: 1.5
   min_height: 0.3
+onboard:               # the learned policy's camera-motion estimation (export/runtime/camera_motion.next_waypoint)
+  framing_weight: 4.0  # λ from size AND framing (0: size only, the thesis; it keeps a sideways camera still)
+  coast: true          # target size 0 (subject out of the demo's frame): keep the current speed, do not hold
+  planner:             # every policy's min-snap limits; null: the demo drone's (synthetic.yaml limits), not 1.5 m/s
+    v_max: null
+    a_max: null
 subject_speed_max: 1.4 # m/s, the flight's subject (walk/run) is slower than the planner's 1.5 m/s; null: any
 video: true
 progress: true

@@ -15,3 +15,5 @@ dir_weight: 1.0
 residual: true          # predict the change of motion (starts as the constant-motion baseline)
 motion_history: 2       # a_t and a_t - a_{t-1} into the action network (1: a_t only, as the thesis writes)
 context_dropout: 0.5    # on C_t while training (small training sets)
+history_noise: 0.0      # training only: a_t, a_t-1 shifted by N(0, this * motion_std) (closed-loop-like errors)
+history_dropout: 0.0    # training only: share of pairs whose history is replaced by rest (ω 0)

@@ -3,6 +3,9 @@
 `BestViewBaseline` (thesis chapter 3: skeleton PCA, best view along the eigenvector of the smallest
 eigenvalue, skipped when λ2/λ3 < 1.5, radius r = r0 (1 + k v)). Both use the same subject localisation,
 Kalman filter, min-snap planner and PD gimbal as the learned policy, so only the decision differs.
+`ExpertLabelPolicy` is a yardstick, not a baseline: the onboard one-shot chain with the network replaced
+by the scripted expert's own next-motion labels of the flight scene, i.e. the best a perfect motion
+predictor could fly through the camera-motion estimation and planner.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import time
 
 import numpy as np
 
+from mimicam.datasets.labels import camera_motion_labels
 from mimicam.export.runtime.camera_motion import Waypoint, level_rotation
 from mimicam.export.runtime.gimbal import PDGimbal
 from mimicam.export.runtime.kalman import ConstantVelocityKalman
@@ -149,3 +153,31 @@ class BestViewBaseline(_TrackingBaseline):
         g = subject + r * d
         g[2] = max(g[2], self.min_height)
         return g
+
+
+def expert_labels(rec, stride: int, fps: float, image_height: int) -> np.ndarray:
+    """The 7-dim motion labels (S, 7) of a flight record at its decision frames (every `stride`)."""
+    idx = np.arange(0, len(rec.positions), stride)
+    return camera_motion_labels(np.stack(rec.R_c2w)[idx], np.stack(rec.positions)[idx], idx / float(fps),
+                                np.asarray(rec.box_h, float)[idx], image_height)
+
+
+class ExpertLabelPolicy(OneShotPolicy):
+    """OneShotPolicy whose motion at decision i is the expert's label a_{i+1} (see the module doc)."""
+
+    name = "expert-labels"
+
+    def __init__(self, labels: np.ndarray, K: np.ndarray, image_size: tuple[int, int], dt: float = 0.25,
+                 subject_height: float = 1.8, **kw):
+        super().__init__(None, None, K, image_size, dt, subject_height, **kw)
+        self.labels = np.asarray(labels, float)
+        self.style = np.zeros(0)  # no demo feature: set_demo is not used
+        self._i = 0
+
+    def step(self, obs: Observation, extras: dict | None = None) -> Command:
+        return super().step(obs)
+
+    def predict_motion(self, fg_window, bg_window, motion, motion_prev=None) -> np.ndarray:
+        a = self.labels[min(self._i + 1, len(self.labels) - 1)].copy()
+        self._i += 1
+        return a

@@ -8,7 +8,8 @@ builder's motion features, and the policy decides the next min-snap segment and 
   torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
 - `follow`: active-track baseline (subject centred, fixed distance and height);
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
-- `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick).
+- `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
+- `expert-labels`: the onboard chain flying the expert's own motion labels (a yardstick for the chain).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from tqdm import tqdm
 from mimicam.datasets.geometry import project, skeleton_centre, upper_body_orientation
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.synthetic.render import render_frame
-from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline
+from mimicam.eval.flight.baselines import BestViewBaseline, ExpertLabelPolicy, FollowBaseline, expert_labels
 from mimicam.eval.flight.scene import Scene
 from mimicam.eval.flight.sim import (
     DroneLimits,
@@ -32,12 +33,13 @@ from mimicam.eval.flight.sim import (
     SimDrone,
 )
 from mimicam.export.runtime.camera_motion import yaw_pitch
+from mimicam.export.runtime.minsnap import MinSnapPlanner
 from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
 from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_snippets
 
 LEARNED = ("proposed", "duan")
 BASELINES = ("follow", "best-view")
-ALL_POLICIES = LEARNED + BASELINES + ("expert",)
+ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels")
 
 
 def _window(hist: deque, n: int = SNIPPET_LENGTH) -> np.ndarray:
@@ -84,17 +86,40 @@ class LearnedPolicy:
         return self.policy.step(obs)
 
 
+def onboard_planner(scene: Scene, planner: dict | None = None) -> MinSnapPlanner:
+    """The min-snap planner every policy flies with: `planner` keys v_max / a_max (None: the limits of the
+    drone that flew the demos, configs/dataset/synthetic.yaml `limits`) and the scene's safety sphere."""
+    cfg = dict(planner or {})
+    lim = scene.spec.limits
+    v_max = cfg.pop("v_max", None)
+    a_max = cfg.pop("a_max", None)
+    return MinSnapPlanner(v_max=float(lim.v_max if v_max is None else v_max),
+                          a_max=float(lim.a_max if a_max is None else a_max),
+                          safety_radius=float(lim.safety_distance), **cfg)
+
+
 def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, dt: float, demo_segments,
-                follow: dict, best_view: dict):
-    """The policy `name` (ALL_POLICIES) for `scene`; None for the expert. `models[name]`: (style.pt, motion.pt)."""
+                follow: dict, best_view: dict, onboard: dict | None = None, expert_rec: FlightRecord | None = None):
+    """The policy `name` (ALL_POLICIES) for `scene`; None for the expert. `models[name]`: (style.pt, motion.pt).
+    `onboard`: the learned policy's camera-motion options (framing_weight, coast) and the `planner` of all;
+    `expert_rec`: the expert's flight of `scene` (for expert-labels)."""
     if name == "expert":
         return None
+    onboard = dict(onboard or {})
+    planner = onboard_planner(scene, onboard.pop("planner", None))
+    if name == "expert-labels":
+        if expert_rec is None:
+            raise ValueError("expert-labels needs the expert's flight of the scene (expert_rec)")
+        stride = round(dt * scene.fps)
+        return ExpertLabelPolicy(expert_labels(expert_rec, stride, scene.fps, scene.size[1]), scene.K, scene.size,
+                                 dt, scene.motion.height, planner=planner, **onboard)
     if name == "follow":
-        return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, **follow)
+        return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, planner=planner, **follow)
     if name == "best-view":
-        return BestViewBaseline(scene.K, scene.size, dt, scene.motion.height, **best_view)
+        return BestViewBaseline(scene.K, scene.size, dt, scene.motion.height, planner=planner, **best_view)
     style_pt, motion_pt = models[name]
-    pol = OneShotPolicy(style_pt, motion_pt, scene.K, scene.size, dt=dt, subject_height=scene.motion.height)
+    pol = OneShotPolicy(style_pt, motion_pt, scene.K, scene.size, dt=dt, subject_height=scene.motion.height,
+                        planner=planner, **onboard)
     fg = np.asarray(demo_rec.fg, np.float32)  # (D, 6)
     bg = np.asarray(demo_rec.bg_motion, np.float32).reshape(len(fg), 128)
     return LearnedPolicy(pol, fg, bg, demo_segments)
@@ -113,6 +138,8 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
     kp3 = scene.motion.keypoints3d  # (N, 13, 3)
     R0 = scene.expert.R_c2w[0]
     drone = SimDrone(scene.expert.positions[0], *yaw_pitch(R0), DroneLimits.from_limits(scene.spec.limits))
+    # already flying as the scripted camera is at its first frame (a fly-by starts at speed)
+    drone.v = (scene.expert.positions[1] - scene.expert.positions[0]) * scene.fps
     gimbal = FrameGimbal(scene.K)
     fg_hist: deque = deque(maxlen=SNIPPET_LENGTH)
     bg_hist: deque = deque(maxlen=SNIPPET_LENGTH)

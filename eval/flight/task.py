@@ -75,7 +75,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         duan_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
-        subject_speed_max: float | None = 1.4, video: bool = True, progress: bool = True) -> dict[str, Any]:
+        subject_speed_max: float | None = 1.4, onboard: dict | None = None, video: bool = True,
+        progress: bool = True) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
     configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`."""
@@ -128,19 +129,23 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
                 per[pol_name] = {"skipped": str(models.get(pol_name, "not requested"))}
                 continue
-            pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow or {}, best_view or {})
+            expert_rec = None
+            if pol_name == "expert-labels":
+                expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False)
+            pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow or {}, best_view or {}, onboard,
+                              expert_rec)
             rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
             flights[pol_name] = rec
             per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
             # what the flight is judged on: the expert its own scene's segments, a policy the demo's
-            labelled = scene if pol_name == "expert" else demo_scene
+            labelled = scene if pol_name in ("expert", "expert-labels") else demo_scene
             judged = judged_segments(labelled.expert.segments, labelled.n_frames, len(rec.positions))
             per[pol_name] |= imitation(rec, demo_rec, scene, demo_scene, judged, scene.size)
             if judge is not None:
                 per[pol_name] |= judge_scores(judge_clip(judge, rec, judged), per[pol_name]["style_segments"])
         if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
             for pol_name in (p for p in LEARNED if p in flights):
-                pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {})
+                pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {}, onboard)
                 per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
         if judge is not None:
             per["_scene"]["demo_judged"] = judge_clip(judge, demo_rec, judged_segments(
@@ -333,7 +338,8 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
 
 
 # ----------------------------------------------------------------------------------------- calibration
-def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3), policies: Sequence[str] = ("follow", "best-view", "expert"),
+def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3),
+              policies: Sequence[str] = ("follow", "best-view", "expert", "expert-labels"),
               styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
               seconds: float = 6.0, width: int = 160, height: int = 120, progress: bool = False, **kw) -> dict[str, Any]:
     """The style success of policies that need no model over len(seeds) demos per style (one `run` per
@@ -368,7 +374,7 @@ def _main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=4, help="demos per style")
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--size", type=int, nargs=2, default=(160, 120))
-    ap.add_argument("--policies", nargs="+", default=["follow", "best-view", "expert"])
+    ap.add_argument("--policies", nargs="+", default=["follow", "best-view", "expert", "expert-labels"])
     a = ap.parse_args(argv)
     res = calibrate(a.out, range(a.seeds), a.policies, seconds=a.seconds, width=a.size[0], height=a.size[1],
                     progress=True)

@@ -72,7 +72,8 @@ class Waypoint:
 def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np.ndarray, s: float,
                   subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
                   subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None,
-                  size_tol: float = 0.03) -> Waypoint:
+                  size_tol: float = 0.03, screen_now: np.ndarray | None = None, framing_weight: float = 0.0,
+                  coast_step: float | None = None) -> Waypoint:
     """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
     chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
     `max_step` (m) lowers the bound v_max Δt, e.g. to what the drone can reach from its current speed.
@@ -85,6 +86,15 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     The on-screen height uses the camera-subject distance (the gimbal keeps the subject near the
     centre, so depth ≈ distance); |p(λ) - p_s| is convex in λ, so the best λ is one of: the roots of
     |p(λ) - p_s| = D*, the closest approach, or an end of the interval — checked in closed form.
+
+    Framing (``framing_weight`` > 0 with ``screen_now``, the subject's pixel position now; an addition to
+    the thesis): λ minimises (relative size error)² + w · (screen shift / image height)², the shift
+    between where the subject is now and where it will appear from p_t + λ d under R_next. The label
+    carries no speed; with ω this recovers it: a camera that turns at ω while keeping the subject
+    framed (orbiting, fly-by, follow) must move at the speed that turn implies, and a size-only search
+    keeps a sideways camera nearly still. ``coast_step`` (m): when the target size is not usable (the
+    subject out of the demo's frame, s = 0), move this far along v instead of holding (a fly-through
+    that has passed its subject keeps going).
     """
     p_t = np.asarray(p_t, float)
     R_t = np.asarray(R_t, float)
@@ -102,13 +112,24 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
         return hold("nan")
     if not np.all(np.isfinite(p_s)):
         return hold("no-subject")
-    if s <= 1e-6:
-        return hold("scale")
     n = np.linalg.norm(v_dir)
     if n < 1e-6:
         return hold("no-direction")
     d = R_t @ (np.asarray(v_dir, float) / n)  # (3,) world direction of travel
     lam_max = v_max * dt if max_step is None else max(0.0, min(v_max * dt, float(max_step)))
+    if s <= 1e-6:
+        if coast_step is None or coast_step <= 1e-6:
+            return hold("scale")
+        lam = min(float(coast_step), lam_max)
+        dist = float(np.linalg.norm(p_t + lam * d - p_s))
+        return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam, float(screen_height(dist, fy, image_h, subject_height)),
+                        "coast", goal_step=lam)
+    if framing_weight > 0 and screen_now is not None and np.all(np.isfinite(screen_now)):
+        lam, dist = _framed_step(p_t, d, R_next, p_s, K, image_h, subject_height, s, lam_max,
+                                 np.asarray(screen_now, float), framing_weight)
+        # framing is a per-step target, not a point to stop at: no braking towards it (goal_step inf)
+        return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
+                        float(screen_height(dist, fy, image_h, subject_height)), goal_step=float("inf"))
     D = fy * subject_height / (s * image_h)  # distance at which the subject has height s
     a = p_t - p_s
     sideways = abs(float(a @ d)) < 0.5 * float(np.linalg.norm(a))
@@ -117,6 +138,24 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     goal, _ = _best_step(a, d, D, max(10 * lam_max, 3 * D), fy, image_h, subject_height, s, tol)
     return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
                     float(screen_height(dist, fy, image_h, subject_height)), goal_step=goal)
+
+
+def _framed_step(p_t: np.ndarray, d: np.ndarray, R_next: np.ndarray, p_s: np.ndarray, K: np.ndarray,
+                 image_h: float, subject_height: float, s: float, lam_max: float, screen_now: np.ndarray,
+                 weight: float, n: int = 49) -> tuple[float, float]:
+    """λ in [0, lam_max] (grid of n) minimising size and framing errors (next_waypoint); (λ, distance)."""
+    lams = np.linspace(0.0, lam_max, n)
+    pos = p_t[None] + lams[:, None] * d[None]  # (n, 3)
+    dist = np.linalg.norm(pos - p_s[None], axis=1)
+    size_err = (screen_height(dist, float(K[1, 1]), image_h, subject_height) - s) / s
+    xc = (p_s[None] - pos) @ R_next  # (n, 3) subject in the next camera frame
+    z = np.maximum(xc[:, 2], 1e-3)
+    uv = (xc[:, :2] / z[:, None]) * np.diag(K)[:2] + K[:2, 2]
+    shift = np.linalg.norm(uv - screen_now[None], axis=1) / image_h
+    shift = np.where(xc[:, 2] > 1e-3, shift, 10.0)  # behind the camera: framing lost
+    cost = size_err**2 + weight * shift**2
+    best = int(np.argmin(cost))
+    return float(lams[best]), float(dist[best])
 
 
 def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float, image_h: float,

@@ -91,15 +91,16 @@ class OneShotPolicy:
     def __init__(self, style_extractor, motion_predictor, K: np.ndarray, image_size: tuple[int, int],
                  dt: float = 0.25, subject_height: float = 1.8, planner: MinSnapPlanner | None = None,
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
-                 num_threads: int | None = None):
+                 num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
-        self.extractor = load_torchscript(style_extractor)
-        self.predictor = load_torchscript(motion_predictor)
-        for name, mod, attr in (("style extractor", self.extractor, "embed_snippets"),
-                                ("style extractor", self.extractor, "style_feature")):
-            if not hasattr(mod, attr):
-                raise TypeError(f"the exported {name} has no `{attr}` method (export it with @torch.jit.export)")
+        if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
+            self.extractor = load_torchscript(style_extractor)
+            self.predictor = load_torchscript(motion_predictor)
+            for name, mod, attr in (("style extractor", self.extractor, "embed_snippets"),
+                                    ("style extractor", self.extractor, "style_feature")):
+                if not hasattr(mod, attr):
+                    raise TypeError(f"the exported {name} has no `{attr}` method (export it with @torch.jit.export)")
         self.K = np.asarray(K, float)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.dt = float(dt)
@@ -107,6 +108,8 @@ class OneShotPolicy:
         self.planner = planner or MinSnapPlanner()
         self.gimbal = gimbal or PDGimbal()
         self.kalman = kalman or ConstantVelocityKalman()
+        self.framing_weight = float(framing_weight)  # camera_motion.next_waypoint: 0 = size only (thesis)
+        self.coast = bool(coast)  # s = 0 (subject out of the demo's frame): keep the current speed
         self.style: torch.Tensor | None = None  # (1, 160)
         self.last_motion: np.ndarray | None = None
         self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
@@ -172,12 +175,14 @@ class OneShotPolicy:
 
         # camera-motion estimation → waypoint
         v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
+        current = self._current_uv(obs, p, R)
         wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
-                           self.image_size[1], self.dt, self.subject_height, self.planner.v_max)
+                           self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
+                           screen_now=current, framing_weight=self.framing_weight,
+                           coast_step=float(np.linalg.norm(v0)) * self.dt if self.coast else None)
         # PD gimbal: the error is between where the subject is now and where the previous step's
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
         # and to the pitch of the predicted orientation (gimbal pitch, within its limits)
-        current = self._current_uv(obs, p, R)
         desired = current if self._desired_uv is None else self._desired_uv
         self.gimbal.pitch = float(np.clip(wp.pitch, self.gimbal.pitch_min, self.gimbal.pitch_max)) \
             if np.isfinite(wp.pitch) else self.gimbal.pitch

@@ -197,7 +197,11 @@ def test_nan_model_output_hovers(models):
     assert len(rec.status) == (scene.n_frames + 2) // 3
     assert all(s == "hover:nan" for s in rec.status), set(rec.status)
     p = np.asarray(rec.positions)
-    assert np.abs(p - p[0]).max() < 1e-6  # started at rest and held its pose
+    # it starts at the scripted camera's speed, brakes to a stop and holds the pose
+    v0 = float(np.linalg.norm(scene.expert.positions[1] - scene.expert.positions[0])) * scene.fps
+    a_max = scene.spec.limits.a_max
+    assert np.abs(p[-1] - p[-6]).max() < 1e-3
+    assert np.linalg.norm(p - p[0], axis=1).max() <= v0**2 / a_max + v0 * 0.25 + 1e-6
     assert path_metrics(rec, scene.fps)["hover_fraction"] == 1.0
 
 

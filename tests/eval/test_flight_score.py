@@ -83,7 +83,7 @@ def test_a_hovering_policy_fails_every_demo():
         demo, scene, demo_rec = _demo_and_scene(style, 5)
         r, rec = _score(Hover(), demo, scene, demo_rec)
         p = np.asarray(rec.positions)
-        assert np.abs(p - p[0]).max() < 1e-6  # it did hover
+        assert np.abs(p[-1] - p[-6]).max() < 1e-3  # it braked from the start speed and hovered
         assert r["style_success"] == 0.0, (style, r["style_segments"])
         assert np.isfinite(r["path_error"]) and r["path_error"] > 0
 
@@ -194,3 +194,21 @@ def test_calibration_pass_rates(tmp_path):
     print(res["table_md"])
     assert res["pass_rate"]["expert"]["all"] >= 0.95
     assert res["pass_rate"]["follow"]["all"] <= 0.35 and res["pass_rate"]["follow"]["follow"] >= 0.5
+
+
+def test_expert_labels_fly_the_style_only_with_the_framed_chain():
+    """The onboard chain with a perfect predictor (the expert's own labels): the size-only camera-motion
+    estimation of the thesis under its 1.5 m/s planner cannot fly a fly-by or a fly-through; with framing,
+    coasting and the demo drone's limits it does (known answers on this scene; orbits still drift in
+    radius on some scenes, README)."""
+    thesis = {"framing_weight": 0.0, "coast": False, "planner": {"v_max": 1.5, "a_max": 2.5}}
+    framed = {"framing_weight": 4.0, "coast": True, "planner": {"v_max": None, "a_max": None}}
+    for style in ("fly-by", "fly-through"):
+        scene = make_scene([style], 3, SECONDS, W, H, speed_max=1.4, name=style, spec=SPEC)
+        expert_rec = fly(scene, None, keep_frames=False)
+        got = {}
+        for name, onboard in (("thesis", thesis), ("framed", framed)):
+            pol = make_policy("expert-labels", scene, expert_rec, {}, 0.25, None, {}, {}, onboard, expert_rec)
+            got[name], _ = _score(pol, scene, scene, expert_rec)
+        assert got["framed"]["style_success"] == 1.0, (style, got["framed"]["style_segments"])
+        assert got["thesis"]["style_success"] == 0.0, (style, got["thesis"]["style_segments"])

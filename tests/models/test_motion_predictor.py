@@ -197,3 +197,25 @@ def test_beats_constant_motion_on_held_out(kw):
         _, const = ConstantMotionBaseline().compute_loss(test)
     for k in ("err_omega", "err_dir", "err_scale"):
         assert learned[k] < 0.5 * const[k], (k, float(learned[k]), float(const[k]))
+
+
+def test_history_perturbation_is_training_only_and_keeps_label_shape():
+    import torch
+
+    from mimicam.models.motion_predictor import MotionPredictor
+
+    torch.manual_seed(0)
+    m = MotionPredictor(history_noise=1.0, history_dropout=1.0)
+    motion = torch.cat([torch.randn(16, 3), torch.nn.functional.normalize(torch.randn(16, 3), dim=1),
+                        torch.rand(16, 1)], 1)
+    a, b = m.perturb_history(motion, motion.clone())
+    assert torch.all(a[:, :3] == 0) and torch.all(b[:, :3] == 0)  # dropped to rest
+    assert torch.allclose(a[:, 3:6].norm(dim=1), torch.ones(16))  # directions stay unit
+    assert torch.equal(a[:, 6], motion[:, 6])  # the size is measured, never perturbed
+    noisy = MotionPredictor(history_noise=1.0)
+    a, b = noisy.perturb_history(motion, motion.clone())
+    assert not torch.allclose(a[:, :3], motion[:, :3]) and torch.allclose(a, b)  # shifted together
+    batch = {"style_feature": torch.zeros(16, 160), "fg_embed": torch.zeros(16, 64), "bg_embed": torch.zeros(16, 128),
+             "motion": motion, "motion_prev": motion, "motion_next": motion}
+    noisy.eval()
+    assert torch.equal(noisy.predict(batch)["motion_next"], MotionPredictor.forward(noisy, *noisy.forward_inputs(batch)))

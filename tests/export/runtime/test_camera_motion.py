@@ -89,3 +89,27 @@ def test_sideways_motion_keeps_moving_within_size_tolerance():
     assert abs(wp.predicted_scale - s) <= 0.03 * s
     still = next_waypoint(p, R, np.zeros(3), np.array([1.0, 0, 0]), s, subject, K, 480, size_tol=0.0)
     assert still.step == pytest.approx(0.0)
+
+
+def test_framing_recovers_the_orbit_speed_from_omega():
+    """An orbit at radius r turning at ω about the vertical: keeping the subject where it is on screen
+    takes a step of about ω r Δt sideways; the size-only search cannot tell any step in its tolerance."""
+    r, dt = 6.0, 0.25
+    p, R, subject = _setup(r)
+    uv_now, _ = project(subject[None], K, R, p)
+    s = screen_height(r, K[1, 1], 480)
+    for w in (0.2, 0.4):  # rad/s: moving screen-right, the camera turns left (-ω_y, y points down)
+        omega = np.array([0.0, -w, 0.0])
+        wp = next_waypoint(p, R, omega, np.array([1.0, 0, 0]), s, subject, K, 480, dt=dt, v_max=8.0,
+                           screen_now=uv_now[0], framing_weight=4.0)
+        assert wp.step == pytest.approx(w * r * dt, rel=0.15)
+        assert wp.goal_step == np.inf  # a per-step target: no braking towards it
+
+
+def test_coast_keeps_going_when_the_size_is_unknown():
+    p, R, subject = _setup(5.0)
+    held = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), 0.0, subject, K, 480)
+    assert held.status == "hold:scale" and held.step == 0.0
+    wp = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), 0.0, subject, K, 480, v_max=8.0, coast_step=0.7)
+    assert wp.status == "coast" and wp.step == pytest.approx(0.7)
+    assert np.allclose(wp.position - p, 0.7 * R[:, 2])
