@@ -179,6 +179,9 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
                     ts = np.stack([q[0] for q in poses[-2:]])
                     h_px = np.full(2, float(o["bbox_xywh"][3]))
                     motion = camera_motion_labels(Rs, ts, np.array([0.0, dt_dec]), h_px, H)[-1]
+                elif np.linalg.norm(drone.v) > 1e-6:  # first step: the navigation system's velocity, no turn yet
+                    d = R.T @ drone.v
+                    motion = np.array([0.0, 0.0, 0.0, *(d / np.linalg.norm(d)), float(o["bbox_xywh"][3]) / H])
                 obs = Observation(_window(fg_hist), _window(bg_hist), p, R,
                                   bbox_xywh=o["bbox_xywh"] if o["detected"] else None,
                                   velocity=drone.v.copy(), motion=motion)
