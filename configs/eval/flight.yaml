@@ -12,6 +12,7 @@
 _target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
+repeats: 1             # demos per style and per mixed combination, each in new demo and flight scenes
 policies: [proposed, duan, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect predictor
 # top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
 style_ckpt: ${oc.select:style_ckpt,null}

@@ -75,7 +75,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         duan_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
-        subject_speed_max: float | None = 1.4, onboard: dict | None = None, video: bool = True,
+        subject_speed_max: float | None = 1.4, onboard: dict | None = None, repeats: int = 1, video: bool = True,
         progress: bool = True) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
@@ -100,11 +100,16 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             if p in LEARNED and isinstance(models.get(p), str):
                 print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)
     judge, judge_info = _judge(models, style_ckpt)
-    demos = [[s] for s in styles] + [list(m) for m in mixed]
+    if int(repeats) < 1:
+        raise FlightError(f"repeats must be >= 1 (demos per style and per mixed combination), got {repeats}")
+    # repetition r > 0 of a demo: new demo and flight scenes (seeds after the first round's, which stay)
+    kinds = [[s] for s in styles] + [list(m) for m in mixed]
+    demos = [(k, r) for r in range(int(repeats)) for k in kinds]
     results: dict[str, dict[str, Any]] = {}
     topview: dict[str, dict[str, Any]] = {}
-    for i, demo_styles in enumerate(tqdm(demos, desc="flight demos", disable=not progress)):
-        name = "+".join(demo_styles)
+    for i, (demo_styles, rep) in enumerate(tqdm(demos, desc="flight demos", disable=not progress)):
+        base = "+".join(demo_styles)
+        name = base if rep == 0 else f"{base} #{rep}"
         secs = seconds if len(demo_styles) == 1 else max(seconds, mixed_seconds)
         demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}",
                                 spec=spec)
@@ -150,12 +155,12 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         if judge is not None:
             per["_scene"]["demo_judged"] = judge_clip(judge, demo_rec, judged_segments(
                 demo_scene.expert.segments, demo_scene.n_frames, demo_scene.n_frames))
-        if name not in topview and flights:
-            topview[name] = {"demo": subject_path(demo_rec, demo_scene).travel_positions(),
+        if base not in topview and flights:
+            topview[base] = {"demo": subject_path(demo_rec, demo_scene).travel_positions(),
                              "flown": {p: subject_path(r, scene).travel_positions() for p, r in flights.items()},
                              "passed": {p: per[p]["style_success"] for p in flights}}
         results[name] = per
-        if video and flights:
+        if video and flights and rep == 0:
             write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
         if log is not None:
             log.log_trajectory(f"flight/{name}/subject", np.asarray(scene.motion.centre()), color=(255, 200, 0))
@@ -174,6 +179,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     metrics = {"summary": summary, "demos": results, "plots": plots, "style_success_by_style": by_style,
                "judge": judge_info, "style_thresholds": thresholds_dict(),
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
+                          "repeats": int(repeats), "n_demos": len(demos),
                           "policies": list(policies),
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
                "table_md": table}  # eval/report.py puts this markdown in the report (also flight/table.md)

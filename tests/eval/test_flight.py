@@ -20,7 +20,7 @@ from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline, best
 from mimicam.eval.flight.fly import ALL_POLICIES, LearnedPolicy, fly
 from mimicam.eval.flight.scene import SYNTHETIC_CONFIG, make_scene, scene_spec
 from mimicam.eval.flight.score import open_loop_errors, path_metrics, score, screen_errors
-from mimicam.eval.flight.sim import DroneLimits, FlightRecord, SimDrone
+from mimicam.eval.flight.sim import DroneLimits, FlightError, FlightRecord, SimDrone
 from mimicam.eval.flight.task import run
 from mimicam.eval.main import CONFIG_DIR
 from mimicam.eval.report import write_report
@@ -413,3 +413,14 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     assert "mimicam-train recipe=motion model=motion_predictor_duan seed=0" in got["duan"]
     assert f"ckpt_dir={r}/motion/duan/seed_0 recipe.data.style_ckpt={r / 'style_s0'}" in got["duan"]
 
+
+
+def test_repeats_fly_new_scenes_per_demo(tmp_path):
+    m = run(run_dir=tmp_path, styles=["follow"], mixed=[], policies=["expert"], seconds=3.0, width=160, height=120,
+            repeats=2, video=False, progress=False)
+    assert list(m["demos"]) == ["follow", "follow #1"] and m["config"]["n_demos"] == 2
+    seeds = [m["demos"][d]["_scene"]["flight_seed"] for d in m["demos"]]
+    assert len(set(seeds)) == 2
+    assert m["style_success_by_style"]["expert"]["n"]["follow"] == 2
+    with pytest.raises(FlightError, match="repeats"):
+        run(run_dir=tmp_path, styles=["follow"], mixed=[], policies=["expert"], repeats=0, video=False)
