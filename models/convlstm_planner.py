@@ -18,6 +18,10 @@ Choices where the thesis is silent or inconsistent:
   the same encoder convolutions (autoregressive, weights shared across steps).
 - M = N = 5 by default (1.25 s at 4 fps): the thesis evaluates M and N but its numbers are not in the
   text we have.
+- ``residual=True`` (default; a departure, issue #15): each predicted step is the last observed frame's
+  keypoint and (normalised) flow maps plus the decoder's output, whose last layer starts at zero, so an
+  untrained planner is exactly the copy-last-frame baseline and training has to beat it; the thesis'
+  absolute output is ``residual=False`` (measured: 0.94 EPE against copy-last's 0.47 in `make demo`).
 - Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
   ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
   symmetric). Flow is divided by ``flow_scale`` on input and the predicted flow is multiplied back,
@@ -61,8 +65,10 @@ class ConvLSTMPlanner(nn.Module):
     __jit_unused_properties__ = ["temporal_context", "window_spec"]
 
     def __init__(self, n_input: int = 5, n_output: int = 5, hidden_channels: int = 4,
-                 background_channels: Sequence[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3):
+                 background_channels: Sequence[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3,
+                 residual: bool = True):
         super().__init__()
+        self.residual = bool(residual)
         self.n_input = n_input
         self.n_output = n_output
         self.alpha = alpha
@@ -80,6 +86,9 @@ class ConvLSTMPlanner(nn.Module):
         self.ptconv2 = nn.ConvTranspose2d(8, 8, 3, stride=1, padding=1)  # 8 x 10 x 20
         # 2x2 instead of the table's 1x1: a 1x1 stride-2 transposed conv only reaches 1 pixel in 4
         self.ptconv1 = nn.ConvTranspose2d(8, N_KEYPOINTS + N_FLOW, 2, stride=2)  # 15 x 20 x 40
+        if self.residual:  # start as copy-last (see the module doc)
+            nn.init.zeros_(self.ptconv1.weight)
+            nn.init.zeros_(self.ptconv1.bias)
         self.register_buffer("image_mean", torch.zeros(3))
         self.register_buffer("image_std", torch.ones(3))
         self.register_buffer("flow_scale", torch.ones(N_FLOW))
@@ -147,13 +156,15 @@ class ConvLSTMPlanner(nn.Module):
             if t > 0:
                 z = self._encode(maps[:, t])
             state = self.cell(z, state)
+        last = torch.cat([maps[:, -1, :self.n_keypoints], maps[:, -1, self.n_keypoints + self.n_background:]], dim=1)
         outs: list[Tensor] = []
         for k in range(self.n_output):
             if k > 0:
                 prev = outs[-1]  # (B, 15, 20, 40)
                 z = self._encode(torch.cat([prev[:, :self.n_keypoints], bg[:, -1], prev[:, self.n_keypoints:]], dim=1))
             state = self.cell(z, state)
-            outs.append(self._decode(state[0]))
+            out = self._decode(state[0])
+            outs.append(last + out if self.residual else out)
         y = torch.stack(outs, dim=1)  # (B, N, 15, 20, 40)
         return y[:, :, :self.n_keypoints], y[:, :, self.n_keypoints:] * fscale
 

@@ -7,3 +7,4 @@ hidden_channels: 4       # ConvLSTM cell (Table 4.5: 10x5x4)
 background_channels: [32, 64]   # Table 4.4 F-conv1 / F-conv2
 alpha: 1.0               # flow MSE weight (Eq. 4.9)
 beta: 0.3                # keypoint MSE weight
+residual: true           # last observed maps + a correction (starts as copy-last); false: the thesis' absolute output

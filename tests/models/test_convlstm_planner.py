@@ -42,7 +42,9 @@ def test_loss_weights():
 def test_overfit_one_batch(overfit):
     # small background encoder and a single sample keep it to a few seconds; architecture unchanged
     b = make_batch(B=1)
-    m = ConvLSTMPlanner(n_input=2, n_output=2, hidden_channels=8, background_channels=[4, 8])
+    # absolute output: with residual=True the target would be the blob minus the random last input frame,
+    # which no 5x10 bottleneck reproduces
+    m = ConvLSTMPlanner(n_input=2, n_output=2, hidden_channels=8, background_channels=[4, 8], residual=False)
     m.set_normalization(ConvLSTMPlanner.compute_normalization([b]))
     # a structured target (a blob per keypoint, smooth flow) a small conv net can fit
     yy, xx = torch.meshgrid(torch.arange(20.0), torch.arange(40.0), indexing="ij")
@@ -54,7 +56,11 @@ def test_overfit_one_batch(overfit):
 
 
 def test_gradients(check_grads):
-    check_grads(ConvLSTMPlanner(n_input=2, n_output=2), make_batch())
+    check_grads(ConvLSTMPlanner(n_input=2, n_output=2, residual=False), make_batch())
+    # residual: the zero-initialised last layer gets the first gradient, the rest once it is non-zero
+    m = ConvLSTMPlanner(n_input=2, n_output=2)
+    torch.nn.init.normal_(m.ptconv1.weight, std=1e-2)
+    check_grads(m, make_batch())
 
 
 def test_script_matches_eager(check_script, tmp_path):
@@ -73,6 +79,7 @@ def test_normalization():
     flows = torch.cat([b["flow"], b["future_flow"]], dim=1).movedim(2, -1).reshape(-1, 2)
     assert torch.allclose(stats["flow_scale"], flows.pow(2).mean(0).sqrt(), atol=1e-4)
     m = ConvLSTMPlanner(n_input=2, n_output=2).eval()
+    torch.nn.init.normal_(m.ptconv1.weight, std=0.1)  # residual: an exact copy-last at init sees no image
     m.set_normalization(stats)
     kp1, fl1 = m(*inputs(b))
     # flow in other units (x4) with a x4 flow_scale: same keypoints, x4 flow
@@ -87,3 +94,20 @@ def test_normalization():
     assert torch.allclose(kp3, kp1, atol=1e-4) and torch.allclose(fl3, fl1, atol=1e-4)
     kp4, _ = m(*inputs(b))
     assert (kp4 - kp1).abs().max() > 0  # the image path is weak at init, but the statistics are used
+
+
+def test_untrained_residual_planner_is_copy_last():
+    import torch
+
+    from mimicam.models.convlstm_planner import ConvLSTMPlanner
+
+    torch.manual_seed(0)
+    m = ConvLSTMPlanner(n_input=3, n_output=4).eval()
+    img, kp, fl = torch.rand(2, 3, 3, 160, 320), torch.rand(2, 3, 13, 20, 40), torch.randn(2, 3, 2, 20, 40)
+    with torch.no_grad():
+        pk, pf = m(img, kp, fl)
+    assert torch.allclose(pk, kp[:, -1:].expand_as(pk)) and torch.allclose(pf, fl[:, -1:].expand_as(pf), atol=1e-6)
+    absolute = ConvLSTMPlanner(n_input=3, n_output=4, residual=False).eval()
+    with torch.no_grad():
+        ak, _ = absolute(img, kp, fl)
+    assert not torch.allclose(ak, kp[:, -1:].expand_as(ak))
