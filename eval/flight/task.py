@@ -79,7 +79,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         progress: bool = True) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
-    configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`."""
+    configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`. `onboard` None:
+    the thesis' size-only camera-motion estimation (the config's `onboard` is what the task flies)."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -344,6 +345,16 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
 
 
 # ----------------------------------------------------------------------------------------- calibration
+FLIGHT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "eval" / "flight.yaml"
+
+
+def configured_onboard() -> dict[str, Any]:
+    """`onboard` of configs/eval/flight.yaml (what `mimicam-eval task=flight` flies with)."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(OmegaConf.load(FLIGHT_CONFIG).onboard)
+
+
 def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3),
               policies: Sequence[str] = ("follow", "best-view", "expert", "expert-labels"),
               styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
@@ -352,6 +363,7 @@ def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3),
     seed, each with new demo and flight scenes): {"pass_rate": {policy: {style | "mixed" | "all": share}},
     "n": {style: demos}, "table_md"}; written to `<run_dir>/calibration.json` and `.md`."""
     run_dir = Path(run_dir)
+    kw.setdefault("onboard", configured_onboard())
     per_seed = [run(run_dir=run_dir / f"seed_{s}", styles=styles, mixed=mixed, policies=policies, seconds=seconds,
                     width=width, height=height, seed=int(s), video=False, progress=progress, **kw) for s in seeds]
     merged = {f"{d} #{s}": per for s, m in zip(seeds, per_seed) for d, per in m["demos"].items()}
@@ -365,7 +377,8 @@ def calibrate(run_dir: str | Path, seeds: Sequence[int] = (0, 1, 2, 3),
               for p, v in by_style.items()]
     out = {"pass_rate": {p: {k: v[k] for k in keys if k in v} for p, v in by_style.items()},
            "n": next(iter(by_style.values()))["n"] if by_style else {}, "seeds": list(seeds),
-           "config": {"seconds": seconds, "size": [width, height], "policies": list(policies)},
+           "config": {"seconds": seconds, "size": [width, height], "policies": list(policies),
+                      "onboard": kw["onboard"]},
            "thresholds": thresholds_dict(), "table_md": "\n".join(lines)}
     (run_dir / "calibration.json").write_text(json.dumps(out, indent=1, default=json_default))
     (run_dir / "calibration.md").write_text(out["table_md"] + "\n")
