@@ -272,6 +272,8 @@ def clip_parallax(images, K: np.ndarray, boxes: np.ndarray | None = None, stride
         p0 = p0.reshape(-1, 2).astype(np.float32)
         p = p0.copy()
         for k in range(s, s + stride):
+            if len(p) < min_tracks:  # every track lost (OpenCV returns None for an empty point set)
+                break
             q, st, _ = cv2.calcOpticalFlowPyrLK(grey[k], grey[k + 1], p, None, **lk)
             qb, stb, _ = cv2.calcOpticalFlowPyrLK(grey[k + 1], grey[k], q, p.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                                                   **lk)

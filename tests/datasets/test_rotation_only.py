@@ -247,3 +247,15 @@ def test_build_summary_and_report_name_the_pose_path(tmp_path, pan_clip, stage_c
     # a gt clip is not in the accuracy report (its labels are GT), but the summary names its path
     s2 = build(clips, stages, None, root, {}, progress=False)
     assert s2["clips"][0]["pose_source"] == "gt"
+
+
+def test_clip_parallax_survives_losing_every_track():
+    """A frame pair whose tracks all vanish (texture gone after the first frame) is NaN, not a crash."""
+    from mimicam.datasets.geometry import intrinsics
+    from mimicam.datasets.rotation import clip_parallax
+
+    rng = np.random.default_rng(0)
+    textured = (rng.random((120, 160)) * 255).astype(np.uint8)
+    blank = np.zeros((120, 160), np.uint8)
+    out = clip_parallax([textured] + [blank] * 8, intrinsics(160, 120, 70.0), stride=4, min_tracks=5)
+    assert np.isnan(out).all()
