@@ -1,4 +1,5 @@
-# Top-level config of `mimicam-synth`.
+# Top-level config of `mimicam-synth`. `dataset=synthetic_real`: the wider, real-footage ranges (issue #16);
+# `dataset=synthetic_random`: the random-camera baseline.
 defaults:
   - dataset: synthetic
   - common

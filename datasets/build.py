@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from mimicam.core.jsonio import atomic_write_json
 from mimicam.datasets.labels import label_accuracy_report, report_markdown
+from mimicam.datasets.perception import detection_markdown, detection_rows
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -107,6 +108,15 @@ def _clip_pose_source(build_root: Path, clip_id: str) -> str:
     return str(load_npz(p)["pose_source"]) if p.is_file() else ""
 
 
+def _clip_lens(build_root: Path, clip_id: str) -> dict[str, Any]:
+    """The lens of a clip's stored frames (ingest cache `lens_k1`, `lens_status`); {} for a pinhole clip."""
+    p = Path(build_root) / "stages" / "ingest" / f"{clip_id}.npz"
+    z = load_npz(p) if p.is_file() else {}
+    if str(z.get("lens_model", "pinhole")) == "pinhole":
+        return {}
+    return {"lens_k1": float(z["lens_k1"]), "lens_status": str(z["lens_status"])}
+
+
 def run_clips(clips: list[ClipRef], stages: list, build_root: Path, workers: int = 1,
               progress: bool = True) -> list[dict[str, Any]]:
     """Run every clip's chain, `workers` processes at a time; results in the clips' order."""
@@ -173,11 +183,15 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             paths[r["pose_source"]] = paths.get(r["pose_source"], 0) + 1
     if paths:  # which camera-pose path each built clip took (sfm / rotation_only / gt, issue #14)
         lines += ["", "Pose paths: " + ", ".join(f"{k} {v}" for k, v in sorted(paths.items()))]
+    lens = [f"{r['clip_id']} k1 {r['lens_k1']:.4f} ({r['lens_status']})" for r in summary["clips"] if "lens_k1" in r]
+    if lens:  # the ingest lens option (issue #14): k1 each clip's frames were undistorted with
+        lines += ["", "Lens: " + "; ".join(lens)]
     lines += ["", "| clip | status | stage | frames | reason | pose |", "| --- | --- | --- | --- | --- | --- |"]
     for r in summary["clips"]:
         reason = r["reason"].replace("|", "/").replace("\n", " ")
         lines.append(f"| {r['clip_id']} | {r['status']} | {r['stage'] or ''} | {r.get('frames', 0)} | {reason} | "
                      f"{r.get('pose_source') or ''} |")
+    lines += detection_markdown(summary.get("detection") or [])
     if summary.get("write"):
         w = summary["write"]
         lines += ["", f"Dataset: `{w.get('root')}`: {w.get('episodes')} episodes, {w.get('frames')} frames"]
@@ -209,6 +223,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     for r in results:
         r["frames"] = _clip_frames(build_root, r["clip_id"]) if r["status"] == "built" else 0
         r["pose_source"] = _clip_pose_source(build_root, r["clip_id"]) if r["status"] == "built" else ""
+        r.update(_clip_lens(build_root, r["clip_id"]))
     built = [c for c, r in zip(clips, results) if r["status"] == "built"]
     write_info: dict[str, Any] = {}
     if writer is not None and built:
@@ -227,6 +242,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
         "stage_seconds": _stage_seconds(results), "clips": results, "write": write_info,
         "splits": {s: sum(1 for c in built if splits.get(c.clip_id) == s) for s in ("train", "val", "test")},
         "seconds": round(time.perf_counter() - t0, 2),
+        "detection": detection_rows(build_root, clips),  # clips with annotated boxes (issue #13)
     }
     if write_info and "seconds" in write_info and "error" not in write_info:
         summary["stage_seconds"]["write"] = {"clips": len(built), "total": write_info["seconds"],
@@ -260,7 +276,8 @@ def merge_shards(build_root: Path, n: int, repo_id: str) -> dict[str, Any]:
               "n_clips": sum(s["n_clips"] for s in summaries), "n_built": sum(s["n_built"] for s in summaries),
               "n_rejected": sum(s["n_rejected"] for s in summaries),
               "n_errors": sum(s["n_errors"] for s in summaries), "frames": info["frames"],
-              "clips": [r for s in summaries for r in s["clips"]], "stage_seconds": {}}
+              "clips": [r for s in summaries for r in s["clips"]], "stage_seconds": {},
+              "detection": [r for s in summaries for r in s.get("detection") or []]}
     atomic_write_json(Path(build_root) / "build_summary.json", merged)
     (Path(build_root) / "build_summary.md").write_text(summary_markdown(merged))
     return merged

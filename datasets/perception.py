@@ -13,6 +13,13 @@ Backends:
   2x upscaled frame (searched near the previous box first), a square crop around the box with a
   margin, upscaled, mediapipe pose on it, landmarks mapped back. Without a HOG box the crop of the
   previous box is tried, then (optionally) pose on the full frame.
+- `yolo` (real clips, default of `dataset=build_folder`): YOLO11n-pose on crops of the source-resolution
+  frames and a tracker of the filmed person (`person_tracking.py`); 2D keypoints from the same
+  detection, 3D lifted from them (or mediapipe on the crop), mapped to stored pixels by
+  `source_to_ingest_detection`.
+
+Clips with an annotation file (`person_boxes_xywh.txt` / `groundtruth_rect.txt`) get their detection
+accuracy (`clip_detection_accuracy`) in `stages/perception/<clip_id>.detection.json` and the build summary.
 
 A frame counts as detected when the subject box is found (HOG, or pose landmarks). Missing data is
 filled from the previous frame (thesis §4.3.2): a missed frame copies the whole previous result; a
@@ -22,6 +29,9 @@ Before the first detection, values are copied back from the first detection (sti
 
 from __future__ import annotations
 
+import json
+import re
+import time
 import zlib
 from pathlib import Path
 from typing import Any
@@ -30,9 +40,18 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from mimicam.core.jsonio import atomic_write_json
 from mimicam.datasets.geometry import NUM_KEYPOINTS, upper_body_orientation
+from mimicam.datasets.lens import map_boxes
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
-from mimicam.datasets.sources import IngestStage, ingest_frame_paths, read_ingest_frame
+from mimicam.datasets.sources import (
+    IngestStage,
+    ingest_frame_paths,
+    lens_to_ingest_pixels,
+    read_ingest_frame,
+    read_source_frames,
+    source_to_ingest_pixels,
+)
 
 # camera axes (x right, y down, z forward) → a z-up frame (x, z_c, -y_c), so that the world-frame
 # helpers (subject_frame, upper_body_orientation) apply to camera-frame skeletons of a level camera
@@ -117,6 +136,9 @@ def perceive_gt(clip: ClipRef, ingest: dict[str, np.ndarray], *, noise_px: float
     box[:, :2] = box[:, :2] @ A[:, :2].T + A[:, 2]
     box[:, 2:] = box[:, 2:] * np.diag(A[:, :2])
     box = _clip_boxes(box, W, H)
+    if float(ingest.get("lens_k1", 0.0)):  # the frames were undistorted at ingest: so are the GT pixels
+        kp2 = lens_to_ingest_pixels(ingest, kp2)
+        box = map_boxes(box, lambda uv: lens_to_ingest_pixels(ingest, uv), (W, H))
     kp3 = gt["keypoints3d"][gi]  # (T, 13, 3) world
     ori = upper_body_orientation(kp3, gt["R_c2w"][gi])  # (T,)
 
@@ -413,7 +435,227 @@ def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: lis
             "found_by": found_by}
 
 
+# ---------------------------------------------------------------------------------------- yolo backend
+
+def source_to_ingest_detection(ingest: dict[str, np.ndarray], box: np.ndarray, keypoints2d: np.ndarray):
+    """A source-pixel box (..., 4) xywh and keypoints (..., 13, 2) → stored-frame pixels (the ingest fit
+    and lens, `sources.source_to_ingest_pixels`); boxes are clipped to the stored frame."""
+    W, H = (int(v) for v in ingest["image_size"])
+    box_i = map_boxes(box, lambda uv: source_to_ingest_pixels(ingest, uv), (W, H))
+    return box_i, source_to_ingest_pixels(ingest, keypoints2d)
+
+
+def perceive_yolo(clip: ClipRef, ingest: dict[str, np.ndarray], progress: bool = False,
+                  pose3d: str = "lift", hint_from_annotation: bool = True, min_pose_keypoints: int = 5,
+                  detector: dict[str, Any] | None = None, tracker: dict[str, Any] | None = None,
+                  mediapipe: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """Raw (unfilled) perception of a real clip: YOLO11n-pose on crops of the source frames, the filmed
+    person tracked (`person_tracking.SubjectTracker`), 2D keypoints from the same detection, 3D from
+    mediapipe on the source crop (`pose3d: mediapipe`, where it finds the person) or the 2D lift.
+
+    `hint_from_annotation`: where the clip has an annotation file, its first annotated box only says
+    which detected person is the subject (the tracking benchmark's protocol); nothing else is read."""
+    from mimicam.datasets.person_tracking import SubjectTracker, YoloPoseDetector, lift_keypoints
+
+    if pose3d not in ("lift", "mediapipe"):
+        raise ValueError(f"perception yolo.pose3d: {pose3d!r}; expected 'lift' or 'mediapipe'")
+    tr = SubjectTracker(YoloPoseDetector(**(detector or {})), **(tracker or {}))
+    mp_det = PersonPoseDetector(**(mediapipe or {})) if pose3d == "mediapipe" else None
+    src_index = np.asarray(ingest["source_index"], np.int64)
+    hint_k, hint_box = -1, None
+    ann = load_annotation(clip) if hint_from_annotation else None
+    if ann is not None:
+        ok = [k for k, si in enumerate(src_index) if si < len(ann[1]) and np.isfinite(ann[1][si]).all()]
+        if ok:
+            hint_k, hint_box = ok[0], ann[1][src_index[ok[0]]]
+    T = len(src_index)
+    detected, has_pose = np.zeros(T, bool), np.zeros(T, bool)
+    kp2, conf = np.zeros((T, NUM_KEYPOINTS, 2)), np.zeros((T, NUM_KEYPOINTS))
+    kp3, box = np.zeros((T, NUM_KEYPOINTS, 3)), np.zeros((T, 4))
+    found_by, score = np.zeros(T, np.int8), np.zeros(T, np.float32)
+    try:
+        frames = read_source_frames(clip, src_index)
+        for t, rgb in enumerate(tqdm(frames, total=T, desc=f"perception {clip.clip_id}", disable=not progress,
+                                     leave=False)):
+            r = tr(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), hint=hint_box if t == hint_k else None)
+            found_by[t], box[t], score[t] = r["found_by"], r["box"], r["score"]
+            if not r["found"]:
+                continue
+            detected[t], kp2[t], conf[t] = True, r["keypoints2d"], r["confidence"]
+            pose = mp_det._near(mp_det.pose_in_box(rgb, r["box"]), r["box"]) if mp_det is not None else None
+            if pose is not None:
+                kp3[t], has_pose[t] = landmarks_to_keypoints(pose[2]), True
+            elif (conf[t] > 0).sum() >= min_pose_keypoints:
+                kp3[t], has_pose[t] = lift_keypoints(kp2[t], conf[t]), True
+    finally:
+        if mp_det is not None:
+            mp_det.close()
+    box_source = box.copy()
+    box, kp2 = source_to_ingest_detection(ingest, box, kp2)
+    ori = np.zeros(T)
+    if has_pose.any():
+        ori = camera_frame_orientation(kp3)
+        kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
+    no_pose = detected & ~(conf > 0).any(1)
+    kp2[no_pose] = (box[no_pose, :2] + box[no_pose, 2:] / 2)[:, None, :]
+    return {"detected": detected, "keypoints2d": kp2.astype(np.float32), "confidence": conf.astype(np.float32),
+            "bbox_xywh": box.astype(np.float32), "keypoints3d": kp3.astype(np.float32),
+            "orientation": ori.astype(np.float32), "keypoints3d_frame": "camera", "has_pose": has_pose,
+            "found_by": found_by, "bbox_xywh_source": box_source.astype(np.float32), "score": score}
+
+
+# ---------------------------------------------------------------------------------- detection accuracy
+
+ANNOTATION_FILES = ("person_boxes_xywh.txt", "groundtruth_rect.txt")
+
+
+def annotation_path(clip: ClipRef) -> Path | None:
+    """The clip's annotated subject boxes, if any: `person_boxes_xywh.txt` or `groundtruth_rect.txt`
+    in the frames folder or the clip folder (frames clips), `<video stem>.person_boxes_xywh.txt` /
+    `<stem>.groundtruth_rect.txt` beside a video file."""
+    path = Path(clip.path)
+    if clip.kind == "video":
+        dirs, names = [path.parent], [f"{path.stem}.{n}" for n in ANNOTATION_FILES]
+    elif clip.kind == "frames":
+        dirs, names = list(dict.fromkeys([path, Path(clip.source or path)])), list(ANNOTATION_FILES)
+    else:
+        return None
+    for d in dirs:
+        for n in names:
+            if (d / n).is_file():
+                return d / n
+    return None
+
+
+def load_annotation(clip: ClipRef) -> tuple[Path, np.ndarray] | None:
+    """(file, boxes (N, 4) xywh in source pixels, NaN where the subject is not visible) or None.
+    One box per line, source frame i on line i + 1, numbers split by commas, tabs or spaces."""
+    path = annotation_path(clip)
+    if path is None:
+        return None
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        parts = [p for p in re.split(r"[,\s]+", line.strip()) if p]
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise ValueError(f"{path}:{n}: expected 4 numbers x,y,w,h (or nan), got {line!r}") from None
+        if len(vals) != 4:
+            raise ValueError(f"{path}:{n}: expected 4 numbers x,y,w,h (or nan), got {len(vals)}")
+        rows.append(vals if vals[2] > 0 and vals[3] > 0 else [np.nan] * 4)
+    return path, np.asarray(rows, float).reshape(-1, 4)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of xywh boxes (..., 4)."""
+    x0, y0 = np.maximum(a[..., 0], b[..., 0]), np.maximum(a[..., 1], b[..., 1])
+    x1 = np.minimum(a[..., 0] + a[..., 2], b[..., 0] + b[..., 2])
+    y1 = np.minimum(a[..., 1] + a[..., 3], b[..., 1] + b[..., 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    union = a[..., 2] * a[..., 3] + b[..., 2] * b[..., 3] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+def frame_ranges(frames: list[int]) -> str:
+    """1, 2, 3, 7 → '1-3, 7'."""
+    out, start, prev = [], None, None
+    for f in list(frames) + [None]:
+        if start is not None and (f is None or f != prev + 1 and f != prev):
+            out.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = None
+        if f is not None and start is None:
+            start = f
+        prev = f
+    return ", ".join(out)
+
+
+def detection_accuracy(detected: np.ndarray, boxes: np.ndarray, annotated: np.ndarray,
+                       frame_numbers: np.ndarray) -> dict[str, Any]:
+    """Found-and-correct accuracy of per-frame subject boxes against annotated boxes (same pixels).
+
+    detected (T,), boxes (T, 4), annotated (T, 4) (NaN: not annotated / not visible), frame_numbers (T,)
+    the source frame numbers (1-based) to name. Correct: detected, box centre within half the
+    annotated height of the annotated centre. IoU median over annotated frames (0 where not found).
+    Identity switches: detected annotated frames going from on the subject (centre within one annotated
+    height) to off it."""
+    det = np.asarray(detected, bool)
+    ann = np.isfinite(annotated).all(1)
+    c = boxes[:, :2] + boxes[:, 2:] / 2
+    g = annotated[:, :2] + annotated[:, 2:] / 2
+    dist = np.where(ann, np.linalg.norm(c - np.nan_to_num(g), axis=1), np.inf)
+    h = np.where(ann, annotated[:, 3], np.nan)
+    correct = det & ann & (dist <= h / 2)
+    iou = np.where(det & ann, _iou(boxes, np.nan_to_num(annotated)), 0.0)[ann]
+    on = (dist <= h)[det & ann]
+    switches = int(np.sum(on[:-1] & ~on[1:])) if len(on) > 1 else 0
+    n = int(ann.sum())
+    failed = [int(f) for f in np.asarray(frame_numbers)[ann & ~correct]]
+    return {"annotated": n, "found_correct": round(float(correct.sum() / n), 4) if n else None,
+            "iou_median": round(float(np.median(iou)), 4) if n else None, "id_switches": switches,
+            "found_unannotated": int((det & ~ann).sum()), "failed_frames": failed}
+
+
+def clip_detection_accuracy(clip: ClipRef, ingest: dict[str, np.ndarray], raw: dict[str, np.ndarray]) -> dict[str, Any] | None:
+    """`detection_accuracy` of one clip's perception against its annotation file (None without one):
+    in source pixels where the backend gives source boxes (yolo), else in stored-frame pixels."""
+    loaded = load_annotation(clip)
+    if loaded is None:
+        return None
+    path, ann_src = loaded
+    si = np.asarray(ingest["source_index"], np.int64)
+    ann = np.full((len(si), 4), np.nan)
+    inside = si < len(ann_src)
+    ann[inside] = ann_src[si[inside]]
+    if "bbox_xywh_source" in raw:
+        boxes = raw["bbox_xywh_source"].astype(float)
+    else:  # map the annotation into the stored frames, unclipped, with the same function
+        fin = np.isfinite(ann).all(1)
+        lo = source_to_ingest_pixels(ingest, np.nan_to_num(ann[:, :2]))
+        hi = source_to_ingest_pixels(ingest, np.nan_to_num(ann[:, :2] + ann[:, 2:]))
+        ann = np.where(fin[:, None], np.concatenate([lo, hi - lo], 1), np.nan)
+        boxes = raw["bbox_xywh"].astype(float)
+    out = detection_accuracy(raw["detected"], boxes, ann, si + 1)
+    return {"annotation": str(path), **out}
+
+
+def detection_sidecar(build_root: Path, clip_id: str) -> Path:
+    """`stages/perception/<clip_id>.detection.json`: the clip's detection accuracy (also when rejected)."""
+    return Path(build_root) / "stages" / PerceptionStage.name / f"{clip_id}.detection.json"
+
+
+def detection_rows(build_root: Path, clips: list[ClipRef]) -> list[dict[str, Any]]:
+    """Detection accuracy of the clips that have one (read from their sidecars), for the build summary."""
+    rows = []
+    for c in clips:
+        p = detection_sidecar(build_root, c.clip_id)
+        if p.is_file():
+            rows.append({"clip_id": c.clip_id, **json.loads(p.read_text())})
+    return rows
+
+
+def detection_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines of the detection accuracy table (empty without rows)."""
+    if not rows:
+        return []
+    lines = ["", "Detection accuracy against annotated boxes (sampled frames):", "",
+             "| clip | backend | annotated | found & correct | IoU median | id switches | ms/frame | failed frames |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        fc = "" if r.get("found_correct") is None else f"{r['found_correct']:.3f}"
+        iou = "" if r.get("iou_median") is None else f"{r['iou_median']:.3f}"
+        lines.append(f"| {r['clip_id']} | {r.get('backend', '')} | {r['annotated']} | {fc} | {iou} | "
+                     f"{r['id_switches']} | {r.get('ms_per_frame', '')} | {frame_ranges(r['failed_frames'])} |")
+    n = sum(r["annotated"] for r in rows)
+    ok = sum(round((r["found_correct"] or 0) * r["annotated"]) for r in rows)
+    if n:
+        lines.append(f"| all | | {n} | {ok / n:.3f} | | {sum(r['id_switches'] for r in rows)} | | |")
+    return lines
+
+
 # ----------------------------------------------------------------------------------------------- stage
+
+BACKENDS = ("gt", "mediapipe", "yolo")
+
 
 class PerceptionStage(Stage):
     """Stage 2: subject box, 13 keypoints, 3D pose and orientation per sampled frame."""
@@ -423,13 +665,14 @@ class PerceptionStage(Stage):
     def __init__(self, backend: str = "gt", min_detect_ratio: float = 0.8, seed: int = 0,
                  noise_px: float = 0.0, dropout: float = 0.0, miss_prob: float = 0.0,
                  use_visibility: bool = True, mediapipe: dict[str, Any] | None = None,
-                 progress: bool = False):
-        if backend not in ("gt", "mediapipe"):
-            raise ValueError(f"PerceptionStage: unknown backend {backend!r}; expected 'gt' or 'mediapipe'")
+                 yolo: dict[str, Any] | None = None, progress: bool = False):
+        if backend not in BACKENDS:
+            raise ValueError(f"PerceptionStage: unknown backend {backend!r}; expected one of {BACKENDS}")
         self.backend, self.min_detect_ratio, self.seed = backend, float(min_detect_ratio), int(seed)
         self.gt_options = {"noise_px": float(noise_px), "dropout": float(dropout), "miss_prob": float(miss_prob),
                                "use_visibility": bool(use_visibility)}
         self.mediapipe_options = dict(mediapipe or {})
+        self.yolo_options = dict(yolo or {})
         self.progress = progress
 
     def run(self, clip: ClipRef, build_root: Path) -> dict[str, Any]:
@@ -438,21 +681,35 @@ class PerceptionStage(Stage):
         if not ing_path.is_file():
             raise ClipRejected(clip.clip_id, self.name, f"ingest cache {ing_path} missing: run ingest first")
         ingest = load_npz(ing_path)
+        t0 = time.perf_counter()
         if self.backend == "gt":
             raw = perceive_gt(clip, ingest, seed=self.seed, **self.gt_options)
+        elif self.backend == "yolo":
+            raw = perceive_yolo(clip, ingest, progress=self.progress, **self.yolo_options)
         else:
             frames = ingest_frame_paths(build_root, clip.clip_id, len(ingest["timestamps"]))
             raw = perceive_mediapipe(clip, ingest, frames, progress=self.progress, **self.mediapipe_options)
         det = raw["detected"]
+        ms = round(1000 * (time.perf_counter() - t0) / max(len(det), 1), 1)
         ratio = float(det.mean()) if len(det) else 0.0
+        acc = clip_detection_accuracy(clip, ingest, raw) if self.backend != "gt" else None
+        side = detection_sidecar(build_root, clip.clip_id)
+        if acc is not None:
+            acc.update(backend=self.backend, ms_per_frame=ms, detect_ratio=round(ratio, 4))
+            atomic_write_json(side, acc)
+        else:
+            side.unlink(missing_ok=True)
         if ratio < self.min_detect_ratio:
+            missed = [int(v) + 1 for v in np.asarray(ingest["source_index"])[~det]]
+            scored = "" if acc is None else (f"; against {acc['annotation']}: found and correct in "
+                                             f"{acc['found_correct']:.3f} of {acc['annotated']} annotated frames")
             raise ClipRejected(clip.clip_id, self.name,
                                f"subject found in {int(det.sum())}/{len(det)} frames of {Path(clip.path)} "
                                f"(detect ratio {ratio:.3f} < min_detect_ratio {self.min_detect_ratio:g}, "
-                               f"{self.backend} backend)")
+                               f"{self.backend} backend); not found in source frames {frame_ranges(missed)}{scored}")
         kp2, conf, box, kp3, ori = fill_from_previous(det, raw["keypoints2d"], raw["confidence"],
                                                       raw["bbox_xywh"], raw["keypoints3d"], raw["orientation"])
-        extra = {k: raw[k] for k in ("has_pose", "found_by") if k in raw}
+        extra = {k: raw[k] for k in ("has_pose", "found_by", "bbox_xywh_source", "score") if k in raw}
         atomic_save_npz(
             self.output_path(build_root, clip.clip_id),
             keypoints2d=kp2,                                   # (T, 13, 2) float32 pixels
@@ -465,4 +722,7 @@ class PerceptionStage(Stage):
             detect_ratio=np.float64(ratio),
             **extra,
         )
-        return {"frames": len(det), "detect_ratio": round(ratio, 3)}
+        info = {"frames": len(det), "detect_ratio": round(ratio, 3), "ms_per_frame": ms}
+        if acc is not None:
+            info.update(found_correct=acc["found_correct"], iou_median=acc["iou_median"], id_switches=acc["id_switches"])
+        return info

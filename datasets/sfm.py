@@ -49,6 +49,7 @@ class SfMResult:
     seconds: dict            # extract / match / map / total
     median_depth: float = float("nan")  # median depth of the model's points over registered frames
     points: np.ndarray | None = None    # (N, 3) a subsample of the model's 3D points (world)
+    camera_params: np.ndarray | None = None  # the kept model's camera (colmap order, e.g. f, cx, cy, k)
 
 
 def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
@@ -57,11 +58,14 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
             quadratic_overlap: bool = False, init_min_tri_angle: float = 16.0, num_threads: int = -1,
             refine_focal: bool = False, seed: int = 0, quiet: bool = True, work_dir: Path | None = None,
             subject_boxes: np.ndarray | None = None, box_margin: float = 0.25,
-            init_pair: tuple[int, int] | None = None, mapper: str = "global") -> SfMResult:
+            init_pair: tuple[int, int] | None = None, mapper: str = "global",
+            lens_k1: float | None = None) -> SfMResult:
     """Incremental SfM of the frames `image_names` (in time order) in `image_dir` with intrinsics K.
 
     `subject_boxes` (T, 4) xywh: the moving subject is masked out of feature extraction (its box
     grown by `box_margin` per side); features on it move with the camera, not with the scene.
+    `lens_k1`: a SIMPLE_RADIAL camera starting from this k1, refined by bundle adjustment
+    (`datasets/lens.py`; the result's `camera_params` hold it); None: PINHOLE.
     """
     import pycolmap
 
@@ -78,8 +82,13 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
     try:
         db = tmp / "database.db"
         reader = pycolmap.ImageReaderOptions()
-        reader.camera_model = "PINHOLE"
-        reader.camera_params = ",".join(str(float(x)) for x in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        if lens_k1 is None:
+            reader.camera_model = "PINHOLE"
+            params = (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        else:  # square pixels: the fit's rounding leaves fx, fy a hair apart
+            reader.camera_model = "SIMPLE_RADIAL"
+            params = (0.5 * (K[0, 0] + K[1, 1]), K[0, 2], K[1, 2], lens_k1)
+        reader.camera_params = ",".join(str(float(x)) for x in params)
         if subject_boxes is not None:
             reader.mask_path = str(_write_masks(tmp / "masks", image_names, subject_boxes, W, H, box_margin))
         extraction = pycolmap.FeatureExtractionOptions()
@@ -116,7 +125,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
             gopts.random_seed = seed
             ba = gopts.mapper.bundle_adjustment
             ba.refine_focal_length = refine_focal  # K is known: GLOMAP refines it by default
-            ba.refine_extra_params = False
+            ba.refine_extra_params = lens_k1 is not None
             models = pycolmap.global_mapping(db, image_dir, tmp / "sparse", options=gopts)
         elif mapper == "incremental":
             opts = pycolmap.IncrementalPipelineOptions()
@@ -127,7 +136,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
                 opts.init_image_id1, opts.init_image_id2 = int(init_pair[0]) + 1, int(init_pair[1]) + 1
             opts.ba_refine_focal_length = refine_focal
             opts.ba_refine_principal_point = False
-            opts.ba_refine_extra_params = False
+            opts.ba_refine_extra_params = lens_k1 is not None
             # colmap's own initial-pair geometry takes the wrong homography solution on aerial
             # (ground-plane) pairs: seed from an essential-matrix pose instead (incremental_mapping)
             models = incremental_mapping(db, image_dir, options=opts)
@@ -161,8 +170,40 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         sub = pts[:: max(1, len(pts) // 2000)]  # (N, 3) a few thousand points are plenty
         z = np.einsum("tnk,tk->tn", sub[None] - t[reg][:, None], R[reg][:, :, 2])  # (n_reg, N) depths
         depth = float(np.median(z[z > 0])) if (z > 0).any() else float("nan")
+    cam = np.asarray(next(iter(best.cameras.values())).params, float)
     return SfMResult(R, t, reg, int(best.num_points3D()), float(best.compute_mean_reprojection_error()),
-                     len(models), secs, depth, pts[:: max(1, len(pts) // 5000)] if len(pts) else None)
+                     len(models), secs, depth, pts[:: max(1, len(pts) // 5000)] if len(pts) else None, cam)
+
+
+@dataclass
+class LensEstimate:
+    """k1 of the clip's lens from `estimate_radial` (None when SfM registered too few frames)."""
+
+    k1: float | None
+    n_frames: int
+    n_registered: int
+    reproj_error: float
+    seconds: float
+    reason: str = ""
+
+
+def estimate_radial(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: tuple[int, int],
+                    max_frames: int = 60, min_registered: int = 8, **sfm_options) -> LensEstimate:
+    """Radial distortion k1 (`datasets/lens.py`) of the frames `image_names` (time order): `run_sfm`
+    with a SIMPLE_RADIAL camera (focal and principal point from K, k1 from 0, refined in bundle
+    adjustment) on at most `max_frames` consecutive frames from the middle of the clip (every other
+    frame instead registered 10-15 of 24 frames of fast clips and put k1 0.04 off, bench_sfm.py --lens)."""
+    a = max(0, (len(image_names) - max_frames) // 2)
+    names = list(image_names[a:a + max_frames])
+    try:
+        res = run_sfm(image_dir, names, K, image_size, lens_k1=0.0, **sfm_options)
+    except SfMError as e:
+        return LensEstimate(None, len(names), 0, float("nan"), 0.0, str(e))
+    n_reg = int(res.registered.sum())
+    if n_reg < min_registered or res.camera_params is None:
+        return LensEstimate(None, len(names), n_reg, res.reproj_error, res.seconds["total"],
+                            f"SfM registered {n_reg} of {len(names)} frames (< {min_registered}) in {image_dir}")
+    return LensEstimate(float(res.camera_params[3]), len(names), n_reg, res.reproj_error, res.seconds["total"])
 
 
 def _write_masks(folder: Path, names: list[str], boxes: np.ndarray, W: int, H: int, margin: float) -> Path:

@@ -12,6 +12,11 @@ Aspect-ratio fitting (`fit`):
 Both keep square pixels: K is scaled by the same factor and its principal point shifted by the crop
 (or pad) offset. Pixel coordinates use the corner convention (pixel i covers [i, i+1)), the same as
 `geometry.intrinsics` (principal point at W/2), so a source pixel u maps to `s * u + offset`.
+
+Lens (`lens`, issue #14): with `model: simple_radial` the fitted frames are undistorted (k1 of colmap's
+SIMPLE_RADIAL, `datasets/lens.py`; given, or estimated by pycolmap SfM with the camera's k1 refined in
+bundle adjustment, `sfm.estimate_radial`) before they are stored, so every later stage sees pinhole
+frames with the same K; `source_to_ingest_pixels` maps source pixels the same way.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import cv2
 import numpy as np
 
 from mimicam.datasets.geometry import intrinsics
+from mimicam.datasets.lens import LENS_MODELS, undistort_image, undistort_pixels
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, Stage, atomic_save_npz, load_npz
 
 VIDEO_EXTS = {".mp4", ".avi", ".mov", ".mkv"}
@@ -273,6 +279,37 @@ class _LazyImage:
         return _read_image_rgb(self.path, self.clip_id)
 
 
+# ------------------------------------------------------------------------------------------------ lens
+
+LENS_DEFAULTS = {"model": "pinhole", "k1": None, "max_frames": 60, "min_registered": 8, "num_threads": 1}
+
+
+def lens_options(lens: dict | None) -> dict[str, Any]:
+    """The ingest `lens` options (configs/dataset/stages/ingest.yaml) checked, defaults filled in."""
+    opts = {**LENS_DEFAULTS, **dict(lens or {})}
+    where = "ingest lens (configs/dataset/stages/ingest.yaml)"
+    if set(opts) - set(LENS_DEFAULTS):
+        raise ValueError(f"{where}: unknown keys {sorted(set(opts) - set(LENS_DEFAULTS))}; known: {sorted(LENS_DEFAULTS)}")
+    if opts["model"] not in LENS_MODELS:
+        raise ValueError(f"{where}: unknown model {opts['model']!r}; expected one of {LENS_MODELS}")
+    if opts["model"] == "pinhole" and opts["k1"] is not None:
+        raise ValueError(f"{where}: model pinhole takes no k1 (got {opts['k1']}); use model simple_radial")
+    return opts
+
+
+def source_to_ingest_pixels(ingest: dict[str, np.ndarray], uv: np.ndarray) -> np.ndarray:
+    """Source pixels (..., 2) → stored pixels: the fit (`pixel_affine`), then the clip's lens undistortion."""
+    A = ingest["pixel_affine"]
+    return lens_to_ingest_pixels(ingest, np.asarray(uv, float) @ A[:, :2].T + A[:, 2])
+
+
+def lens_to_ingest_pixels(ingest: dict[str, np.ndarray], uv: np.ndarray) -> np.ndarray:
+    """Pixels of the fitted frame as the lens made it (..., 2) → stored pixels (undistorted by the
+    clip's `lens_k1`; unchanged for a pinhole clip or a cache without the key)."""
+    k1 = float(ingest.get("lens_k1", 0.0))
+    return undistort_pixels(uv, ingest["K"], k1) if k1 else np.asarray(uv, float)
+
+
 # ----------------------------------------------------------------------------------------------- stage
 
 class IngestStage(Stage):
@@ -282,13 +319,14 @@ class IngestStage(Stage):
 
     def __init__(self, fps: float = 4.0, width: int = 640, height: int = 480, fit: str = "cover",
                  frames_fps: float = 10.0, hfov_deg: float = 70.0, min_frames: int = 8,
-                 jpeg_quality: int = 95, max_source_frames: int | None = None):
+                 jpeg_quality: int = 95, max_source_frames: int | None = None, lens: dict | None = None):
         if fit not in ("cover", "letterbox"):
             raise ValueError(f"IngestStage: unknown fit {fit!r}; expected 'cover' or 'letterbox'")
         self.fps, self.width, self.height, self.fit = float(fps), int(width), int(height), fit
         self.frames_fps, self.hfov_deg, self.min_frames = float(frames_fps), float(hfov_deg), int(min_frames)
         self.jpeg_quality = int(jpeg_quality)
         self.max_source_frames = max_source_frames
+        self.lens = lens_options(lens)
 
     def frames_dir(self, build_root: Path, clip_id: str) -> Path:
         return Path(build_root) / "stages" / self.name / clip_id
@@ -369,6 +407,7 @@ class IngestStage(Stage):
             else:
                 K = fit_intrinsics(intrinsics(src_size[0], src_size[1], self.hfov_deg), A)
                 gt_index = np.full(n, -1, np.int64)
+            k1, lens_status = self._lens(tmp_dir, n, K)
             shutil.rmtree(out_dir, ignore_errors=True)
             tmp_dir.rename(out_dir)
         except BaseException:
@@ -384,8 +423,38 @@ class IngestStage(Stage):
             source_size=np.array(src_size, np.int64),          # (2,) (w, h) of the source frames
             pixel_affine=A.astype(np.float64),                 # (2, 3) source pixel → stored pixel
             fps=np.float64(self.fps),
+            lens_model=np.array(self.lens["model"]),
+            lens_k1=np.float64(k1),                            # the stored frames were undistorted with it
+            lens_status=np.array(lens_status),
         )
-        return {"frames": n, "source_size": f"{src_size[0]}x{src_size[1]}"}
+        info = {"frames": n, "source_size": f"{src_size[0]}x{src_size[1]}"}
+        if self.lens["model"] != "pinhole":
+            info.update(lens_k1=round(k1, 4), lens=lens_status)
+        return info
+
+    def _lens(self, frame_dir: Path, n: int, K: np.ndarray) -> tuple[float, str]:
+        """k1 of the clip's lens (given or estimated), and the frames in `frame_dir` undistorted by it.
+        An estimate that fails leaves the frames as they are (k1 0), and the status says why."""
+        if self.lens["model"] == "pinhole":
+            return 0.0, "pinhole"
+        k1, status = self.lens["k1"], "given"
+        names = [f"{k:06d}.jpg" for k in range(n)]
+        if k1 is None:
+            from mimicam.datasets.sfm import estimate_radial
+
+            est = estimate_radial(frame_dir, names, K, (self.width, self.height), self.lens["max_frames"],
+                                  self.lens["min_registered"], num_threads=self.lens["num_threads"])
+            if est.k1 is None:
+                return 0.0, f"k1 estimate failed, frames not undistorted: {est.reason}"
+            k1 = est.k1
+            status = (f"estimated ({est.n_registered}/{est.n_frames} frames registered, "
+                      f"{est.reproj_error:.2f} px, {est.seconds:.1f} s)")
+        for name in names:
+            path = frame_dir / name
+            img = undistort_image(cv2.imread(str(path), cv2.IMREAD_COLOR), K, float(k1))
+            if not cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]):
+                raise OSError(f"could not write {path}")
+        return float(k1), status
 
 
 def ingest_frame_paths(build_root: Path, clip_id: str, n: int) -> list[Path]:
@@ -401,3 +470,24 @@ def read_ingest_frame(path: Path, clip_id: str = "?") -> np.ndarray:
         raise ClipRejected(clip_id, "ingest", f"ingested frame {path} is missing or unreadable; "
                                               "delete the clip's ingest cache and rebuild")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_source_frames(clip: ClipRef, source_index: np.ndarray) -> Iterator[np.ndarray]:
+    """The clip's source frames (RGB, source resolution) at the ingest `source_index`, in order."""
+    want = [int(i) for i in source_index]
+    if any(b < a for a, b in zip(want, want[1:])):
+        raise ValueError(f"{clip.path}: source_index must be non-decreasing")
+    frames, named = IngestStage()._source_frames(clip)
+    k, last = 0, None
+    for idx, _t, payload in frames:
+        while k < len(want) and want[k] == idx:
+            if last is None or last[0] != idx:
+                last = (idx, payload.rgb() if isinstance(payload, _LazyImage) else _to_rgb(payload))
+            img = last[1]
+            yield np.repeat(img[..., None], 3, axis=2) if img.ndim == 2 else img
+            k += 1
+        if k == len(want):
+            return
+    if k < len(want):
+        raise ClipRejected(clip.clip_id, "perception", f"{named}: source frame {want[k]} not found "
+                                                      "(the source changed since ingest?)")

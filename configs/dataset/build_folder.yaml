@@ -1,8 +1,9 @@
 # Build preset: a folder of real clips (videos and/or frame folders), `source=...` on the command line,
-# mediapipe perception, SfM labels (scale-free; no GT).
+# YOLO11n-pose perception at source resolution (AGPL-3.0; the permissive HOG + mediapipe backend:
+# `dataset/stages@dataset.stages.perception=perception_mediapipe`), SfM labels (scale-free; no GT).
 defaults:
   - stages/ingest@stages.ingest
-  - stages/perception_mediapipe@stages.perception
+  - stages/perception_yolo@stages.perception
   - stages/maps@stages.maps
   - stages/camera@stages.camera
   - stages/write@write

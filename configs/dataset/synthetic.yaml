@@ -38,3 +38,6 @@ effects:
   shake_deg: 0.15              # camera jitter (part of the GT pose)
   noise_sigma: 1.0             # pixel noise, grey levels
   motion_blur: 0.0             # blend weight of the previous frame
+lens:
+  k1: 0.0                      # radial distortion of the rendered frames (colmap SIMPLE_RADIAL / OpenCV k1, per
+                               # focal-normalised radius²; < 0 barrel); gt.npz keeps the pinhole K (datasets/synthetic/lens.py)

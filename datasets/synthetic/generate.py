@@ -24,25 +24,51 @@ import cv2
 import numpy as np
 
 from mimicam.core.jsonio import json_default
-from mimicam.datasets.geometry import STYLE_NAMES, intrinsics, rotation_exp, upper_body_orientation
+from mimicam.datasets.geometry import (
+    STYLE_IDS,
+    STYLE_NAMES,
+    intrinsics,
+    project,
+    rotation_exp,
+    upper_body_orientation,
+)
 from mimicam.datasets.synthetic.bvh import bvh_body, load_bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError, SynthError, TrajectoryError
-from mimicam.datasets.synthetic.motion import PROCEDURAL_MOTIONS, bvh_motion, procedural_motion, smooth
-from mimicam.datasets.synthetic.render import postprocess, random_look, render_frame
+from mimicam.datasets.synthetic.lens import render_frame_lens
+from mimicam.datasets.synthetic.motion import (
+    EXTRA_MOTIONS,
+    PROCEDURAL_MOTIONS,
+    bvh_motion,
+    procedural_motion,
+    procedural_on_path,
+    smooth,
+)
+from mimicam.datasets.synthetic.render import (
+    apply_gain,
+    exposure_gains,
+    h264_roundtrip,
+    jpeg_roundtrip,
+    postprocess,
+    random_look,
+)
 from mimicam.datasets.synthetic.styles import (
+    NO_FRAMING,
+    NOMINAL_DISTANCE,
     RANDOM_STYLE,
     STYLE_FUNCTIONS,
+    Framing,
     Limits,
     make_trajectory,
     subject_ref,
 )
-from mimicam.datasets.synthetic.world import GROUND_MATERIALS, make_world
+from mimicam.datasets.synthetic.world import ALL_MATERIALS, make_world
 
 log = logging.getLogger(__name__)
 VERSION = 1
 GT_FILES = ("gt.npz", "meta.json", "video.mp4")
 MOVING_STYLES = ("follow", "super-dolly")
-MOVING_MOTIONS = ("walk", "run")
+MOVING_MOTIONS = ("walk", "run", "ride")
+CODECS = ("none", "jpeg", "h264")
 MIN_MIXED_SECONDS = 4.0
 
 
@@ -60,7 +86,7 @@ class SyntheticDataset:
     fps: float = 12.0
     width: int = 640
     height: int = 480
-    hfov_deg: float = 70.0
+    hfov_deg: float | list = 70.0            # degrees, or [lo, hi]: uniform per clip
     workers: int = 1
     camera: str = "styles"                   # "styles" (the five + mixes) or "random" (baseline)
     styles: list = field(default_factory=lambda: list(STYLE_NAMES))
@@ -73,6 +99,9 @@ class SyntheticDataset:
     limits: dict = field(default_factory=dict)
     world: dict = field(default_factory=dict)
     effects: dict = field(default_factory=dict)
+    framing: dict = field(default_factory=dict)   # subject screen height, distance, altitude (see `clip_framing`)
+    people: dict = field(default_factory=dict)    # other people: count, companions, distance (see `other_people`)
+    lens: dict = field(default_factory=dict)  # k1: radial distortion (datasets/synthetic/lens.py)
 
     def __post_init__(self):
         self.validate()
@@ -95,23 +124,63 @@ class SyntheticDataset:
         if self.n_clips < 0 or self.clip_seconds <= 0 or self.fps <= 0 or self.width < 16 or self.height < 16:
             raise SynthConfigError(f"bad clip size: n_clips={self.n_clips} clip_seconds={self.clip_seconds} "
                                    f"fps={self.fps} size={self.width}x{self.height}")
-        if not 10 <= self.hfov_deg <= 150:
-            raise SynthConfigError(f"dataset.hfov_deg={self.hfov_deg} must be in [10, 150]")
+        fov = self.hfov_deg if isinstance(self.hfov_deg, (list, tuple)) else [self.hfov_deg] * 2
+        if len(fov) != 2 or not 10 <= fov[0] <= fov[1] <= 150:
+            raise SynthConfigError(f"dataset.hfov_deg={self.hfov_deg} must be a number or [lo, hi] in [10, 150]")
+        self._validate_variation()
         lo, hi = self.subject_height
         if not 0.5 <= lo <= hi <= 2.5:
             raise SynthConfigError(f"dataset.subject_height={self.subject_height} must be [lo, hi] within 0.5-2.5 m")
         Limits(**self.limits)
-        for k in self.motions.get("procedural", PROCEDURAL_MOTIONS):
-            if k not in PROCEDURAL_MOTIONS:
-                raise SynthConfigError(f"unknown procedural motion {k!r}; known: {', '.join(PROCEDURAL_MOTIONS)}")
-        for m in self.world.get("materials") or []:
-            if m not in GROUND_MATERIALS:
-                raise SynthConfigError(f"unknown ground material {m!r}; known: {', '.join(GROUND_MATERIALS)}")
+        if set(self.lens) - {"k1"} or not -0.5 <= float(self.lens.get("k1", 0.0)) <= 0.5:
+            raise SynthConfigError(f"dataset.lens={self.lens}: expected {{k1: value in [-0.5, 0.5]}}")
+        known = PROCEDURAL_MOTIONS + EXTRA_MOTIONS
+        for k in list(self.motions.get("procedural", PROCEDURAL_MOTIONS)) + list(self.motions.get("on_water") or []):
+            if k not in known:
+                raise SynthConfigError(f"unknown procedural motion {k!r}; known: {', '.join(known)}")
+            if k in EXTRA_MOTIONS and k not in (self.motions.get("speeds") or {}):
+                raise SynthConfigError(f"motion {k!r} needs a speed range: dataset.motions.speeds.{k}: [lo, hi] m/s")
+        mats = self.world.get("materials") or []
+        for m in mats:
+            if m not in ALL_MATERIALS:
+                raise SynthConfigError(f"unknown ground material {m!r}; known: {', '.join(ALL_MATERIALS)}")
+        if isinstance(mats, dict) and (min(mats.values()) < 0 or sum(mats.values()) <= 0):
+            raise SynthConfigError(f"dataset.world.materials weights {mats} must be >= 0 with a positive sum")
         for f in self.bvh_files():
             if not Path(f).is_file():
                 raise SynthConfigError(f"BVH file {f} does not exist")
             # parse, map and check plausibility now, so a bad file fails before any rendering (BvhError names it)
             bvh_body(load_bvh(f), 1.75, self.motions.get("aliases") or None, self.motions.get("up_axis", "auto"))
+
+    def _validate_variation(self) -> None:
+        def rng_(d, key, lo, hi):
+            v = d.get(key)
+            if v is not None and not (len(v) == 2 and lo <= v[0] <= v[1] <= hi):
+                raise SynthConfigError(f"{key}={v} must be [lo, hi] within [{lo}, {hi}]")
+        fr = self.framing
+        unknown = set(fr) - {"screen_height", "max_distance", "altitude_gain", "max_altitude", "min_screen_height",
+                             "aim_drift_deg"}
+        if unknown:
+            raise SynthConfigError(f"unknown dataset.framing keys {sorted(unknown)}")
+        if fr and "screen_height" not in fr:
+            raise SynthConfigError("dataset.framing needs screen_height: [lo, hi] (subject height / frame height)")
+        rng_(fr, "screen_height", 0.005, 1.0)
+        rng_(fr, "altitude_gain", 0.1, 20.0)
+        pp = self.people
+        if set(pp) - {"count", "companions", "distance"}:
+            raise SynthConfigError(f"unknown dataset.people keys {sorted(set(pp) - {'count', 'companions', 'distance'})}")
+        rng_(pp, "count", 0, 50)
+        rng_(pp, "distance", 0.5, 500.0)
+        ex = self.effects.get("exposure") or {}
+        rng_(ex, "gain", 0.05, 20.0)
+        comp = self.effects.get("compression") or {}
+        for c in comp.get("codecs", []):
+            if c not in CODECS:
+                raise SynthConfigError(f"unknown codec {c!r} in dataset.effects.compression.codecs; known: {', '.join(CODECS)}")
+        if "h264" in comp.get("codecs", []) and (self.width % 2 or self.height % 2):
+            raise SynthConfigError(f"H.264 compression needs an even frame size, got {self.width}x{self.height}")
+        rng_(comp, "jpeg_quality", 1, 100)
+        rng_(comp, "h264_crf", 0, 51)
 
     def bvh_files(self) -> list[str]:
         files = self.motions.get("bvh_files")
@@ -175,9 +244,13 @@ def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
             zf.writestr(info, buf.getvalue())
 
 
-def _subject_motion(spec: SyntheticDataset, rng, times, height, styles):
+def _subject_motion(spec: SyntheticDataset, rng, times, height, styles, material=None):
     procedural = list(spec.motions.get("procedural", PROCEDURAL_MOTIONS))
     bvh_files = spec.bvh_files()
+    speeds = spec.motions.get("speeds") or None
+    if material == "water":  # a person on water is towed (no walking BVH)
+        return procedural_motion(rng, times, height, str(rng.choice(spec.motions.get("on_water") or ["ride"])),
+                                 speeds=speeds)
     need_moving = any(s in MOVING_STYLES for s in styles)
     bvh_fraction = float(spec.motions.get("bvh_fraction", 0.4))
     if bvh_files and rng.uniform() < bvh_fraction:
@@ -186,7 +259,139 @@ def _subject_motion(spec: SyntheticDataset, rng, times, height, styles):
                           up_axis=spec.motions.get("up_axis", "auto"))
     pool = [k for k in procedural if k in MOVING_MOTIONS] if need_moving else procedural
     kind = str(rng.choice(pool or procedural))
-    return procedural_motion(rng, times, height, kind)
+    return procedural_motion(rng, times, height, kind, speeds=speeds)
+
+
+# ---------------------------------------------------------------- per-clip variation (issue #16)
+# Drawn from the clip's second random stream (`variation_rng`), so a config without these options
+# renders the same bytes as before they existed.
+def variation_rng(clip: dict[str, Any]) -> np.random.Generator:
+    return np.random.default_rng([clip["seed"], 1])
+
+
+def _log_uniform(rng, lo_hi) -> float:
+    lo, hi = (float(v) for v in lo_hi)
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+def clip_hfov(spec: SyntheticDataset, aux) -> float:
+    """Horizontal field of view of a clip: `hfov_deg`, or uniform in it when a [lo, hi] pair."""
+    if isinstance(spec.hfov_deg, (list, tuple)):
+        return float(aux.uniform(*spec.hfov_deg))
+    return float(spec.hfov_deg)
+
+
+def clip_material(spec: SyntheticDataset, aux) -> str | None:
+    """The ground of a clip from `world.materials` (a list, or {material: weight}); None: the world
+    draws one of GROUND_MATERIALS itself."""
+    mats = spec.world.get("materials")
+    if not mats:
+        return None
+    names = list(mats)
+    w = np.array([float(mats[m]) for m in names] if isinstance(mats, dict) else [1.0] * len(names))
+    return str(names[int(aux.choice(len(names), p=w / w.sum()))])
+
+
+def clip_framing(spec: SyntheticDataset, aux, K: np.ndarray, height: float,
+                 styles: list[str]) -> tuple[Framing, float | None]:
+    """The clip's `styles.Framing` and its target subject screen height (None without `framing`).
+
+    `framing.screen_height` [lo, hi] (log-uniform): subject height / frame height at the style's
+    median distance (`styles.NOMINAL_DISTANCE`, the farthest of a mix), which is scaled to
+    f * height / (target * H), at most `max_distance`, never closer than the style's own;
+    `altitude_gain` [lo, hi] (log-uniform) raises the camera further (steeper views), capped at
+    `max_altitude`."""
+    fr = spec.framing
+    if not fr:
+        return NO_FRAMING, None
+    target = _log_uniform(aux, fr["screen_height"])
+    dist = min(K[1, 1] * height / (target * spec.height), float(fr.get("max_distance", 60.0)))
+    scale = max(1.0, dist / max(NOMINAL_DISTANCE[s] for s in styles))
+    gain = _log_uniform(aux, fr.get("altitude_gain", [1.0, 1.0]))
+    return Framing(float(scale), float(scale * gain), float(fr.get("max_altitude", float("inf")))), target
+
+
+def screen_heights(keypoints3d: np.ndarray, traj, K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Keypoint-box height / frame height in the frames whose skeleton centre is in view (a
+    lower bound of the silhouette's: feet and head top are keypoints, shoes and hair stick out)."""
+    W, H = size
+    out = []
+    for i in range(len(keypoints3d)):
+        uv, z = project(keypoints3d[i], K, traj.R_c2w[i], traj.positions[i])
+        c, zc = project(keypoints3d[i].mean(0, keepdims=True), K, traj.R_c2w[i], traj.positions[i])
+        if zc[0] > 0.05 and 0 <= c[0, 0] < W and 0 <= c[0, 1] < H and (z > 0.05).all():
+            out.append(float(np.ptp(uv[:, 1])) / H)
+    return np.array(out)
+
+
+def aim_drift(aux, style: np.ndarray, deg: float, fps: float, seconds: float = 1.0) -> np.ndarray:
+    """(T, 3) camera-frame rotation vectors: pitch and yaw off the scripted aim, a smooth random walk of
+    std `deg` over about `seconds`; a tenth of it in fly-through frames (the style holds its orientation:
+    its test allows a 10° yaw range)."""
+    w = smooth(aux.normal(0, 1, (len(style), 3)), seconds * fps)
+    w *= np.deg2rad(deg) / max(float(w[:, :2].std()), 1e-9)
+    w[:, 2] = 0.0
+    return w * np.where(style == STYLE_IDS["fly-through"], 0.1, 1.0)[:, None]
+
+
+def _companion_kind(speed: float) -> str:
+    return "walk" if speed < 2.2 else "run"
+
+
+def other_people(spec: SyntheticDataset, aux, motion, traj, times) -> list:
+    """Other people of a clip, [(body (T, 16, 3), look)]: `people.count` [lo, hi] of them; a share
+    `companions` walks beside the subject (a group), 0.8-2.5 m to its side; the others stand, turn,
+    wave, walk or run on their own paths, starting `distance` [lo, hi] m from it. None comes closer
+    than 2 m to the camera or (bystanders) to the subject."""
+    pp = spec.people
+    if not pp:
+        return []
+    n = int(aux.integers(int(pp["count"][0]), int(pp["count"][1]) + 1))
+    ref = subject_ref(motion)
+    centre = motion.centre()
+    speed = float(np.median(ref.speed))
+    out = []
+    for _ in range(n):
+        h = float(aux.uniform(*spec.subject_height))
+        look = random_look(aux, h)
+        for _try in range(4):
+            if aux.uniform() < float(pp.get("companions", 0.0)) and motion.kind.split("/")[0] != "ride":
+                side = aux.choice([-1, 1]) * aux.uniform(0.8, 2.5)
+                along = aux.uniform(-1.5, 1.5)
+                kind = _companion_kind(speed) if speed > 0.3 else str(aux.choice(["stand_turn", "gesture"]))
+                c, s = np.cos(ref.heading), np.sin(ref.heading)
+                pos = ref.smooth[:, :2] + np.stack([along * c - side * s, along * s + side * c], 1)
+                body = procedural_on_path(aux, times, h, kind, speed, pos, ref.heading).body
+                near_subject = 0.7
+            else:
+                kind = str(aux.choice(["stand_turn", "gesture", "walk", "walk", "run"]))
+                m = procedural_motion(aux, times, h, kind)
+                a = aux.uniform(-np.pi, np.pi)
+                off = centre[0, :2] + aux.uniform(*pp.get("distance", [3.0, 15.0])) * np.array([np.cos(a), np.sin(a)])
+                body = m.body.copy()
+                body[..., :2] += off - body[0, 2, :2]
+                near_subject = 2.0
+            bc = body[:, :13].mean(1)
+            if (np.linalg.norm(bc - traj.positions, axis=1).min() > 2.0
+                    and np.linalg.norm((bc - centre)[:, :2], axis=1).min() > near_subject):
+                out.append((body, look))
+                break
+    return out
+
+
+def clip_effects(spec: SyntheticDataset, aux, T: int) -> dict[str, Any]:
+    """Per-clip exposure gains (T,) and compression {"codec", "quality" | "crf"}."""
+    ex = spec.effects.get("exposure") or {}
+    gains = (exposure_gains(aux, T, spec.fps, ex.get("gain", [1.0, 1.0]), float(ex.get("drift", 0.0)))
+             if ex else np.ones(T))
+    comp = spec.effects.get("compression") or {}
+    codec = str(aux.choice(comp["codecs"])) if comp.get("codecs") else "none"
+    c = {"codec": codec}
+    if codec == "jpeg":
+        c["quality"] = int(aux.integers(comp["jpeg_quality"][0], comp["jpeg_quality"][1] + 1))
+    elif codec == "h264":
+        c["crf"] = int(aux.integers(comp["h264_crf"][0], comp["h264_crf"][1] + 1))
+    return {"gains": gains, "compression": c}
 
 
 @dataclass
@@ -203,25 +408,42 @@ class ClipScene:
     K: np.ndarray
     size: tuple
     rng: np.random.Generator   # continues the clip's random stream (pixel noise)
+    others: list = field(default_factory=list)      # other people [(body (T, 16, 3), look)]
+    variation: dict = field(default_factory=dict)   # what was drawn per clip (meta.json "variation")
+    effects: dict = field(default_factory=dict)     # clip_effects: exposure gains, compression
 
 
 def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool = True) -> ClipScene:
     """Subject motion, camera trajectory (within the limits) and world of one planned clip."""
     rng = np.random.default_rng(clip["seed"])
+    aux = variation_rng(clip)
     T = max(2, int(round(spec.clip_seconds * spec.fps)))
     times = np.arange(T) / spec.fps
     height = float(rng.uniform(*spec.subject_height))
     look = random_look(rng, height)
     limits = Limits(**spec.limits)
+    hfov = clip_hfov(spec, aux)
+    K = intrinsics(spec.width, spec.height, hfov)
+    material = clip_material(spec, aux)
+    framing, target = clip_framing(spec, aux, K, height, clip["styles"])
+    min_screen = float(spec.framing.get("min_screen_height", 0.0))
     err = None
     for _ in range(8):  # a subject motion that admits no trajectory is redrawn
-        motion = _subject_motion(spec, rng, times, height, clip["styles"])
+        motion = _subject_motion(spec, rng, times, height, clip["styles"], material)
         ref = subject_ref(motion)
         try:
-            traj = make_trajectory(rng, ref, clip["styles"], limits, spec.transition_seconds, tries=6)
+            traj = make_trajectory(rng, ref, clip["styles"], limits, spec.transition_seconds, tries=6,
+                                   framing=framing)
+            # 9 frames in 10 show the subject at least min_screen of the frame height
+            if min_screen and framing.distance > 1.0 and np.quantile(
+                    np.append(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height)), 0.0), 0.1) < min_screen:
+                raise TrajectoryError(f"subject below {min_screen:.0%} of the frame height")
             break
         except TrajectoryError as e:
             err = e
+            if framing.distance > 1.0:  # come closer: the far framing may be what fails
+                s = max(1.0, 0.8 * framing.distance)
+                framing = Framing(s, framing.altitude * s / framing.distance, framing.max_altitude)
     else:
         raise TrajectoryError(f"clip {clip['clip_id']}: {err}")
     shake = float(spec.effects.get("shake_deg", 0.0))
@@ -229,18 +451,28 @@ def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool =
         w = smooth(rng.normal(0, 1, (T, 3)), 0.15 * spec.fps)
         w *= np.deg2rad(shake) / max(w.std(), 1e-9)
         traj.R_c2w = traj.R_c2w @ rotation_exp(w)
+    drift = float(spec.framing.get("aim_drift_deg", 0.0))
+    if drift > 0:  # a pilot's framing wanders: the subject drifts about the frame (part of the GT pose)
+        traj.R_c2w = traj.R_c2w @ rotation_exp(aim_drift(aux, traj.style, drift, spec.fps))
+    others = other_people(spec, aux, motion, traj, times) if material != "water" else []
     world = None
     if with_world:
         wcfg = dict(spec.world)
-        materials = wcfg.pop("materials", None)
-        material = str(rng.choice(materials)) if materials else None
+        wcfg.pop("materials", None)
         extent = np.ptp(motion.root[:, :2], axis=0).max()
         area = max(float(wcfg.pop("area", 40.0)), extent + 25.0)
-        world = make_world(rng, keep_out=[(motion.root[:, :2], 1.0), (traj.positions[:, :2], 1.8)], area=area,
-                           centre=motion.root[:, :2].mean(0), material=material,
+        keep_out = [(motion.root[:, :2], 1.0), (traj.positions[:, :2], 1.8)] + [(b[:, 2, :2], 1.0) for b, _ in others]
+        world = make_world(rng, keep_out=keep_out, area=area, centre=motion.root[:, :2].mean(0), material=material,
                            near=traj.positions[:, :2], **wcfg)
-    K = intrinsics(spec.width, spec.height, spec.hfov_deg)
-    return ClipScene(clip, times, motion, look, traj, world, K, (spec.width, spec.height), rng)
+        far = max(framing.distance, framing.altitude)
+        if far > 1.0:  # the haze starts further out when the whole scene is farther
+            world.fog_start *= far
+            world.fog_distance *= far
+    fx = clip_effects(spec, aux, T)
+    variation = {"hfov_deg": hfov, "framing": {"distance": framing.distance, "altitude": framing.altitude},
+                 "screen_height_target": target, "n_people": len(others), "compression": fx["compression"],
+                 "exposure_gain": [float(fx["gains"].min()), float(fx["gains"].max())]}
+    return ClipScene(clip, times, motion, look, traj, world, K, (spec.width, spec.height), rng, others, variation, fx)
 
 
 def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
@@ -252,13 +484,19 @@ def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
     kp2d, vis, inf, bbox = np.zeros((T, 13, 2)), np.zeros((T, 13), bool), np.zeros((T, 13), bool), np.zeros((T, 4))
     noise = float(spec.effects.get("noise_sigma", 0.0))
     blur = float(spec.effects.get("motion_blur", 0.0))
+    k1 = float(spec.lens.get("k1", 0.0))
     prev = None
+    gains, comp = sc.effects["gains"], sc.effects["compression"]
+    looks = [sc.look] + [lk for _, lk in sc.others]
     for i in range(T):
-        img, gt = render_frame(world, motion.body[i], K, R[i], t[i], sc.look, size)
-        img = postprocess(img, rng, noise, prev, blur)
+        body = np.stack([motion.body[i]] + [b[i] for b, _ in sc.others]) if sc.others else motion.body[i]
+        img, gt = render_frame_lens(world, body, K, R[i], t[i], looks if sc.others else sc.look, size, k1)
+        img = postprocess(apply_gain(img, gains[i]), rng, noise, prev, blur)
         prev = img
-        frames[i] = img
+        frames[i] = jpeg_roundtrip(img, comp["quality"]) if comp["codec"] == "jpeg" else img
         kp2d[i], vis[i], inf[i], bbox[i] = gt.keypoints2d, gt.visible, gt.in_frame, gt.bbox_xywh
+    if comp["codec"] == "h264":
+        frames = h264_roundtrip(frames, comp["crf"], spec.fps)
     kp3d = motion.keypoints3d
     gt_arrays = {
         "K": K, "image_size": np.array([spec.width, spec.height], np.int64), "fps": np.float64(spec.fps),
@@ -267,12 +505,13 @@ def render_clip(spec: SyntheticDataset, clip: dict[str, Any]) -> dict[str, Any]:
         "visible": vis, "in_frame": inf, "bbox_xywh": bbox,
         "orientation": upper_body_orientation(kp3d, R).astype(np.float64),
         "style": traj.style.astype(np.int64), "subject_height": np.float64(motion.height),
+        "lens_k1": np.float64(k1),
     }
     meta = {
         "clip_id": clip["clip_id"], "seed": clip["seed"], "index": clip["index"], "version": VERSION,
         "styles": traj.styles, "segments": traj.segments, "fps": spec.fps, "size": [spec.width, spec.height],
         "n_frames": T, "motion": motion.kind, "ground": world.material, "n_objects": len(world.objects),
-        "config": spec.to_dict(),
+        "variation": sc.variation, "config": spec.to_dict(),
     }
     return {"frames": frames, "gt": gt_arrays, "meta": meta}
 

@@ -15,7 +15,13 @@ from mimicam.datasets.synthetic.bvh import BODY_NAMES, L_HIPJ, NECK, R_HIPJ, bvh
 from mimicam.datasets.synthetic.errors import SynthConfigError
 
 PROCEDURAL_MOTIONS = ("stand_turn", "walk", "run", "jump", "gesture")
+#: motions a config may add to `motions.procedural`: `ride` stands crouched, arms forward holding a
+#: handle, on a fast smooth path (cycling, towed water sports); its speed range is the config's
+#: `motions.speeds.ride`
+EXTRA_MOTIONS = ("ride",)
 PATH_KINDS = ("straight", "curved", "turning")
+#: root speed (m/s, uniform) of the procedural motions that travel; the others stand
+SPEEDS = {"walk": (1.0, 1.8), "run": (2.5, 5.0), "jump": (0.0, 1.5)}
 
 
 @dataclass
@@ -103,6 +109,7 @@ def procedural_local(kind: str, times: np.ndarray, H: float, speed: float, rng: 
     lift = np.zeros(T)
     crouch = np.zeros(T)
     gesture = np.zeros((T, 2))                                       # arm raise (l, r) radians
+    arm_fwd = None                                                   # arms held forward (rad)
     if kind in ("walk", "run"):
         cadence = (0.8 + 0.25 * speed) if kind == "walk" else (1.2 + 0.12 * speed)   # cycles / s
         ph = 2 * np.pi * cadence * times + rng.uniform(0, 2 * np.pi)
@@ -136,6 +143,10 @@ def procedural_local(kind: str, times: np.ndarray, H: float, speed: float, rng: 
         rest = np.deg2rad(8)
         gesture[:, 0] = wave if which in (0, 2) else rest
         gesture[:, 1] = wave if which in (1, 2) else rest
+    elif kind == "ride":  # knees bent 20-30°, bobbing slowly, arms forward to the handle
+        crouch = rng.uniform(0.3, 0.42) + 0.06 * np.sin(2 * np.pi * rng.uniform(0.3, 0.8) * times + rng.uniform(0, 6.3))
+        arm_fwd = np.deg2rad(rng.uniform(40, 70))
+        elbow = np.deg2rad(30)
     body = np.zeros((T, 16, 3))
     knee_bend = np.deg2rad(70) * crouch
     for side, sgn, off in (("l", 1.0, 0.0), ("r", -1.0, np.pi)):
@@ -149,6 +160,8 @@ def procedural_local(kind: str, times: np.ndarray, H: float, speed: float, rng: 
         body[:, 11 if side == "l" else 12] = foot
         # arm: sagittal swing opposite to the leg, raised sideways by the gesture angle
         b = -arm_amp * np.sin(ph + off)
+        if arm_fwd is not None:
+            b = b + arm_fwd
         raise_ = gesture[:, 0 if side == "l" else 1]
         sh = np.stack([np.zeros(T), np.full(T, sgn * p["half_sh"]), np.full(T, p["shoulder_z"])], -1)
         up_dir = np.stack([np.sin(b) * np.cos(raise_), sgn * np.sin(raise_), -np.cos(b) * np.cos(raise_)], -1)
@@ -182,17 +195,37 @@ def _place(local: np.ndarray, pos2: np.ndarray, heading: np.ndarray) -> np.ndarr
 
 
 def procedural_motion(rng: np.random.Generator, times: np.ndarray, height: float, kind: str,
-                      path: str | None = None, speed: float | None = None) -> SubjectMotion:
-    """A procedural motion of `kind` (PROCEDURAL_MOTIONS) on a root path."""
-    if kind not in PROCEDURAL_MOTIONS:
-        raise SynthConfigError(f"unknown procedural motion {kind!r}; known: {', '.join(PROCEDURAL_MOTIONS)}")
+                      path: str | None = None, speed: float | None = None,
+                      speeds: dict | None = None) -> SubjectMotion:
+    """A procedural motion of `kind` (PROCEDURAL_MOTIONS + EXTRA_MOTIONS) on a root path; `speed` m/s,
+    else uniform in `speeds[kind]` (default `SPEEDS`)."""
+    if kind not in PROCEDURAL_MOTIONS + EXTRA_MOTIONS:
+        raise SynthConfigError(f"unknown procedural motion {kind!r}; known: "
+                               f"{', '.join(PROCEDURAL_MOTIONS + EXTRA_MOTIONS)}")
     if speed is None:
-        speed = {"walk": rng.uniform(1.0, 1.8), "run": rng.uniform(2.5, 5.0), "jump": rng.uniform(0.0, 1.5)}.get(kind, 0.0)
-    path = path or str(rng.choice(PATH_KINDS))
+        ranges = {**SPEEDS, **(speeds or {})}
+        # every SPEEDS range is drawn, whatever the kind (the random stream of existing clips stays)
+        drawn = {k: rng.uniform(*ranges[k]) for k in SPEEDS}
+        if kind in EXTRA_MOTIONS:
+            if kind not in ranges:
+                raise SynthConfigError(f"motion {kind!r} needs a speed range: motions.speeds.{kind}: [lo, hi] m/s")
+            drawn[kind] = rng.uniform(*ranges[kind])
+        speed = drawn.get(kind, 0.0)
+    # a fast rider keeps to wide curves (a 60-120° turn in 3 s is beyond a drone's acceleration)
+    path = path or str(rng.choice(PATH_KINDS if kind not in EXTRA_MOTIONS else PATH_KINDS[:2]))
     local, yaw = procedural_local(kind, times, height, speed, rng)
     pos2, heading = root_path(rng, times, speed, path)
     body = _place(local, pos2, heading + yaw)
     return SubjectMotion(times, body, body[:, 2].copy(), height, f"{kind}/{path}")
+
+
+def procedural_on_path(rng: np.random.Generator, times: np.ndarray, height: float, kind: str, speed: float,
+                       pos2: np.ndarray, heading: np.ndarray) -> SubjectMotion:
+    """A procedural motion of `kind` at `speed` m/s on a given root path: positions (T, 2), heading (T,)
+    (another person walking beside the subject)."""
+    local, yaw = procedural_local(kind, times, height, speed, rng)
+    body = _place(local, pos2, heading + yaw)
+    return SubjectMotion(times, body, body[:, 2].copy(), height, f"{kind}/given")
 
 
 # ---------------------------------------------------------------- BVH motions re-rooted on a path

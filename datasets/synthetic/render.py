@@ -7,7 +7,8 @@ for any camera pose. Drawing order (painter's algorithm):
      sky colour with distance; sky gradient above the horizon (both computed per pixel, vectorised);
   2. scene objects that do not occlude the subject, far to near, each visible face textured through
      its own homography inside its bounding rectangle;
-  3. the subject: shaded capsules and spheres per limb, far to near;
+  3. the subject: shaded capsules and spheres per limb, far to near (other people, drawn the same way,
+     before it when farther from the camera, after it when nearer, erasing its silhouette);
   4. scene objects that occlude the subject (a face plane separates the camera from the subject).
 Keypoint visibility is a ray test against the objects' convex hulls; the subject box comes from
 the drawn silhouette (occluders erase it).
@@ -15,6 +16,7 @@ the drawn silhouette (occluders erase it).
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -23,6 +25,7 @@ import numpy as np
 
 from mimicam.datasets.geometry import project
 from mimicam.datasets.synthetic.bvh import L_HIPJ, NECK, R_HIPJ
+from mimicam.datasets.synthetic.motion import smooth
 from mimicam.datasets.synthetic.world import SceneObject, World
 
 NEAR = 0.05          # metres: near clipping plane
@@ -339,7 +342,8 @@ def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
         outline = np.concatenate([uv[i] + rad[i] * _CIRCLE for i in range(len(uv))])
         hull = cv2.convexHull(np.round(outline * (1 << _SHIFT)).astype(np.int32))
         cv2.fillConvexPoly(img, hull, base, cv2.LINE_AA, _SHIFT)
-        cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, _SHIFT)
+        if mask is not None:
+            cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, _SHIFT)
         # highlight on the lit side: a thinner copy shifted towards the light
         inner = np.concatenate([uv[i] + 0.3 * rad[i] * ld + 0.55 * rad[i] * _CIRCLE for i in range(len(uv))])
         hull2 = cv2.convexHull(np.round(inner * (1 << _SHIFT)).astype(np.int32))
@@ -352,7 +356,13 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
     coordinates, order `bvh.BODY_NAMES`: the 13 keypoints, hip joints, neck) seen by a pinhole camera
     K (3, 3) with camera-to-world pose R_c2w (3, 3), t_c2w (3,) (docs/interface.md §1).
     `look`: the subject's appearance (default: grey clothes, height from the body); `size` (W, H):
-    default from the principal point. Returns the image and the frame's `FrameGT`."""
+    default from the principal point. Other people: `body` (1 + n, 16, 3) and `look` a list of 1 + n
+    looks, the subject first; they are drawn (hiding the subject where nearer) but have no GT.
+    Returns the image and the frame's `FrameGT`."""
+    others = []
+    if np.ndim(body) == 3:
+        others = list(zip(body[1:], look[1:]))
+        body, look = body[0], look[0]
     if size is None:
         size = (int(round(2 * K[0, 2])), int(round(2 * K[1, 2])))
     if look is None:
@@ -369,7 +379,18 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
     for o in order:
         if not any(o is f for f in front):
             _draw_object(img, o, world, K, R, t)
+    d_subject = float(np.linalg.norm(centre - t))
+    near = [(b, lk) for b, lk in others if np.linalg.norm(b[:13].mean(0) - t) < d_subject]
+    for b, lk in sorted(others, key=lambda o: -float(np.linalg.norm(o[0][:13].mean(0) - t))):
+        if not any(b is n for n, _ in near):
+            _draw_subject(img, None, b, lk, world, K, R, t)
     _draw_subject(img, mask, body, look, world, K, R, t)
+    people = None
+    if near:  # nearer people hide the subject: off its silhouette, and its keypoints behind them
+        people = np.zeros_like(mask)
+        for b, lk in sorted(near, key=lambda o: -float(np.linalg.norm(o[0][:13].mean(0) - t))):
+            _draw_subject(img, people, b, lk, world, K, R, t)
+        mask[people > 0] = 0
     for o in front:
         _draw_object(img, o, world, K, R, t, mask)
     kp = body[:13]
@@ -377,6 +398,9 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
     in_front = z > NEAR
     in_frame = in_front & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     occ = occluded(world.objects, t, kp)
+    if people is not None:
+        px = np.clip(np.nan_to_num(uv).astype(int), 0, [W - 1, H - 1])
+        occ |= in_frame & (people[px[:, 1], px[:, 0]] > 0)
     visible = in_frame & ~occ
     x, y, w, h = cv2.boundingRect(mask)
     n_sil = int(cv2.countNonZero(mask))
@@ -397,3 +421,46 @@ def postprocess(img: np.ndarray, rng: np.random.Generator, noise_sigma: float = 
         cv2.randn(n, 0.0, float(noise_sigma))
         img = cv2.add(img, n, dtype=cv2.CV_8U)
     return img
+
+
+def exposure_gains(rng: np.random.Generator, n: int, fps: float, gain=(1.0, 1.0), drift: float = 0.0,
+                   seconds: float = 2.0) -> np.ndarray:
+    """(n,) per-frame exposure gains: one per clip (log-uniform in `gain`) times a smooth drift (log
+    std `drift`, over about `seconds`), as auto-exposure hunting when the view swings."""
+    g = np.exp(rng.uniform(np.log(gain[0]), np.log(gain[1])))
+    w = smooth(rng.normal(0, 1, n), seconds * fps) if drift > 0 and n > 1 else np.zeros(n)
+    return g * np.exp(w * drift / max(float(w.std()), 1e-9))
+
+
+def apply_gain(img: np.ndarray, gain: float) -> np.ndarray:
+    return img if gain == 1.0 else cv2.convertScaleAbs(img, alpha=float(gain))
+
+
+def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
+    """The frame as a JPEG of `quality` decodes (block and ringing artefacts)."""
+    _, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+def h264_roundtrip(frames: np.ndarray, crf: int, fps: float) -> np.ndarray:
+    """The frames (T, H, W, 3) BGR as an H.264 stream (libx264, constant rate factor `crf`, one
+    thread: deterministic) decodes: blocking, smearing of fine texture, keyframe pumping."""
+    import av
+
+    H, W = frames.shape[1:3]
+    if W % 2 or H % 2:
+        raise ValueError(f"H.264 (yuv420p) needs an even frame size, got {W}x{H}")
+    buf = io.BytesIO()
+    with av.open(buf, "w", format="mp4") as c:
+        st = c.add_stream("libx264", rate=max(1, int(round(fps))))
+        st.width, st.height, st.pix_fmt = W, H, "yuv420p"
+        st.options = {"crf": str(int(crf)), "preset": "veryfast", "threads": "1"}
+        for f in frames:
+            c.mux(st.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="bgr24")))
+        c.mux(st.encode())
+    buf.seek(0)
+    with av.open(buf) as c:
+        out = np.stack([fr.to_ndarray(format="bgr24") for fr in c.decode(video=0)])
+    if out.shape != frames.shape:
+        raise ValueError(f"H.264 round trip gave {out.shape}, expected {frames.shape}")
+    return out

@@ -1,8 +1,9 @@
 """Camera trajectories of the five basic styles (thesis §4: fly-by, fly-through, follow, orbiting,
 super-dolly), their mixes and a random-motion baseline, with drone-limit checks.
 
-Every style is a function `(rng, ref, i0, start, limits) -> (positions (T, 3), R_c2w (T, 3, 3))` of a
-`SubjectRef` (smoothed subject centre and heading). It is valid from frame `i0`; when `start` is
+Every style is a function `(rng, ref, i0, start, limits, v0, fr) -> (positions (T, 3), R_c2w (T, 3, 3))`
+of a `SubjectRef` (smoothed subject centre and heading), its distances and heights scaled by the clip's
+`Framing` `fr` (the ranges below at NO_FRAMING). It is valid from frame `i0`; when `start` is
 given (mixed clips) the style starts from that camera position. Mixed clips blend consecutive
 styles over a transition window in polar coordinates around the subject (so the camera goes round
 the subject, never through it) with a smoothstep weight: position and velocity stay continuous.
@@ -48,6 +49,34 @@ class Limits:
                                    f"(need >= 1), a_max={self.a_max} m/s^2 (need >= 0.5)")
         if self.fly_through_distance is None:
             self.fly_through_distance = self.safety_distance
+
+
+@dataclass(frozen=True)
+class Framing:
+    """Scale of a clip's camera geometry against the styles' own ranges (3.5-8 m out, 1.2-6 m up):
+    distances (radii, offsets, look-ahead) times `distance`, camera heights times `altitude`, at most
+    `max_altitude` m; pass speeds times sqrt(`distance`) (a farther pass needs more relative motion to
+    swing the view as much, and gets it within the drone's speed). (1, 1): the styles as they are."""
+
+    distance: float = 1.0
+    altitude: float = 1.0
+    max_altitude: float = float("inf")
+
+    def d(self, x):
+        return x * self.distance
+
+    def h(self, x):
+        return min(x * self.altitude, self.max_altitude)
+
+    def v(self, x):
+        return x * np.sqrt(self.distance)
+
+
+NO_FRAMING = Framing()
+#: m: median camera-to-subject-centre distance of each style's clips at NO_FRAMING (measured over 30
+#: 12 s walks each; the passes are far at their ends)
+NOMINAL_DISTANCE = {"fly-by": 13.4, "fly-through": 13.3, "follow": 6.6, "orbiting": 6.7, "super-dolly": 6.2,
+                    "random": 7.7}
 
 
 @dataclass
@@ -110,15 +139,15 @@ def _target(ref: SubjectRef) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- the five styles
-def orbiting(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
+def orbiting(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     t = ref.times - ref.times[i0]
     T = max(ref.times[-1] - ref.times[i0], ref.dt)
     centre = ref.smooth
     if start is None:
-        r, phi0, h = rng.uniform(3.5, 8.0), rng.uniform(-np.pi, np.pi), rng.uniform(1.5, 5.0)
+        r, phi0, h = fr.d(rng.uniform(3.5, 8.0)), rng.uniform(-np.pi, np.pi), fr.h(rng.uniform(1.5, 5.0))
     else:
         r, phi0 = _polar(start - centre[i0])
-        r, h = float(np.clip(r, limits.safety_distance + 1.0, 12.0)), float(start[2])
+        r, h = float(np.clip(r, limits.safety_distance + 1.0, fr.d(12.0))), float(start[2])
     sweep = np.deg2rad(rng.uniform(110, 300))
     v_room = max(limits.v_max * 0.8 - ref.speed.max(), 0.5)
     sign = rng.choice([-1, 1])
@@ -141,18 +170,18 @@ def orbiting(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     return P, _look(P, _target(ref))
 
 
-def follow(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
+def follow(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     base = ref.smooth
     if start is None:
-        d = rng.uniform(3.5, 8.0)
+        d = fr.d(rng.uniform(3.5, 8.0))
         side = np.deg2rad(rng.uniform(-80, 80))      # 0 = right behind, ±90° = beside
-        h = rng.uniform(1.2, 5.0)
+        h = fr.h(rng.uniform(1.2, 5.0))
     else:
         rel = start - base[i0]
         d, ang = _polar(rel)
         side = float(np.angle(np.exp(1j * (ang - ref.heading[i0] - np.pi))))
         side = float(np.clip(side, -np.deg2rad(100), np.deg2rad(100)))
-        d, h = float(np.clip(d, limits.safety_distance + 1.0, 12.0)), float(start[2])
+        d, h = float(np.clip(d, limits.safety_distance + 1.0, fr.d(12.0))), float(start[2])
     ang = ref.heading + np.pi + side
     P = base.copy()
     P[:, 0] += d * np.cos(ang)
@@ -161,19 +190,19 @@ def follow(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
     return P, _look(P, _target(ref))
 
 
-def super_dolly(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
+def super_dolly(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     t = ref.times - ref.times[i0]
     base = ref.smooth
     moving = np.median(ref.speed) > 0.8
     lead = rng.uniform(0.0, 0.3) if moving else rng.uniform(0.8, 1.5)   # m/s of extra retreat
     side = np.deg2rad(rng.uniform(-30, 30))
     if start is None:
-        d0 = rng.uniform(3.5, 7.0)
-        h = rng.uniform(1.2, 4.0)
+        d0 = fr.d(rng.uniform(3.5, 7.0))
+        h = fr.h(rng.uniform(1.2, 4.0))
     else:
         d0, ang = _polar(start - base[i0])
         side0 = float(np.angle(np.exp(1j * (ang - ref.heading[i0]))))
-        d0, h = float(np.clip(d0, limits.safety_distance + 1.0, 10.0)), float(start[2])
+        d0, h = float(np.clip(d0, limits.safety_distance + 1.0, fr.d(10.0))), float(start[2])
     d = d0 + lead * np.maximum(t, 0)
     # a standing subject: retreat along a fixed direction rather than swinging with its body
     ang = (ref.heading if moving else np.full_like(ref.heading, ref.heading[i0])) + side
@@ -246,34 +275,34 @@ def _pass_line(rng, ref: SubjectRef, i0: int, start, offset: float, speed: float
     return np.concatenate([P2, z[:, None]], 1), w, t[ic]
 
 
-def fly_by(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
-    offset = rng.uniform(max(3.0, limits.safety_distance + 1.0), 8.0)
-    speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
-    P, _, _ = _pass_line(rng, ref, i0, start, offset, speed, rng.uniform(1.5, 6.0), v0, limits.v_max)
+def fly_by(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
+    offset = fr.d(rng.uniform(max(3.0, limits.safety_distance + 1.0), 8.0))
+    speed = min(fr.v(rng.uniform(2.0, min(6.0, limits.v_max * 0.9))), limits.v_max * 0.9)
+    P, _, _ = _pass_line(rng, ref, i0, start, offset, speed, fr.h(rng.uniform(1.5, 6.0)), v0, limits.v_max)
     return P, _look(P, _target(ref))
 
 
-def fly_through(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
+def fly_through(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     clear = limits.fly_through_distance
     offset = rng.uniform(0.0, 1.0)
     # height so that the 3D distance to the skeleton centre stays above the allowed clearance
     zc = float(ref.smooth[:, 2].mean())
     h_min = zc + np.sqrt(max(clear ** 2 - offset ** 2, 0.0)) + 0.3
-    height = rng.uniform(max(h_min, 2.0), max(h_min, 2.0) + 3.0)
-    speed = rng.uniform(2.0, min(6.0, limits.v_max * 0.9))
+    height = max(fr.h(rng.uniform(max(h_min, 2.0), max(h_min, 2.0) + 3.0)), h_min)
+    speed = min(fr.v(rng.uniform(2.0, min(6.0, limits.v_max * 0.9))), limits.v_max * 0.9)
     if start is not None and start[2] < h_min:
         start = np.array([start[0], start[1], h_min])
     P, u, _ = _pass_line(rng, ref, i0, start, offset, speed, height, v0, limits.v_max)
     yaw = np.arctan2(u[1], u[0])
     # look down at where the subject is half-way to the crossing
-    ahead = float(np.clip(0.5 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), 4.0, 12.0))
+    ahead = float(np.clip(0.5 * np.linalg.norm(P[i0, :2] - ref.smooth[i0, :2]), fr.d(4.0), fr.d(12.0)))
     pitch = -np.arctan2(P[i0, 2] - zc, ahead)
     from mimicam.datasets.geometry import yaw_pitch_to_R
     R = np.broadcast_to(yaw_pitch_to_R(yaw, pitch), (len(P), 3, 3)).copy()
     return P, R
 
 
-def random_motion(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None):
+def random_motion(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     """Baseline: smooth random waypoints around the subject (polar), loosely framing it."""
     from scipy.interpolate import CubicSpline
 
@@ -281,9 +310,9 @@ def random_motion(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None)
     T = max(t[-1] - t[i0], ref.dt)
     n = max(3, int(np.ceil(T / 2.5)) + 1)
     tk = np.linspace(t[i0], t[-1], n)
-    rho = rng.uniform(limits.safety_distance + 1.5, 10.0, n)
+    rho = rng.uniform(limits.safety_distance + 1.5, fr.d(10.0), n)
     phi = rng.uniform(-np.pi, np.pi) + np.cumsum(rng.uniform(-0.7, 0.7, n))
-    z = rng.uniform(1.2, 6.0, n)
+    z = np.minimum(rng.uniform(1.2, 6.0, n) * fr.altitude, fr.max_altitude)
     sp = CubicSpline(tk, np.stack([rho, phi, z], 1), bc_type="clamped")
     q = sp(np.clip(t, tk[0], tk[-1]))
     base = smooth(ref.smooth, 1.0 / ref.dt)
@@ -341,16 +370,16 @@ def _blend(ref: SubjectRef, Pa, Ra, Pb, Rb, w, clearance: float):
 
 
 def make_trajectory(rng: np.random.Generator, ref: SubjectRef, styles: list[str], limits: Limits,
-                    transition: float = 1.5, tries: int = 12) -> CameraTrajectory:
-    """Camera trajectory of one style or a mix of 2-3 styles (consecutive, random boundaries), checked
-    against the limits; raises `TrajectoryError` when no try satisfies them."""
+                    transition: float = 1.5, tries: int = 12, framing: Framing = NO_FRAMING) -> CameraTrajectory:
+    """Camera trajectory of one style or a mix of 2-3 styles (consecutive, random boundaries) at
+    `framing`, checked against the limits; raises `TrajectoryError` when no try satisfies them."""
     for s in styles:
         style_index(s)
     if not styles:
         raise SynthConfigError("a clip needs at least one style")
     last = None
     for _ in range(tries):
-        traj = _try_trajectory(rng, ref, styles, limits, transition)
+        traj = _try_trajectory(rng, ref, styles, limits, transition, framing)
         problems = check_limits(traj, ref, limits) + check_style_shape(traj, ref)
         if not problems:
             return traj
@@ -359,7 +388,7 @@ def make_trajectory(rng: np.random.Generator, ref: SubjectRef, styles: list[str]
                           f"(last: {'; '.join(last)})")
 
 
-def _try_trajectory(rng, ref, styles, limits, transition) -> CameraTrajectory:
+def _try_trajectory(rng, ref, styles, limits, transition, framing) -> CameraTrajectory:
     T = len(ref.times)
     n = len(styles)
     if n == 1:
@@ -367,7 +396,7 @@ def _try_trajectory(rng, ref, styles, limits, transition) -> CameraTrajectory:
     else:
         cuts = np.sort(rng.uniform(0.3, 0.7, n - 1)) if n == 2 else np.array([rng.uniform(0.25, 0.4), rng.uniform(0.6, 0.75)])
         bounds = [0] + [int(round(c * T)) for c in cuts] + [T]
-    P, R = STYLE_FUNCTIONS[styles[0]](rng, ref, 0, None, limits)
+    P, R = STYLE_FUNCTIONS[styles[0]](rng, ref, 0, None, limits, fr=framing)
     transitions: list[list[int]] = []
     for k in range(1, n):
         b = bounds[k]
@@ -376,7 +405,8 @@ def _try_trajectory(rng, ref, styles, limits, transition) -> CameraTrajectory:
         half = max(1, min(int(round(0.5 * transition / ref.dt)), lo, hi))
         for _ in range(3):  # lengthen the window until the blend is gentle enough for the limits
             i0 = b - half
-            Pn, Rn = STYLE_FUNCTIONS[styles[k]](rng, ref, i0, P[i0], limits, np.gradient(P, ref.dt, axis=0)[i0])
+            Pn, Rn = STYLE_FUNCTIONS[styles[k]](rng, ref, i0, P[i0], limits, np.gradient(P, ref.dt, axis=0)[i0],
+                                                fr=framing)
             D = float(np.linalg.norm(Pn[i0:b + half] - P[i0:b + half], axis=1).max())
             # smootherstep over a window W: extra speed <= 1.9 D / W, extra acceleration <= 5.8 D / W^2
             win = max(transition, 1.9 * D / (0.3 * limits.v_max), np.sqrt(5.8 * D / (0.3 * limits.a_max)))

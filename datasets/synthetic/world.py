@@ -13,8 +13,13 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-GROUND_MATERIALS = ("grass", "gravel", "tiles", "sand", "asphalt")
-SPOTS_PER_M2 = 12.0          # multi-scale spots on every ground material (features for SfM)
+GROUND_MATERIALS = ("grass", "gravel", "tiles", "sand", "asphalt")   # what a world draws from by default
+#: grounds a config may add (`world.materials`): open water (few stable features, only boats and buoys on
+#: it) and a plain mown lawn (little texture: soft stripes, sparse clover)
+EXTRA_MATERIALS = ("water", "lawn")
+ALL_MATERIALS = GROUND_MATERIALS + EXTRA_MATERIALS
+SPOTS_PER_M2 = 12.0          # multi-scale spots on every ground material (features for SfM) ...
+SPARSE_SPOTS = {"water": 0.3, "lawn": 2.0}   # ... but few on the plain grounds
 OBJECT_KINDS = ("tree", "rock", "box", "pole")
 
 
@@ -46,7 +51,7 @@ def _jitter(rng, c, amount=18):
 def cached_material(material: str, variant: int, size: int, texel: float) -> np.ndarray:
     """Ground texture of (material, variant): a pure function of its arguments, cached per process
     (making a 2048² texture takes ~0.5 s; clips draw one of a few variants)."""
-    img = material_texture(np.random.default_rng([variant, GROUND_MATERIALS.index(material)]), material, size, texel)
+    img = material_texture(np.random.default_rng([variant, ALL_MATERIALS.index(material)]), material, size, texel)
     img.setflags(write=False)
     return img
 
@@ -83,11 +88,23 @@ def material_texture(rng: np.random.Generator, material: str, size: int, texel: 
         img = _colour_map(n, _jitter(rng, (45, 45, 50)), _jitter(rng, (110, 110, 115)))
         img += 35 * fine[..., None]
         _stones(rng, img, size, texel, count=int(0.5 * (size * texel) ** 2), r=(0.01, 0.04))
+    elif material == "water":  # blue-green swell, fine ripples, few glints
+        img = _colour_map(n, _jitter(rng, (105, 95, 60), 15), _jitter(rng, (175, 160, 115), 15))
+        ar = np.arange(size, dtype=np.float32) * (texel * 2 * np.pi / rng.uniform(0.6, 1.5))
+        img += (10 * np.sin(ar[None, :] + 0.4 * ar[:, None] + 6 * n))[..., None]
+        img += 6 * fine[..., None]
+    elif material == "lawn":  # mown stripes 1-2 m wide, nearly uniform green
+        img = _colour_map(0.35 * n, _jitter(rng, (40, 115, 70), 12), _jitter(rng, (60, 150, 95), 12))
+        stripe = rng.uniform(1.0, 2.0) / texel
+        ar = np.arange(size, dtype=np.float32)
+        img += (8 * np.sign(np.sin(np.pi * ar / stripe)))[None, :, None] * np.array([0.5, 1.0, 0.7], np.float32)
+        img += 8 * fine[..., None]
     else:
-        raise ValueError(f"unknown ground material {material!r}; known: {', '.join(GROUND_MATERIALS)}")
+        raise ValueError(f"unknown ground material {material!r}; known: {', '.join(ALL_MATERIALS)}")
     # multi-scale spots in the material's own colours (clover, pebbles, stains)
     mean = img.reshape(-1, 3).mean(0)
-    _stones(rng, img, size, texel, count=SPOTS_PER_M2 * (size * texel) ** 2, r=(0.02, 0.25), log=True, tint=mean)
+    density = SPARSE_SPOTS.get(material, SPOTS_PER_M2)
+    _stones(rng, img, size, texel, count=density * (size * texel) ** 2, r=(0.02, 0.25), log=True, tint=mean)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
@@ -236,10 +253,11 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
     A share `near_fraction` of the objects is placed `near_range` metres from the points `near`
     (N, 2) (the camera path): close objects give structure from motion parallax off the ground plane."""
     material = material or str(rng.choice(GROUND_MATERIALS))
-    if material not in GROUND_MATERIALS:
-        raise ValueError(f"unknown ground material {material!r}; known: {', '.join(GROUND_MATERIALS)}")
+    if material not in ALL_MATERIALS:
+        raise ValueError(f"unknown ground material {material!r}; known: {', '.join(ALL_MATERIALS)}")
     ground = cached_material(material, int(rng.integers(0, texture_variants)), texture_size, texel)
-    other = str(rng.choice([m for m in GROUND_MATERIALS if m != material]))
+    # patches of another ground: on water only sand (shallows, a shore)
+    other = str(rng.choice(["sand"] if material == "water" else [m for m in GROUND_MATERIALS if m != material]))
     patch = cached_material(other, int(rng.integers(0, texture_variants)), texture_size, texel)
     # patches of a second material, through a low-frequency mask (computed small, then upsampled)
     mask = noise(rng, 256, octaves=(3, 8), gains=[1.0, 0.5])
@@ -250,9 +268,12 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
     textures = {k: _object_texture(rng, k) for k in ("tree", "trunk", "rock", "pole", "box")}
     objects: list[SceneObject] = []
     tries = 0
+    kind_p = [0.35, 0.25, 0.25, 0.15]
+    if material == "water":  # boats (boxes) and buoys (poles), fewer
+        n_objects, kind_p = max(1, n_objects // 4), [0.0, 0.0, 0.5, 0.5]
     while len(objects) < n_objects and tries < 20 * n_objects:
         tries += 1
-        kind = str(rng.choice(OBJECT_KINDS, p=[0.35, 0.25, 0.25, 0.15]))
+        kind = str(rng.choice(OBJECT_KINDS, p=kind_p))
         if near is not None and len(near) and rng.uniform() < near_fraction:
             a = rng.uniform(0, 2 * np.pi)
             xy = near[rng.integers(len(near))] + rng.uniform(*near_range) * np.array([np.cos(a), np.sin(a)])
@@ -276,7 +297,8 @@ def make_world(rng: np.random.Generator, keep_out: list[tuple[np.ndarray, float]
             pts += np.array([xy[0], xy[1], 0.0])
             objects.append(hull_object("rock", pts, textures["rock"], 0.008))
         elif kind == "box":
-            size = (rng.uniform(1, 4), rng.uniform(1, 4), rng.uniform(0.8, 5.0))
+            size = ((rng.uniform(2, 6), rng.uniform(1, 2.5), rng.uniform(0.5, 1.5)) if material == "water"   # a boat
+                    else (rng.uniform(1, 4), rng.uniform(1, 4), rng.uniform(0.8, 5.0)))
             objects.append(box_object("box", xy, size, rng.uniform(0, np.pi), textures["box"], 0.01))
         else:
             objects.append(box_object("pole", xy, (0.15, 0.15, rng.uniform(3, 6)), rng.uniform(0, np.pi),

@@ -176,7 +176,8 @@ def _render_nadir(root: Path, n_frames: int = 36, fps: float = RENDER_FPS, size=
     gt = {"K": K, "image_size": np.array([W, H], np.int64), "fps": np.float64(fps), "timestamps": times,
           "R_c2w": Rs, "t_c2w": t_c2w, "keypoints3d": kp3, "root3d": body[:, 2].copy(), "keypoints2d": kp2,
           "visible": vis, "in_frame": inf, "bbox_xywh": box, "orientation": upper_body_orientation(kp3, Rs),
-          "style": np.full(n_frames, STYLE_IDS["follow"], np.int64), "subject_height": np.float64(height)}
+          "style": np.full(n_frames, STYLE_IDS["follow"], np.int64), "subject_height": np.float64(height),
+          "lens_k1": np.float64(0.0)}  # a pinhole camera
     d = root / "clips" / "nadir"
     d.mkdir(parents=True)
     save_npz_deterministic(d / "gt.npz", gt)

@@ -22,7 +22,7 @@ GT_KEYS = {  # key: (dtype kind, shape with T as None)
     "R_c2w": ("f", (None, 3, 3)), "t_c2w": ("f", (None, 3)), "keypoints3d": ("f", (None, 13, 3)),
     "root3d": ("f", (None, 3)), "keypoints2d": ("f", (None, 13, 2)), "visible": ("b", (None, 13)),
     "in_frame": ("b", (None, 13)), "bbox_xywh": ("f", (None, 4)), "orientation": ("f", (None,)),
-    "style": ("i", (None,)), "subject_height": ("f", ()),
+    "style": ("i", (None,)), "subject_height": ("f", ()), "lens_k1": ("f", ()),
 }
 
 
