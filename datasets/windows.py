@@ -393,11 +393,17 @@ class StyleData(WindowSet):
         return cls(episodes, snippet_length=length, snippet_stride=stride, **kw)
 
 
+#: a DAgger rollout's corrective label per state (eval/flight/rollouts.py), the target in place of the next motion
+EXPERT_KEY = "action.camera_motion_expert"
+
+
 class MotionData(WindowSet):
     """Meta-learning pairs of thesis Eq. 4.15: a content clip and a style clip of the same style; each
     content snippet is matched to a style snippet by DTW on the concatenated snippet embeddings of the
     frozen style extractor (`mimicam.models.matching.matched_index`: the first match on the path).
-    Current motion = label at the snippet's last frame, previous motion the one before, target the next one.
+    Current motion = label at the snippet's last frame, previous motion the one before, target the next one;
+    a content clip with `target_key` (a DAgger rollout, eval/flight/rollouts.py) has its own target per
+    state there (the motion back to the scripted camera's path) in place of the next flown motion.
 
     `embeddings` = {clip_id: {"fg": (S, 64), "bg": (S, 128), "style": (160,)}} of every single-style
     clip (and, with `flip`, of its mirrored copy `clip_id~flip`), computed beforehand by the embedding
@@ -407,7 +413,8 @@ class MotionData(WindowSet):
     def __init__(self, episodes: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
                  pairs_per_clip: int = 2, flip: bool = True, seed: int = 0,
                  motion_key: str = "action.camera_motion", demos: list[Episode] | None = None,
-                 snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE):
+                 snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE,
+                 target_key: str = EXPERT_KEY):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
         same episodes; e.g. validation clips as content with training clips as demos)."""
         rng = np.random.default_rng(seed)
@@ -447,15 +454,20 @@ class MotionData(WindowSet):
                 ce, se = embeddings[content.clip_id], embeddings[style.clip_id]
                 match = matched_index(match_videos(ce["fg"], ce["bg"], se["fg"], se["bg"]), len(ce["fg"]))
                 mc, ms = content.data[motion_key], style.data[motion_key]
+                # target of the state at t: the next flown motion, or a rollout's own label of that state
+                own = target_key in content.data
+                target = content.data[target_key] if own else mc[1:]
+                ok = content.data["frame_valid"] if own and "frame_valid" in content.data else np.ones(len(mc), bool)
                 for a, b in enumerate(match.tolist()):
                     ta = snippet_last_frame(a, snippet_length, snippet_stride)
                     tb = snippet_last_frame(b, snippet_length, snippet_stride)
-                    if ta + 1 >= len(mc) or tb + 1 >= len(ms):
+                    if ta >= len(target) or tb + 1 >= len(ms) or not ok[ta]:
                         continue
-                    if not (np.isfinite(mc[ta - 1:ta + 2]).all() and np.isfinite(ms[tb - 1:tb + 2]).all()):
+                    if not (np.isfinite(mc[ta - 1:ta + 1]).all() and np.isfinite(target[ta]).all()
+                            and np.isfinite(ms[tb - 1:tb + 2]).all()):
                         continue
                     add(style_feature=se["style"], fg_embed=ce["fg"][a], bg_embed=ce["bg"][a],
-                        motion_prev=mc[ta - 1], motion=mc[ta], motion_next=mc[ta + 1],
+                        motion_prev=mc[ta - 1], motion=mc[ta], motion_next=target[ta],
                         style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
                         style_motion_prev=ms[tb - 1], style_motion=ms[tb], style_motion_next=ms[tb + 1],
                         style_id=np.int64(content.single_style))
@@ -474,13 +486,15 @@ class MotionData(WindowSet):
 
 def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
                      window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
-                     root: str | Path = "") -> dict[str, MotionData]:
+                     root: str | Path = "", extra_content: Sequence[Episode] = ()) -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
     and the validation + training clips of its style as demos (a style rarely has two val clips).
     Falls back to validating on the training pairs, with a warning, when there are no val clips.
-    `embeddings` must hold the training clips' mirrored copies when `flip`."""
-    train_set = MotionData.from_spec(train, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=flip,
-                                     seed=seed)
+    `embeddings` must hold the training clips' mirrored copies when `flip`. `extra_content`: clips that are
+    training content only, never demos (DAgger rollouts)."""
+    extra = list(extra_content)
+    train_set = MotionData.from_spec(train + extra, embeddings, window_spec, pairs_per_clip=pairs_per_clip,
+                                     flip=flip, seed=seed, demos=train if extra else None)
     try:
         val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
                                        seed=seed, demos=val + train)

@@ -4,7 +4,9 @@ render clips → build LeRobot datasets (SfM labels) → train the pipeline's mo
 evaluation needs (ablations, seeds, held-out styles, M/N choices, random-camera viewpoint: the RunSpec
 list `mimicam.eval.runs` derives from the evaluation's config, one `mimicam-train` per run into
 `<ckpt_dir>/<layout>`) → export to TorchScript → evaluate on held-out clips and styles (the evaluation
-trains nothing) → fly the closed-loop test → report. Each step is the same console command a user would
+trains nothing) → fly the closed-loop test → report; with `demo.dagger.per_style` > 0, one DAgger round
+before the evaluation (the proposed policy's labelled rollouts, the predictor retrained on them: the
+flight's `dagger` policy). Each step is the same console command a user would
 type (its log goes to `<run>/logs/<step>.log`), and each one skips work already done, so a rerun after
 an interruption continues instead of starting over. `demo=full` sizes the run like the thesis;
 `debug=default` shrinks it to a smoke run.
@@ -109,6 +111,8 @@ def eval_runs(eval_overrides: list[str]) -> tuple[list[Any], DictConfig]:
 
 def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     """The demo's steps as (name, argv) pairs."""
+    from mimicam.eval.runs import RunSpec
+
     d = cfg.demo
     data, ckpts = Path(str(d.data_dir)), Path(str(d.ckpt_dir))
     size = _size_overrides(cfg.size)
@@ -162,6 +166,23 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
                       + hyd(f"export_{name}")))
+    if int(d.dagger.per_style) > 0:
+        # DAgger (issue #17): the proposed policy's labelled rollouts, the predictor retrained with them
+        style_dir, motion_dir = ckpts / main["train_style"].ckpt_dir, ckpts / main["train_motion"].ckpt_dir
+        rollouts = data / "rollouts"
+        dagger = RunSpec("motion", "dagger", int(cfg.seed), style=main["train_style"])
+        steps.append(("rollouts", [_bin("mimicam-eval"), "task=rollouts", f"ckpt={ckpts}", f"style_ckpt={style_dir}",
+                                   f"motion_ckpt={motion_dir}", f"tasks.rollouts.out_root={rollouts}",
+                                   f"tasks.rollouts.per_style={int(d.dagger.per_style)}"]
+                      + [o for o in d.eval_overrides if o.startswith(("tasks.flight.", "torch_threads"))]
+                      + common + hyd("rollouts")))
+        steps.append(("train_motion_dagger", _train_step(
+            dagger, ckpts, lerobot, repo_id,
+            size + list(d.train.motion) + [f"recipe.data.extra_roots=[{rollouts}]"] + hyd("train_motion_dagger"),
+            None)))
+        steps.append(("export_motion_dagger", [_bin("mimicam-export"), f"ckpt={ckpts / dagger.ckpt_dir}"]
+                      + hyd("export_motion_dagger")))
+        eval_over.append(f"dagger_ckpt={ckpts / dagger.ckpt_dir}")
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))
     return steps

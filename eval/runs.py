@@ -41,7 +41,7 @@ STYLE_VARIANTS: dict[str, tuple[str, str]] = {
 }
 #: compared camera-motion methods: variant -> model config
 MOTION_METHODS: dict[str, str] = {"proposed": "motion_predictor", "duan": "motion_predictor_duan",
-                                  "literal": "motion_predictor_literal"}
+                                  "literal": "motion_predictor_literal", "dagger": "motion_predictor_dagger"}
 #: the extractor the motion predictors (and the held-out-style runs) are trained on
 MOTION_STYLE_VARIANT = "fg_bg_att"
 #: experiment configs of the held-out-style trainings (configs/experiment/)

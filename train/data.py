@@ -98,10 +98,26 @@ def style_embeddings(style: Any, episodes: Sequence[W.Episode], flip: bool = Tru
     return out
 
 
+def rollouts(roots: Sequence[str], exclude_styles: Sequence[int] = ()) -> list[W.Episode]:
+    """The DAgger rollouts of `mimicam-eval task=rollouts` (eval/flight/rollouts.py) under `roots`, as
+    extra training content clips (their ids made unique per root)."""
+    keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", W.EXPERT_KEY, "style",
+            "frame_valid"]
+    out = []
+    for i, r in enumerate(roots or ()):
+        for e in W.load_episodes(Path(r), "mimicam/rollouts", keys=keys):
+            if not np.isin(e.data["style"], [int(s) for s in exclude_styles]).any():
+                e.clip_id = f"{e.clip_id}@{i}"
+                out.append(e)
+    return out
+
+
 def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
-           flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = ()) -> dict[str, Any]:
+           flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = (),
+           extra_roots: Sequence[str] = ()) -> dict[str, Any]:
     """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
-    length / stride from the predictor's window_spec (they must be the extractor's)."""
+    length / stride from the predictor's window_spec (they must be the extractor's). `extra_roots`: DAgger
+    rollout datasets whose states join the training content (their demos stay the dataset's clips)."""
     style_model = style_extractor(style_ckpt)
     own = {k: style_model.window_spec[k] for k in ("snippet_length", "snippet_stride")}
     if own != {k: window_spec.get(k) for k in own}:
@@ -109,5 +125,6 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
                              f"{own} ({style_ckpt})")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val = _episodes(root, repo_id, keys, exclude_styles)
-    embeddings = style_embeddings(style_model, train, flip) | style_embeddings(style_model, val, flip=False)
-    return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root)
+    extra = rollouts(extra_roots, exclude_styles)
+    embeddings = style_embeddings(style_model, train + extra, flip) | style_embeddings(style_model, val, flip=False)
+    return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra)

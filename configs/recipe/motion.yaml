@@ -12,6 +12,7 @@ recipe:
     pairs_per_clip: 3
     flip: true
     seed: ${seed}
+    extra_roots: []   # DAgger rollout datasets (mimicam-eval task=rollouts) as extra training content
 train:
   optimizer:
     lr: 1.0e-3

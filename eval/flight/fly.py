@@ -4,8 +4,9 @@ The drone starts where the style's scripted camera starts and films at the rende
 `stride` frames (4 Hz at the dataset rate) the rendered frame goes through the GT perception and the
 builder's motion features, and the policy decides the next min-snap segment and gimbal rates:
 
-- `proposed` / `duan`: the exported TorchScript style extractor + motion predictor (loaded with
+- `proposed` / `duan` / `dagger`: the exported TorchScript style extractor + motion predictor (loaded with
   torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
+  `dagger` is the proposed predictor retrained on DAgger rollouts (eval/flight/rollouts.py);
 - `follow`: active-track baseline (subject centred, fixed distance and height);
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
 - `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
@@ -37,7 +38,7 @@ from mimicam.export.runtime.minsnap import MinSnapPlanner
 from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
 from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_snippets
 
-LEARNED = ("proposed", "duan")
+LEARNED = ("proposed", "duan", "dagger")
 BASELINES = ("follow", "best-view")
 ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels")
 

@@ -1,9 +1,9 @@
 """Which exported models the learned policies fly (read-only: nothing is trained here).
 
-`style_ckpt` / `motion_ckpt` / `duan_ckpt` given: used as they are (an exported `.pt`, or a checkpoint
+`style_ckpt` / `motion_ckpt` / `duan_ckpt` / `dagger_ckpt` given: used as they are (an exported `.pt`, or a checkpoint
 folder / training root exported on the fly with the exporter's parity check). Not given: found under
 `ckpt_root` by `mimicam.eval.runs.find_runs` from each checkpoint's identity (`run`): the style
-extractor of variant fg_bg_att, the motion predictors of variants proposed / duan, all without held-out
+extractor of variant fg_bg_att, the motion predictors of variants proposed / duan / dagger, all without held-out
 styles, the lowest seed; a motion run trained on the chosen style extractor is preferred. A model that
 is neither given nor found skips its policy with a message naming the `mimicam-train` command that
 makes it.
@@ -20,7 +20,9 @@ from mimicam.eval.flight.sim import FlightError
 
 STYLE_VARIANT = "fg_bg_att"
 #: policy -> motion predictor variant
-MOTION_RUNS = {"proposed": "proposed", "duan": "duan"}
+MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger"}
+#: policy -> the eval key that gives its motion predictor
+MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt"}
 
 
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
@@ -81,14 +83,15 @@ def find_motion(ckpt_root: str | None, variant: str, style_ckpt: str) -> str | N
     return str((match or found)[0]["path"])
 
 
-def _command(spec, ckpt_root: str | None, dataset: dict | None, style_ckpt: str | None = None) -> str:
+def _command(spec, ckpt_root: str | None, dataset: dict | None, style_ckpt: str | None = None,
+             extra: list[str] | None = None) -> str:
     """The `mimicam-train` command of a missing run: the same one `mimicam-eval task=plan` prints."""
     import shlex
 
     root = str(ckpt_root).rstrip("/") if ckpt_root else "checkpoints"
     ds = dataset or {}
     argv = spec.argv(root, ds.get("root") or "<dataset root>", ds.get("repo_id") or "mimicam/synthetic",
-                     style_ckpt=style_ckpt)
+                     extra or [], style_ckpt=style_ckpt)
     tail = "" if ckpt_root else " and pass ckpt=checkpoints"
     return f"`{shlex.join(argv)}`{tail}"
 
@@ -106,28 +109,35 @@ def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str, dataset:
 
     variant = MOTION_RUNS[policy]
     where = f"under ckpt={ckpt_root}" if ckpt_root else "(no ckpt given)"
-    arg = "motion_ckpt" if policy == "proposed" else "duan_ckpt"
+    arg = MOTION_ARGS[policy]
     spec = RunSpec("motion", variant, 0, style=RunSpec("style", STYLE_VARIANT, 0))
+    first = ("first `mimicam-eval task=rollouts ckpt=... tasks.rollouts.out_root=<rollouts>` (the proposed "
+             "policy's labelled rollouts), then ") if policy == "dagger" else ""
+    extra = ["recipe.data.extra_roots=[<rollouts>]"] if policy == "dagger" else []
     return (f"no {variant} motion predictor (no held-out styles) {where}; make it with "
-            f"{_command(spec, ckpt_root, dataset, style_ckpt)}, or pass {arg}=...")
+            f"{first}{_command(spec, ckpt_root, dataset, style_ckpt, extra)}, or pass {arg}=...")
 
 
 def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: str | None, *,
-                   ckpt_root: str | None, export_dir: Path, dataset: dict | None = None
+                   ckpt_root: str | None, export_dir: Path, dataset: dict | None = None,
+                   dagger_ckpt: str | None = None, policies: tuple[str, ...] = LEARNED
                    ) -> dict[str, tuple[str, str] | str]:
-    """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "_style_ckpt": the style
-    extractor used (or absent)}; given paths first, then the runs found under `ckpt_root`."""
+    """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "dagger": ..., "_style_ckpt":
+    the style extractor used (or absent)} for the learned `policies`; given paths first, then the runs
+    found under `ckpt_root`."""
     if style_ckpt is None:
         style_ckpt = find_style(ckpt_root)
         if style_ckpt is None:
-            return {m: missing_style(ckpt_root, dataset) for m in LEARNED}
+            return {m: missing_style(ckpt_root, dataset) for m in LEARNED if m in policies}
     style_ckpt = str(style_ckpt)
     exported_style = Path(style_ckpt).suffix == ".pt"
     out: dict[str, Any] = {}
     style_pt = None
-    for method, given in (("proposed", motion_ckpt), ("duan", duan_ckpt)):
+    given_by = {"proposed": motion_ckpt, "duan": duan_ckpt, "dagger": dagger_ckpt}
+    for method in (m for m in LEARNED if m in policies):
+        given = given_by[method]
         if given is None and exported_style:
-            arg = "motion_ckpt" if method == "proposed" else "duan_ckpt"
+            arg = MOTION_ARGS[method]
             out[method] = (f"no {method} motion predictor given: with an exported style_ckpt (.pt) pass {arg}=... "
                            "too (an exported file is not matched to the runs under ckpt)")
             continue

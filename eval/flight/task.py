@@ -72,7 +72,7 @@ def segment_demo(style_ckpt: str, demo_rec: FlightRecord, styles: Sequence[str])
 def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
         styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
         policies: Sequence[str] = ALL_POLICIES, style_ckpt: str | None = None, motion_ckpt: str | None = None,
-        duan_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
+        duan_ckpt: str | None = None, dagger_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
         subject_speed_max: float | None = 1.4, onboard: dict | None = None, repeats: int = 1, video: bool = True,
@@ -96,7 +96,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     models = {}
     if any(p in LEARNED for p in policies):
         models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root,
-                                export_dir=out_dir / "export", dataset=dataset)
+                                export_dir=out_dir / "export", dataset=dataset, dagger_ckpt=dagger_ckpt,
+                                policies=tuple(p for p in policies if p in LEARNED))
         for p in policies:
             if p in LEARNED and isinstance(models.get(p), str):
                 print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)

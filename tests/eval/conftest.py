@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from mimicam.datasets.geometry import STYLE_NAMES
 
@@ -147,3 +148,58 @@ def eval_datasets(tmp_path_factory):
             {"clip_id": f"{sp}_{STYLE_NAMES[s]}", "split": sp, "styles": [s] * 16}
             for sp in ("train", "test") for s in (1, 3)], with_maps=True)),
     }
+
+
+class StandInExtractor(nn.Module):
+    """The style extractor's exported methods and shapes (docs/interface.md §4.1)."""
+
+    def __init__(self):
+        super().__init__()
+        self.fg = nn.Linear(6, 64)
+        self.bg = nn.Linear(128, 128)
+        self.video = nn.Linear(192, 160)
+        self.cls = nn.Linear(160, 5)
+
+    @torch.jit.export
+    def embed_snippets(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor):
+        return torch.tanh(self.fg(fg_snippets).mean(2)), torch.tanh(self.bg(bg_snippets).mean(2))
+
+    @torch.jit.export
+    def style_feature(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        fg, bg = self.embed_snippets(fg_snippets, bg_snippets)  # (B, S, 64), (B, S, 128)
+        m = snippet_mask.float().unsqueeze(-1)
+        return self.video((torch.cat([fg, bg], -1) * m).sum(1) / m.sum(1).clamp(min=1.0))
+
+    def forward(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
+        return self.cls(self.style_feature(fg_snippets, bg_snippets, snippet_mask))
+
+
+class FixedMotion(nn.Module):
+    """Predictor signature; outputs a fixed (ω, v, s) (NaN for the hover test)."""
+
+    def __init__(self, motion):
+        super().__init__()
+        self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
+
+    def forward(self, style_feature, fg_embed, bg_embed, motion, motion_prev):
+        dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
+                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True)
+                     + motion_prev.sum(1, keepdim=True))  # (B, 1)
+        return self.target.unsqueeze(0) + dep
+
+
+@pytest.fixture(scope="session")
+def flight_models(tmp_path_factory):
+    """Exported stand-ins of the style extractor and motion predictor: {"style", "motion" (camera still,
+    subject at 1/4 of the frame height), "nan" (NaN output)} .pt paths."""
+    from mimicam.export.torchscript import export_model
+
+    d = tmp_path_factory.mktemp("flight_models")
+    torch.manual_seed(0)
+    ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
+                                           torch.ones(1, 3, dtype=torch.bool)), d / "style.pt", {})
+    args = (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128), torch.randn(2, 7), torch.randn(2, 7))
+    # keep the camera still, the subject at 1/4 of the frame height
+    mp = export_model(FixedMotion([0, 0, 0, 0, 0, 1, 0.25]), args, d / "motion.pt", {})
+    nan = export_model(FixedMotion([float("nan")] * 7), args, d / "nan.pt", {})
+    return {"style": str(ex), "motion": str(mp), "nan": str(nan)}

@@ -11,7 +11,6 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
-from torch import nn
 
 from mimicam.core.run_log import RunLogger
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
@@ -26,61 +25,14 @@ from mimicam.eval.main import CONFIG_DIR
 from mimicam.eval.report import write_report
 from mimicam.export.runtime.minsnap import hover
 from mimicam.export.runtime.policy import OneShotPolicy
-from mimicam.export.torchscript import export_model
 
 W, H = 160, 120
 SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits
 
 
-class StandInExtractor(nn.Module):
-    """The style extractor's exported methods and shapes (docs/interface.md §4.1)."""
-
-    def __init__(self):
-        super().__init__()
-        self.fg = nn.Linear(6, 64)
-        self.bg = nn.Linear(128, 128)
-        self.video = nn.Linear(192, 160)
-        self.cls = nn.Linear(160, 5)
-
-    @torch.jit.export
-    def embed_snippets(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor):
-        return torch.tanh(self.fg(fg_snippets).mean(2)), torch.tanh(self.bg(bg_snippets).mean(2))
-
-    @torch.jit.export
-    def style_feature(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
-        fg, bg = self.embed_snippets(fg_snippets, bg_snippets)  # (B, S, 64), (B, S, 128)
-        m = snippet_mask.float().unsqueeze(-1)
-        return self.video((torch.cat([fg, bg], -1) * m).sum(1) / m.sum(1).clamp(min=1.0))
-
-    def forward(self, fg_snippets: torch.Tensor, bg_snippets: torch.Tensor, snippet_mask: torch.Tensor):
-        return self.cls(self.style_feature(fg_snippets, bg_snippets, snippet_mask))
-
-
-class FixedMotion(nn.Module):
-    """Predictor signature; outputs a fixed (ω, v, s) (NaN for the hover test)."""
-
-    def __init__(self, motion):
-        super().__init__()
-        self.register_buffer("target", torch.tensor(motion, dtype=torch.float32))
-
-    def forward(self, style_feature, fg_embed, bg_embed, motion, motion_prev):
-        dep = 0.0 * (style_feature.sum(1, keepdim=True) + fg_embed.sum(1, keepdim=True)
-                     + bg_embed.sum(1, keepdim=True) + motion.sum(1, keepdim=True)
-                     + motion_prev.sum(1, keepdim=True))  # (B, 1)
-        return self.target.unsqueeze(0) + dep
-
-
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    d = tmp_path_factory.mktemp("flight_models")
-    torch.manual_seed(0)
-    ex = export_model(StandInExtractor(), (torch.randn(1, 3, 8, 6), torch.randn(1, 3, 8, 128),
-                                           torch.ones(1, 3, dtype=torch.bool)), d / "style.pt", {})
-    args = (torch.randn(2, 160), torch.randn(2, 64), torch.randn(2, 128), torch.randn(2, 7), torch.randn(2, 7))
-    # keep the camera still, the subject at 1/4 of the frame height
-    mp = export_model(FixedMotion([0, 0, 0, 0, 0, 1, 0.25]), args, d / "motion.pt", {})
-    nan = export_model(FixedMotion([float("nan")] * 7), args, d / "nan.pt", {})
-    return {"style": str(ex), "motion": str(mp), "nan": str(nan)}
+def models(flight_models):
+    return flight_models
 
 
 @pytest.fixture(scope="module")
@@ -402,8 +354,8 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     r, listed, calls = fake_root
     empty = tmp_path / "empty"
     got = M.resolve_models(None, None, None, ckpt_root=str(empty), export_dir=r)
-    assert set(got) == {"proposed", "duan"} and not calls  # nothing exported, nothing trained
-    for m in ("proposed", "duan"):
+    assert set(got) == {"proposed", "duan", "dagger"} and not calls  # nothing exported, nothing trained
+    for m in ("proposed", "duan", "dagger"):
         assert "mimicam-train recipe=style model=style_fg_bg_att seed=0" in got[m]
         assert f"ckpt_dir={empty}/style/fg_bg_att/seed_0" in got[m]
     assert "ckpt=checkpoints" in M.resolve_models(None, None, None, ckpt_root=None, export_dir=r)["proposed"]
@@ -411,6 +363,11 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r)
     assert isinstance(got["proposed"], tuple)
     assert "mimicam-train recipe=motion model=motion_predictor_duan seed=0" in got["duan"]
+    # the DAgger predictor: rollouts first, then the proposed network trained with them
+    assert "task=rollouts" in got["dagger"] and "model=motion_predictor_dagger" in got["dagger"]
+    assert "recipe.data.extra_roots=[<rollouts>]" in got["dagger"]
+    only = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r, policies=("proposed",))
+    assert set(only) == {"proposed", "_style_ckpt"}
     assert f"ckpt_dir={r}/motion/duan/seed_0 recipe.data.style_ckpt={r / 'style_s0'}" in got["duan"]
 
 

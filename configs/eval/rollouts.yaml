@@ -1,0 +1,22 @@
+# DAgger rollouts (issue #17, eval/flight/rollouts.py): the learned policy flies `per_style` new scenes per
+# style (seeds apart from the flight evaluation's) and each visited state is labelled with the motion back to
+# the scripted camera's next pose; written as a LeRobot dataset (`out_root`, default <run>/rollouts/lerobot).
+# Not part of task=all: `mimicam-eval task=rollouts ckpt=<runs> [motion_ckpt=...]`, then
+# `mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]`. Scenes, perception and the onboard
+# chain are the flight task's (configs/eval/flight.yaml).
+_target_: mimicam.eval.flight.rollouts.run
+out_root: null
+styles: ${tasks.flight.styles}
+per_style: 4
+policy: proposed
+style_ckpt: ${oc.select:style_ckpt,null}
+motion_ckpt: ${oc.select:motion_ckpt,null}
+seconds: ${tasks.flight.seconds}
+width: ${tasks.flight.width}     # the flight task's frames: the features the policy sees there
+height: ${tasks.flight.height}
+fps: ${tasks.flight.fps}
+dataset_fps: ${tasks.flight.dataset_fps}
+seed: ${seed}
+perception: ${tasks.flight.perception}
+onboard: ${tasks.flight.onboard}
+progress: true

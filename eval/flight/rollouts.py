@@ -1,0 +1,185 @@
+"""DAgger rollouts (issue #17): the learned one-shot policy flies new scenes, and every state it visits
+is labelled with the motion that takes the camera from there to where the style's scripted camera is
+one decision step later (`mimicam-eval task=rollouts`).
+
+Along the scripted flight the motion predictor is accurate one step at a time; in closed loop it drifts
+into states its training clips never show (a hovering start, an orbit too wide). A rollout labelled
+this way shows those states with the motion that returns to the style's path. The episodes are a
+LeRobot dataset like the builder's (the keys the motion stage reads) plus
+`action.camera_motion_expert`, the corrective label of each state: `MotionData` takes it as the
+target in place of the next flown motion. Retrain with
+`mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]` (the rollouts as extra content
+clips; the demos stay the dataset's own clips).
+
+Label of the state at decision j (drone at p_j, R_j; the scripted camera at p*, R* one step later, in
+the same scene, so the same subject): ω = log(R_jᵀ R*) / Δt and v = R_jᵀ (p* - p_j) / |·| in the drone's
+camera frame (what the onboard chain applies from its current pose, docs/interface.md §3), s = the
+subject's screen height seen from the scripted camera. |ω| is capped at the scripted camera's largest
+rate in that flight: a camera far off course is turned back at the style's rates, not in one step.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mimicam.core.jsonio import atomic_write_json
+from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
+from mimicam.datasets.labels import camera_motion_labels
+from mimicam.datasets.windows import EXPERT_KEY
+from mimicam.datasets.write import write_episodes_extra
+from mimicam.eval.flight.fly import fly, make_policy
+from mimicam.eval.flight.models import resolve_models
+from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
+from mimicam.eval.flight.sim import FlightError, FlightRecord
+
+#: seeds of rollout scenes start here (× 1000 + the run seed): never the flight evaluation's scenes
+SEED_OFFSET = 500
+
+
+def rollout_features() -> dict[str, dict[str, Any]]:
+    """The LeRobot features of a rollout dataset (the builder's names and shapes, docs/interface.md §3)."""
+    f32 = "float32"
+    return {
+        "observation.bg_motion": {"dtype": f32, "shape": (2, 8, 8), "names": None},
+        "observation.fg": {"dtype": f32, "shape": (6,), "names": None},
+        "action.camera_motion": {"dtype": f32, "shape": (7,), "names": None},
+        EXPERT_KEY: {"dtype": f32, "shape": (7,), "names": None},
+        "style": {"dtype": "int64", "shape": (1,), "names": None},
+        "frame_valid": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+def _labels_at(positions: np.ndarray, R: np.ndarray, box_h: np.ndarray, frames: np.ndarray, dt: float,
+               image_h: float) -> np.ndarray:
+    """Camera-motion labels (D, 7) of a flight at its decision frames (central differences, GT box heights)."""
+    return camera_motion_labels(R[frames], positions[frames], np.arange(len(frames)) * dt, box_h[frames], image_h)
+
+
+def relabel(flown: FlightRecord, expert: FlightRecord, stride: int, fps: float, image_h: float) -> dict[str, np.ndarray]:
+    """The rollout's per-decision arrays: flown motion `action.camera_motion` (D, 7) and the corrective
+    label `action.camera_motion_expert` (D, 7; NaN at the last decision, which has no next step)."""
+    dt = stride / fps
+    frames = np.asarray(flown.sampled, int)
+    P, R, H = np.asarray(flown.positions, float), np.asarray(flown.R_c2w, float), np.asarray(flown.box_h, float)
+    Pe, Re, He = np.asarray(expert.positions, float), np.asarray(expert.R_c2w, float), np.asarray(expert.box_h, float)
+    flown_motion = _labels_at(P, R, H, frames, dt, image_h)
+    expert_motion = _labels_at(Pe, Re, He, frames, dt, image_h)
+    w_cap = float(np.max(np.linalg.norm(expert_motion[:, :3], axis=1)))
+    target = np.full((len(frames), 7), np.nan)
+    for j, k in enumerate(frames):
+        n = k + stride
+        if n >= len(Pe):
+            continue
+        lab = camera_motion_labels(np.stack([R[k], Re[n]]), np.stack([P[k], Pe[n]]), np.array([0.0, dt]),
+                                   np.array([He[n], He[n]]), image_h)[0]  # in the drone's frame at k
+        w = np.linalg.norm(lab[:3])
+        if w > w_cap:
+            lab[:3] *= w_cap / w
+        target[j] = lab
+    return {"action.camera_motion": flown_motion, EXPERT_KEY: target}
+
+
+def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, perception: dict | None,
+                    onboard: dict | None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Fly `policy` in `scene` shown `demo_scene`'s demo; (per-decision arrays, summary)."""
+    dt = stride / scene.fps
+    demo_rec = fly(demo_scene, None, stride, perception, keep_frames=False)
+    expert_rec = fly(scene, None, stride, perception, keep_frames=False)
+    pol = make_policy(policy, scene, demo_rec, models, dt, demo_segments_gt(demo_scene, stride), {}, {}, onboard)
+    rec = fly(scene, pol, stride, perception, keep_frames=False)
+    arrays = relabel(rec, expert_rec, stride, scene.fps, scene.size[1])
+    D = len(rec.sampled)
+    style = STYLE_IDS[scene.styles[0]]
+    data = {"observation.fg": np.asarray(rec.fg, np.float32),
+            "observation.bg_motion": np.asarray(rec.bg_motion, np.float32),
+            "style": np.full(D, style, np.int64),
+            "frame_valid": np.isfinite(arrays[EXPERT_KEY]).all(1) & np.isfinite(arrays["action.camera_motion"]).all(1)}
+    data |= {k: np.nan_to_num(v, nan=0.0).astype(np.float32) for k, v in arrays.items()}
+    off = np.linalg.norm(np.asarray(rec.positions)[rec.sampled] - np.asarray(expert_rec.positions)[rec.sampled], axis=1)
+    summary = {"decisions": D, "valid": int(data["frame_valid"].sum()), "mean_offset_m": float(off.mean()),
+               "final_offset_m": float(off[-1])}
+    return data, summary
+
+
+def write_rollouts(out_root: Path, episodes: list[tuple[str, str, dict[str, np.ndarray]]], fps: int,
+                   repo_id: str) -> None:
+    """Write (clip_id, style, arrays) episodes as a LeRobot dataset at `out_root` (temporary folder, then
+    swapped in: a killed run leaves the old dataset)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from mimicam.datasets.write import _swap_in
+
+    out_root = Path(out_root)
+    out_root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_root.with_name(f".{out_root.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    feats = rollout_features()
+    ds = LeRobotDataset.create(repo_id, fps, root=tmp, features=feats, use_videos=False)
+    extras = []
+    try:
+        for i, (clip_id, style, data) in enumerate(episodes):
+            for t in range(len(data["style"])):
+                ds.add_frame({k: (data[k][t].reshape(feats[k]["shape"])) for k in feats} | {"task": style})
+            ds.save_episode()
+            extras.append({"episode_index": i, "clip_id": clip_id, "source": "rollout", "split": "train",
+                           "styles": [style], "segments": [], "fps": fps, "keep": True, "kind": "rollout",
+                           "pose_source": "gt"})
+        ds.finalize()
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    write_episodes_extra(tmp, extras)
+    _swap_in(tmp, out_root)
+
+
+def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
+        out_root: str | None = None, styles: Sequence[str] = STYLE_NAMES, per_style: int = 4,
+        policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
+        seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
+        seed: int = 0, perception: dict | None = None, onboard: dict | None = None,
+        repo_id: str = "mimicam/rollouts", progress: bool = True) -> dict[str, Any]:
+    """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
+    to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`)."""
+    run_dir = Path(run_dir)
+    out_dir = run_dir / "rollouts"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stride = round(fps / dataset_fps)
+    if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
+        raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
+    if policy not in ("proposed", "duan"):
+        raise FlightError(f"rollouts fly a learned policy (proposed or duan), not {policy!r}")
+    models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,
+                            motion_ckpt if policy == "duan" else None, ckpt_root=ckpt_root,
+                            export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
+    if not isinstance(models.get(policy), tuple):
+        raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
+    spec = scene_spec()
+    episodes, summaries = [], {}
+    jobs = [(s, i) for s in styles for i in range(int(per_style))]
+    for n, (style, i) in enumerate(tqdm(jobs, desc="rollouts", disable=not progress)):
+        base = (seed * 1000 + SEED_OFFSET + 2 * n)
+        demo_scene = make_scene([style], base, seconds, width, height, fps, name=f"rollout demo {style} {i}", spec=spec)
+        scene = make_scene([style], base + 1, seconds, width, height, fps, spec=spec, name=f"rollout {style} {i}",
+                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
+        data, summ = rollout_episode(scene, demo_scene, models, policy, stride, perception, onboard)
+        clip_id = f"rollout_{style}_{seed}_{i}"
+        episodes.append((clip_id, style, data))
+        summaries[clip_id] = summ
+    root = Path(out_root) if out_root else out_dir / "lerobot"
+    write_rollouts(root, episodes, int(round(dataset_fps)), repo_id)
+    out = {"root": str(root), "episodes": len(episodes), "policy": policy, "models": list(models[policy]),
+           "decisions": int(sum(s["decisions"] for s in summaries.values())),
+           "mean_offset_m": float(np.mean([s["mean_offset_m"] for s in summaries.values()])),
+           "clips": summaries}
+    atomic_write_json(out_dir / "metrics.json", out)
+    print(f"[rollouts] {len(episodes)} episodes, {out['decisions']} labelled states, mean offset from the "
+          f"scripted camera {out['mean_offset_m']:.2f} m -> {root}")
+    return out
