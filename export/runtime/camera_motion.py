@@ -174,7 +174,10 @@ def _best_step(a: np.ndarray, d: np.ndarray, D: float, lam_max: float, fy: float
     lams = np.array(cands)
     dist = np.linalg.norm(a[None] + lams[:, None] * d[None], axis=1)
     err = np.abs(screen_height(dist, fy, image_h, subject_height) - s)
-    best = int(np.argmin(err))
+    # ties (both roots of |a + λ d| = D, in floating point) go to the nearer point: the braking goal
+    # must be the first place with the size, not the far side of the subject
+    tied = np.flatnonzero(err <= err.min() + 1e-9 * s)
+    best = int(tied[np.argmin(lams[tied])])
     if tol > 0 and err[best] <= tol * s:
         ok = np.flatnonzero(err <= tol * s)
         best = int(ok[np.argmax(lams[ok])])
