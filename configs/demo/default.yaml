@@ -40,9 +40,10 @@ demo:
     viewpoint: [train.epochs=2, recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=25, train.batch_size=8]
   # DAgger round (issue #17): rollouts of the proposed policy per style (flight scenes, task=rollouts), then
-  # the predictor retrained with them (demo.train.motion), flown as the `dagger` policy; 0 = no round
+  # the predictor retrained with them (demo.train.motion), flown as the `dagger` policy; 0 = no round. Off
+  # here: 4 per style cost ~3 min and did not raise style success (README); demo=full runs it
   dagger:
-    per_style: 4
+    per_style: 0
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]

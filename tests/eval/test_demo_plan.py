@@ -14,7 +14,7 @@ def _steps(tmp_path, overrides):
 
 
 def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
-    steps = _steps(tmp_path, [])
+    steps = _steps(tmp_path, ["demo.dagger.per_style=4"])
     names = [n for n, _ in steps]
     i = names.index("rollouts")
     assert names[i:i + 3] == ["rollouts", "train_motion_dagger", "export_motion_dagger"]
@@ -27,8 +27,10 @@ def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
     assert any(a.startswith("dagger_ckpt=") and a.endswith("motion/dagger/seed_0") for a in argv["eval"])
 
 
-def test_no_dagger_round_when_switched_off(tmp_path):
-    steps = _steps(tmp_path, ["demo.dagger.per_style=0"])
+def test_no_dagger_round_by_default(tmp_path):
+    steps = _steps(tmp_path, [])
     names = [n for n, _ in steps]
     assert not {"rollouts", "train_motion_dagger", "export_motion_dagger"} & set(names)
     assert not any(a.startswith("dagger_ckpt=") for a in dict(steps)["eval"])
+    full = [n for n, _ in _steps(tmp_path, ["demo=full"])]
+    assert "rollouts" in full and full.index("train_motion_dagger") < full.index("eval")

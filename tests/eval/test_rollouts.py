@@ -49,6 +49,11 @@ def test_relabel_on_course_is_the_scripted_motion_and_off_course_points_back():
     d_cam = np.array([d[0], -d[2], d[1]]) / np.linalg.norm(d)  # R^T d: up in the world is -y_c
     np.testing.assert_allclose(back[j, 3:6], d_cam, atol=1e-9)
     np.testing.assert_allclose(back[j, 6], 36.0 / H)  # the size seen from the scripted camera
+    # horizon 4: towards the scripted pose four decisions ahead
+    far = relabel(low, expert, STRIDE, FPS, H, horizon=4)[EXPERT_KEY]
+    assert np.isnan(far[-4:]).all() and np.isfinite(far[:-4]).all()
+    d4 = np.array([2.0 * (k + 4 * STRIDE) / FPS, 0.0, 1.0])
+    np.testing.assert_allclose(far[j, 3:6], np.array([d4[0], -d4[2], d4[1]]) / np.linalg.norm(d4), atol=1e-9)
 
 
 def test_relabel_caps_turn_rate_at_the_scripted_cameras():
@@ -98,7 +103,7 @@ def test_motion_pairs_take_rollout_targets_and_never_use_rollouts_as_demos():
 
 
 def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp_path):
-    out = rollouts_run(run_dir=tmp_path, styles=["follow", "orbiting"], per_style=1,
+    out = rollouts_run(run_dir=tmp_path, styles=["follow", "orbiting"], per_style=1, horizon=4,
                        style_ckpt=flight_models["style"], motion_ckpt=flight_models["motion"], seconds=3.0,
                        width=160, height=120, progress=False)
     assert out["episodes"] == 2 and (tmp_path / "rollouts" / "metrics.json").is_file()
@@ -109,10 +114,11 @@ def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp
         D = e.length
         assert D == 13  # 3 s at 12 Hz: 37 frames, a decision every 3rd
         assert e.data["observation.bg_motion"].shape == (D, 2, 8, 8) and e.data[EXPERT_KEY].shape == (D, 7)
-        assert not e.data["frame_valid"][-1] and e.data["frame_valid"][:-1].all()
+        # horizon 4 (the config's): the last 4 states have no scripted pose that far ahead
+        assert not e.data["frame_valid"][-4:].any() and e.data["frame_valid"][:-4].all()
         assert np.isfinite(e.data[EXPERT_KEY]).all()
         # the stand-in keeps the camera still; the labels say where the scripted camera went
-        assert np.abs(e.data[EXPERT_KEY][:-1, 3:6]).sum() > 0
+        assert np.abs(e.data[EXPERT_KEY][:-4, 3:6]).sum() > 0
 
 
 def test_rollouts_refuse_a_model_free_policy(tmp_path):
