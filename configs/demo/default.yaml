@@ -41,7 +41,7 @@ demo:
     planner: [train.max_steps=25, train.batch_size=8]
   # DAgger round (issue #17): rollouts of the proposed policy per style (flight scenes, task=rollouts), then
   # the predictor retrained with them (demo.train.motion), flown as the `dagger` policy; 0 = no round. Off
-  # here: 4 per style cost ~3 min and did not raise style success (README); demo=full runs it
+  # here: 4 per style took 9 min (busy 2-core machine) and did not raise style success (README); demo=full runs it
   dagger:
     per_style: 0
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)

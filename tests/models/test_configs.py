@@ -18,7 +18,7 @@ EXPECTED = {
     "style_fg_bg_att": "StyleExtractor", "style_fg_bg": "StyleExtractor", "style_fg_only": "StyleExtractor",
     "style_bg_only": "StyleExtractor", "motion_predictor": "MotionPredictor",
     "motion_predictor_duan": "MotionPredictor", "motion_predictor_literal": "MotionPredictor",
-    "constant_motion": "ConstantMotionBaseline",
+    "motion_predictor_dagger": "MotionPredictor", "constant_motion": "ConstantMotionBaseline",
 }
 
 
@@ -65,7 +65,8 @@ def test_thesis_defaults():
 # the full before/after comparison of every composed model node was exact).
 FAMILY_BASE = {"style": "style", "style_fg_bg_att": "style", "style_fg_bg": "style", "style_fg_only": "style",
                "style_bg_only": "style", "motion_predictor": "motion_predictor",
-               "motion_predictor_duan": "motion_predictor", "motion_predictor_literal": "motion_predictor"}
+               "motion_predictor_duan": "motion_predictor", "motion_predictor_literal": "motion_predictor",
+               "motion_predictor_dagger": "motion_predictor"}
 KNOWN = {
     "style": dict(variant="fg_bg_att", use_fg=True, use_bg=True, use_attention=True, video_hidden=80),
     "style_fg_bg_att": dict(variant="fg_bg_att", use_fg=True, use_bg=True, use_attention=True, video_hidden=80),
@@ -78,6 +79,8 @@ KNOWN = {
                                   context_dropout=0.5),
     "motion_predictor_literal": dict(variant="literal", loss="proposed", residual=False, motion_history=1,
                                      context_dropout=0.0),
+    "motion_predictor_dagger": dict(variant="dagger", loss="proposed", residual=True, motion_history=2,
+                                    context_dropout=0.5),
 }
 #: values every member of a family shares with its base
 SHARED = {
