@@ -3,21 +3,21 @@
 # the scripted camera's next pose; written as a LeRobot dataset (`out_root`, default <run>/rollouts/lerobot).
 # Not part of task=all: `mimicam-eval task=rollouts ckpt=<runs> [motion_ckpt=...]`, then
 # `mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]`. Scenes, perception and the onboard
-# chain are the flight task's (configs/eval/flight.yaml).
+# chain are the flight task's (tasks.flight; null: those of configs/eval/flight.yaml).
 _target_: mimicam.eval.flight.rollouts.run
 out_root: null
-styles: ${tasks.flight.styles}
+styles: ${oc.select:tasks.flight.styles,null}
 per_style: 4
 horizon: 8             # decisions to rejoin the scripted path in (2 s at 4 Hz); 1 = the next step (see rollouts.py)
 policy: proposed
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
-seconds: ${tasks.flight.seconds}
-width: ${tasks.flight.width}     # the flight task's frames: the features the policy sees there
-height: ${tasks.flight.height}
-fps: ${tasks.flight.fps}
-dataset_fps: ${tasks.flight.dataset_fps}
+seconds: ${oc.select:tasks.flight.seconds,${size.flight_seconds}}
+width: ${oc.select:tasks.flight.width,${size.width}}     # the flight task's frames: the features the policy sees there
+height: ${oc.select:tasks.flight.height,${size.height}}
+fps: ${oc.select:tasks.flight.fps,${size.render_fps}}
+dataset_fps: ${oc.select:tasks.flight.dataset_fps,${size.dataset_fps}}
 seed: ${seed}
-perception: ${tasks.flight.perception}
-onboard: ${tasks.flight.onboard}
+perception: ${oc.select:tasks.flight.perception,null}
+onboard: ${oc.select:tasks.flight.onboard,null}
 progress: true

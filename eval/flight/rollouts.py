@@ -33,7 +33,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mimicam.core.jsonio import atomic_write_json
-from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
+from mimicam.datasets.geometry import STYLE_IDS
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.windows import EXPERT_KEY
 from mimicam.datasets.write import write_episodes_extra
@@ -156,13 +156,22 @@ def write_rollouts(out_root: Path, episodes: list[tuple[str, str, dict[str, np.n
 
 
 def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
-        out_root: str | None = None, styles: Sequence[str] = STYLE_NAMES, per_style: int = 4,
+        out_root: str | None = None, styles: Sequence[str] | None = None, per_style: int = 4,
         policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
         seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
         seed: int = 0, perception: dict | None = None, onboard: dict | None = None, horizon: int = 4,
         repo_id: str = "mimicam/rollouts", progress: bool = True) -> dict[str, Any]:
     """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
-    to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`)."""
+    to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`).
+    `styles`, `perception`, `onboard` None: those of configs/eval/flight.yaml."""
+    from omegaconf import OmegaConf
+
+    from mimicam.eval.flight.task import FLIGHT_CONFIG
+
+    flight = OmegaConf.load(FLIGHT_CONFIG)  # what the flight task flies, for what is not given
+    styles = list(styles) if styles else list(flight.styles)
+    perception = OmegaConf.to_container(flight.perception) if perception is None else perception
+    onboard = OmegaConf.to_container(flight.onboard) if onboard is None else onboard
     run_dir = Path(run_dir)
     out_dir = run_dir / "rollouts"
     out_dir.mkdir(parents=True, exist_ok=True)
