@@ -1,0 +1,56 @@
+"""Held-out rendered accuracy of style checkpoints (issue #16): every single-style clip of the chosen
+splits of a built dataset, the whole clip classified as `task=real` and `task=style` do (snippets of 8,
+stride 4, arg-max of the class probabilities), for any variant (also ones `task=style` does not look up
+by identity, or a checkpoint trained on another dataset than the one evaluated).
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/style_heldout.py --root /tmp/h16/built_real_preset/lerobot \\
+        --ckpt /tmp/h16/ckpt/synth_real/style/fg_bg_att/seed_0 [--ckpt ...] [--splits test val]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from mimicam.core import checkpoint as ck
+from mimicam.datasets import windows as W
+from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.eval.real import classify
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", required=True)
+    ap.add_argument("--repo-id", default="mimicam/synthetic")
+    ap.add_argument("--ckpt", nargs="+", required=True)
+    ap.add_argument("--splits", nargs="+", default=["test", "val"])
+    ap.add_argument("--json", default=None, help="write the per-clip calls here")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    eps = W.load_episodes(args.root, args.repo_id, keys=["observation.fg", "observation.bg_motion", "style"])
+    out = {}
+    for c in args.ckpt:
+        model = ck.load_model(c)
+        res = {}
+        for split in args.splits:
+            chosen = [e for e in eps if e.split == split and e.single_style is not None]
+            calls = classify(model, chosen, 0.0)
+            right = [STYLE_NAMES[e.single_style] == r["top"] for e, r in zip(chosen, calls)]
+            wrong = [(e.clip_id, STYLE_NAMES[e.single_style], r["top"]) for e, r, ok in zip(chosen, calls, right)
+                     if not ok]
+            res[split] = {"n": len(chosen), "correct": int(sum(right)),
+                          "accuracy": float(sum(right) / max(len(chosen), 1)), "wrong": wrong}
+            print(f"{c} [{split}]: {sum(right)}/{len(chosen)} = {res[split]['accuracy']:.3f}; wrong: {wrong}")
+        out[c] = res
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
