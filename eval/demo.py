@@ -182,7 +182,8 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
             None)))
         steps.append(("export_motion_dagger", [_bin("mimicam-export"), f"ckpt={ckpts / dagger.ckpt_dir}"]
                       + hyd("export_motion_dagger")))
-        eval_over.append(f"dagger_ckpt={ckpts / dagger.ckpt_dir}")
+        pols = [p for p in ecfg.tasks.flight.policies if p != "dagger"] + ["dagger"]
+        eval_over += [f"dagger_ckpt={ckpts / dagger.ckpt_dir}", f"tasks.flight.policies=[{','.join(pols)}]"]
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))
     return steps

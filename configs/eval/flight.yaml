@@ -13,8 +13,8 @@ _target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
 repeats: 1             # demos per style and per mixed combination, each in new demo and flight scenes
-policies: [proposed, duan, dagger, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect
-                       # predictor; dagger: proposed retrained on its rollouts (skipped when not trained)
+policies: [proposed, duan, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect
+                       # predictor; add `dagger` (proposed retrained on its rollouts) when there is one
 # top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
