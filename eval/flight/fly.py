@@ -28,6 +28,7 @@ from mimicam.eval.flight.scene import Scene
 from mimicam.eval.flight.sim import (
     DroneLimits,
     FeatureTracker,
+    FlightError,
     FlightRecord,
     FrameGimbal,
     GtPerception,
@@ -41,6 +42,14 @@ from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_s
 LEARNED = ("proposed", "duan", "dagger")
 BASELINES = ("follow", "best-view")
 ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels")
+
+
+def decision_stride(fps: float, dataset_fps: float) -> int:
+    """Rendered frames per decision (the policy decides at the dataset rate); FlightError unless whole."""
+    stride = round(fps / dataset_fps)
+    if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
+        raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
+    return stride
 
 
 def _window(hist: deque, n: int = SNIPPET_LENGTH) -> np.ndarray:

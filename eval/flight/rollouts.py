@@ -37,7 +37,7 @@ from mimicam.datasets.geometry import STYLE_IDS
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.windows import EXPERT_KEY
 from mimicam.datasets.write import write_episodes_extra
-from mimicam.eval.flight.fly import fly, make_policy
+from mimicam.eval.flight.fly import decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
@@ -175,9 +175,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     run_dir = Path(run_dir)
     out_dir = run_dir / "rollouts"
     out_dir.mkdir(parents=True, exist_ok=True)
-    stride = round(fps / dataset_fps)
-    if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
-        raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
+    stride = decision_stride(fps, dataset_fps)
     if policy not in ("proposed", "duan"):
         raise FlightError(f"rollouts fly a learned policy (proposed or duan), not {policy!r}")
     models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,

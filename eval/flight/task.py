@@ -34,7 +34,7 @@ from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.datasets.synthetic.style_tests import thresholds_dict
 from mimicam.datasets.synthetic.styles import subject_ref
-from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, fly, make_policy
+from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.score import (
@@ -84,9 +84,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
     out_dir.mkdir(parents=True, exist_ok=True)
-    stride = round(fps / dataset_fps)
-    if stride < 1 or abs(stride * dataset_fps - fps) > 1e-6:
-        raise FlightError(f"render fps {fps} must be a multiple of the dataset fps {dataset_fps}")
+    stride = decision_stride(fps, dataset_fps)
     dt = stride / fps
     unknown = [p for p in policies if p not in ALL_POLICIES]
     if unknown:
