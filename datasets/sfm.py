@@ -114,6 +114,7 @@ def run_sfm(image_dir: Path, image_names: list[str], K: np.ndarray, image_size: 
         # with 80-90 deg direction errors). 1 px and ratio 1.0 keep every pair CALIBRATED (E-based).
         verify.ransac.max_error = ransac_max_error
         verify.max_H_inlier_ratio = max_H_inlier_ratio
+        verify.ransac.random_seed = seed  # colmap's default (-1) seeds from the clock: builds would differ
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
                                   verification_options=verify, device=pycolmap.Device.cpu)
         secs["match"] = time.perf_counter() - t1

@@ -76,7 +76,10 @@ def run_sfm(frames: np.ndarray, K: np.ndarray, t_c2w: np.ndarray, work_dir: str 
                               extraction_options=extraction, device=pycolmap.Device.cpu)
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = overlap
-    pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.cpu)
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.ransac.random_seed = 0  # colmap's default (-1) seeds each RANSAC from the clock: runs differ
+    pycolmap.match_sequential(db, pairing_options=pairing, verification_options=verify,
+                              device=pycolmap.Device.cpu)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = num_threads
     opts.ba_refine_focal_length = refine_intrinsics
