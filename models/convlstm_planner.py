@@ -116,10 +116,10 @@ class ConvLSTMPlanner(nn.Module):
         """Per-channel RGB mean/std and flow RMS (u, v) over the training batches."""
         img, flow = Moments(3), Moments(N_FLOW)
         for b in batches:
-            img.update(b["image"].movedim(-3, -1))  # (..., 3)
-            flow.update(b["flow"].movedim(-3, -1))  # (..., 2)
+            img.update(b["image"], dim=-3)  # (..., 3, H, W)
+            flow.update(b["flow"], dim=-3)  # (..., 2, h, w)
             if "future_flow" in b:
-                flow.update(b["future_flow"].movedim(-3, -1))
+                flow.update(b["future_flow"], dim=-3)
         return {"image_mean": img.mean(), "image_std": img.std(), "flow_scale": flow.rms()}
 
     def set_normalization(self, stats: dict[str, Tensor]) -> None:

@@ -41,6 +41,16 @@ def set_buffers(module: nn.Module, stats: dict[str, Tensor], keys: Iterable[str]
         buf.copy_(v.to(buf.device))
 
 
+def _chunked_sq(x: Tensor, dim: int, chunk: int = 1 << 22) -> Tensor:
+    """Per-channel (along `dim`) sum of squares in float64, a few million elements at a time."""
+    x = x.movedim(dim, -1)  # a view; channels last, chunks along dim 0
+    other = list(range(x.dim() - 1))
+    if x.dim() == 1:
+        return x.double().square()
+    step = max(1, chunk // max(x[0].numel(), 1))
+    return sum(x[i:i + step].double().square_().sum(other) for i in range(0, x.shape[0], step))
+
+
 class Moments:
     """Running per-channel count, sum, sum of squares and max |x| over the last axis of many tensors."""
 
@@ -50,9 +60,18 @@ class Moments:
         self.sq = torch.zeros(dim, dtype=torch.float64)
         self.absmax = torch.zeros(dim, dtype=torch.float64)
 
-    def update(self, x: Tensor) -> None:
-        """Add the rows of `x` (..., dim); NaN rows are skipped."""
-        x = x.detach().reshape(-1, self.sum.numel()).double()
+    def update(self, x: Tensor, dim: int = -1) -> None:
+        """Add the rows of `x` whose channels lie along `dim` (default last); NaN rows are skipped."""
+        x = x.detach()
+        dim = dim % x.dim()
+        if bool(torch.isfinite(x).all()):  # fast path: no copy into rows (the planner's image stacks)
+            other = [d for d in range(x.dim()) if d != dim]
+            self.n += x.numel() // max(x.shape[dim], 1)
+            self.sum += x.sum(other, dtype=torch.float64)
+            self.sq += _chunked_sq(x, dim)
+            self.absmax = torch.maximum(self.absmax, x.abs().amax(other).double())
+            return
+        x = x.movedim(dim, -1).reshape(-1, self.sum.numel()).double()
         x = x[torch.isfinite(x).all(dim=1)]
         if x.numel() == 0:
             return

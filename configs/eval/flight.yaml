@@ -42,6 +42,9 @@ best_view:             # thesis chapter 3 heuristic
 onboard:               # the learned policy's camera-motion estimation (export/runtime/camera_motion.next_waypoint)
   framing_weight: 4.0  # λ from size AND framing (0: size only, the thesis; it keeps a sideways camera still)
   coast: true          # target size 0 (subject out of the demo's frame): keep the current speed, do not hold
+  motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
+                       # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
+                       # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)
   planner:             # every policy's min-snap limits; null: the demo drone's (synthetic.yaml limits), not 1.5 m/s
     v_max: null
     a_max: null

@@ -10,7 +10,9 @@ builder's motion features, and the policy decides the next min-snap segment and 
 - `follow`: active-track baseline (subject centred, fixed distance and height);
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
 - `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
-- `expert-labels`: the onboard chain flying the expert's own motion labels (a yardstick for the chain).
+- `expert-labels`: the onboard chain flying the expert's own motion labels (a yardstick for the chain);
+- `demo-labels`: the onboard chain flying the DEMO's motion labels at the same progress (what replaying
+  the demo, with no model, gives in a new scene).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_s
 
 LEARNED = ("proposed", "duan", "dagger")
 BASELINES = ("follow", "best-view")
-ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels")
+ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels", "demo-labels")
 
 
 def decision_stride(fps: float, dataset_fps: float) -> int:
@@ -122,6 +124,10 @@ def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, d
             raise ValueError("expert-labels needs the expert's flight of the scene (expert_rec)")
         stride = round(dt * scene.fps)
         return ExpertLabelPolicy(expert_labels(expert_rec, stride, scene.fps, scene.size[1]), scene.K, scene.size,
+                                 dt, scene.motion.height, planner=planner, **onboard)
+    if name == "demo-labels":
+        stride = round(dt * scene.fps)
+        return ExpertLabelPolicy(expert_labels(demo_rec, stride, scene.fps, scene.size[1]), scene.K, scene.size,
                                  dt, scene.motion.height, planner=planner, **onboard)
     if name == "follow":
         return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, planner=planner, **follow)

@@ -85,13 +85,19 @@ def observe_subject(policy, obs: Observation, t0: float):
                                np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
 
 
+#: what the predictor is given as the current motion a_t: the motion the drone flew over the last step
+#: ("flown", the thesis' onboard loop) or its own last prediction with the measured size ("predicted")
+MOTION_FEEDBACK = ("flown", "predicted")
+
+
 class OneShotPolicy:
     """The onboard decision step of the one-shot imitation policy (perception excluded)."""
 
     def __init__(self, style_extractor, motion_predictor, K: np.ndarray, image_size: tuple[int, int],
                  dt: float = 0.25, subject_height: float = 1.8, planner: MinSnapPlanner | None = None,
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
-                 num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False):
+                 num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
+                 motion_feedback: str = "flown"):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -110,6 +116,9 @@ class OneShotPolicy:
         self.kalman = kalman or ConstantVelocityKalman()
         self.framing_weight = float(framing_weight)  # camera_motion.next_waypoint: 0 = size only (thesis)
         self.coast = bool(coast)  # s = 0 (subject out of the demo's frame): keep the current speed
+        if motion_feedback not in MOTION_FEEDBACK:
+            raise ValueError(f"OneShotPolicy: motion_feedback must be one of {MOTION_FEEDBACK}, got {motion_feedback!r}")
+        self.motion_feedback = motion_feedback
         self.style: torch.Tensor | None = None  # (1, 160)
         self.last_motion: np.ndarray | None = None
         self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
@@ -164,6 +173,10 @@ class OneShotPolicy:
 
         # network
         motion_in = self._default_motion(obs) if obs.motion is None else np.asarray(obs.motion, float)
+        if self.motion_feedback == "predicted" and self.last_motion is not None:
+            # the predictor's own last (ω, direction) and the measured size: the chain's corrections
+            # (gimbal yaw, braking) are not fed back as if they were the style's motion
+            motion_in = np.concatenate([self.last_motion[:6], motion_in[6:]])
         motion_prev = self._motion_in if obs.motion_prev is None else np.asarray(obs.motion_prev, float)
         self._motion_in = motion_in
         try:

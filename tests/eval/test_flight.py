@@ -244,7 +244,7 @@ def test_config_composes_with_debug_sizes():
     assert "train_missing" not in f  # evaluation trains nothing
     assert (f.seconds, f.width, f.height, f.fps, f.dataset_fps) == (3.0, 320, 240, 12, 4)
     # every policy by default except `dagger`, which needs its rollouts and retraining first (demo.dagger)
-    assert list(f.policies) == [p for p in ALL_POLICIES if p != "dagger"]
+    assert list(f.policies) == [p for p in ALL_POLICIES if p not in ("dagger", "demo-labels")]
     assert f.style_ckpt is None and f.duan_ckpt is None
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=["task=flight", "+style_ckpt=/m/style.pt", "+motion_ckpt=/m/mp.pt"])

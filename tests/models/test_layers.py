@@ -34,5 +34,14 @@ def test_moments_and_masked_mean():
     assert torch.allclose(m.mean(), both.mean(0), atol=1e-6)
     assert torch.allclose(m.std(), both.std(0, unbiased=False), atol=1e-5)
     assert torch.allclose(m.max_abs(), both.abs().amax(0))
+    # channels along another dim (the planner's (..., 3, H, W) stacks): same as moving them last
+    img = torch.rand(4, 2, 3, 5, 6) * 255
+    c, ref = Moments(3), img.movedim(2, -1).reshape(-1, 3).double()
+    c.update(img, dim=2)
+    c.update(torch.cat([img[:1], torch.full((1, 2, 3, 5, 6), float("nan"))]), dim=-3)  # NaN: slow path
+    ref = torch.cat([ref, img[:1].movedim(2, -1).reshape(-1, 3).double()])
+    assert c.n == len(ref)
+    assert torch.allclose(c.mean().double(), ref.mean(0), atol=1e-4)
+    assert torch.allclose(c.std().double(), ref.std(0, unbiased=False), atol=1e-4)
     x = torch.tensor([[1.0, 2.0, 9.0]])
     assert masked_mean(x, torch.tensor([[True, True, False]])).item() == 1.5

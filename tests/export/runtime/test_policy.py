@@ -101,6 +101,35 @@ def test_policy_approaches_to_requested_size(tmp_path):
     assert cmd.gimbal is not None and np.all(np.isfinite(cmd.gimbal.error))
 
 
+@pytest.mark.parametrize("feedback", ["flown", "predicted"])
+def test_motion_feedback(tmp_path, feedback):
+    """`predicted`: from the second step on, a_t is the last prediction's (ω, direction) with the measured
+    size; `flown`: the motion the drone flew, as given."""
+    out = np.array([0.0, 0.2, 0.0, 1.0, 0.0, 0.0, 0.3])
+    ex, mp = _export(tmp_path, out.tolist())
+    pol = OneShotPolicy(ex, mp, K, (W, H), dt=0.25, motion_feedback=feedback)
+    rng = np.random.default_rng(0)
+    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    seen = []
+    real = pol.predict_motion
+    pol.predict_motion = lambda fg, bg, m, m_prev=None: seen.append(np.array(m)) or real(fg, bg, m, m_prev)
+    subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
+    flown = [np.array([0.0, 0.0, 0.05, 0.0, 0.0, 1.0, 0.1]), np.array([0.0, 0.6, 0.0, 0.0, 0.6, 0.8, 0.12])]
+    for m in flown:
+        obs = _observe(p, look_at(p, subject), subject, rng)
+        obs.motion = m
+        pol.step(obs)
+    np.testing.assert_allclose(seen[0], flown[0])
+    want = flown[1] if feedback == "flown" else np.r_[out[:6], flown[1][6]]
+    np.testing.assert_allclose(seen[1], want, atol=1e-6)
+
+
+def test_unknown_motion_feedback_is_refused(tmp_path):
+    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, 0.2])
+    with pytest.raises(ValueError, match="motion_feedback"):
+        OneShotPolicy(ex, mp, K, (W, H), motion_feedback="both")
+
+
 def test_nan_prediction_hovers(tmp_path):
     pol = _policy(tmp_path, [0, 0, 0, np.nan, 0, 1, 0.3])
     p = np.array([0.0, 0.0, 1.5])
