@@ -308,6 +308,7 @@ class PlannerData(WindowSet):
 
     def __init__(self, episodes: list[Episode], m: int, n: int, flip: bool = True):
         self.episodes = list(episodes) + ([flip_episode(e) for e in episodes] if flip else [])
+        self.n_source = len(episodes)
         self.past = list(range(-m + 1, 1))
         self.future = list(range(1, n + 1))
         for ep in self.episodes:
@@ -327,6 +328,15 @@ class PlannerData(WindowSet):
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def normalization_batches(self):
+        """Each training frame once, per episode (B=1): {"image" (1, T, 3, H, W) in [0, 1], "flow"
+        (1, T, 2, h, w)}. Windows repeat every frame M + N times and the mirrored copies change neither
+        the RGB means nor the flow RMS, so these frames give the statistics at a fraction of the cost."""
+        for ep in self.episodes[:self.n_source]:
+            img = torch.from_numpy(ep.data[self.KEYS["image"]])
+            yield {"image": (img.float() / 255.0 if img.dtype == torch.uint8 else img.float())[None],
+                   "flow": torch.from_numpy(ep.data[self.KEYS["flow"]]).float()[None]}
 
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         cols: dict[str, list[np.ndarray]] = {}

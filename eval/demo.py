@@ -237,16 +237,95 @@ def _load(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+#: argument keys whose value is what a step writes (a later step naming a path under it depends on it)
+OUTPUT_KEYS = ("ckpt_dir", "out_dir", "build_root", "tasks.rollouts.out_root")
+#: steps that may run side by side (one thread each); every other step runs alone
+PARALLEL_PREFIXES = ("train_", "export_")
+
+
+def _paths(argv: list[str], outputs: bool) -> list[tuple[str, ...]]:
+    out = []
+    for a in argv:
+        key, eq, value = a.partition("=")
+        if not eq or key.startswith(("hydra.", "+hydra.")) or (key in OUTPUT_KEYS) != outputs:
+            continue
+        for v in value.strip("[]").split(","):
+            if v and not v.replace(".", "").replace("-", "").isdigit():
+                out.append(Path(v).parts)
+    return out
+
+
+def step_dependencies(steps: list[tuple[str, list[str]]]) -> dict[str, set[str]]:
+    """For each step, the earlier steps it reads from: an argument of it names a path under (or above)
+    one of their outputs (`OUTPUT_KEYS`), e.g. `recipe.data.style_ckpt=` the style run's `ckpt_dir=`."""
+    def related(a: tuple[str, ...], b: tuple[str, ...]) -> bool:
+        n = min(len(a), len(b))
+        return n > 0 and a[:n] == b[:n]
+
+    deps: dict[str, set[str]] = {}
+    for j, (name, argv) in enumerate(steps):
+        inputs = _paths(argv, outputs=False)
+        deps[name] = {steps[i][0] for i in range(j)
+                      if any(related(o, x) for o in _paths(steps[i][1], outputs=True) for x in inputs)}
+    return deps
+
+
+def run_steps(steps: list[tuple[str, list[str]]], log_dir: Path, env: dict[str, str], jobs: int = 1
+              ) -> dict[str, float]:
+    """Run the steps in order; with `jobs` > 1, training and export steps run up to `jobs` at a time
+    (each with OMP_NUM_THREADS=1, as soon as the steps they read from are done); any other step
+    waits for all before it and runs alone. The first failure stops new steps and is raised."""
+    times: dict[str, float] = {}
+    if jobs <= 1:
+        for name, argv in steps:
+            times[name] = run_step(name, argv, log_dir, env)
+        return times
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    deps = step_dependencies(steps)
+    one = dict(env, OMP_NUM_THREADS="1")
+    running: dict[Any, str] = {}
+    done: set[str] = set()
+    error: BaseException | None = None
+
+    def reap(block_until):
+        nonlocal error
+        while running and block_until():
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for f in finished:
+                name = running.pop(f)
+                try:
+                    times[name] = f.result()
+                    done.add(name)
+                except BaseException as e:  # noqa: BLE001 - re-raised once the others stopped
+                    error = error or e
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        for name, argv in steps:
+            if error is not None:
+                break
+            if name.startswith(PARALLEL_PREFIXES):
+                known = {n for n, _ in steps}
+                reap(lambda: len(running) >= jobs or not (deps[name] & known) <= done)
+                if error is None:
+                    running[pool.submit(run_step, name, argv, log_dir, one)] = name
+            else:
+                reap(lambda: True)
+                if error is None:
+                    times[name] = run_step(name, argv, log_dir, env)
+                    done.add(name)
+        reap(lambda: True)
+    if error is not None:
+        raise error
+    return times
+
+
 def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     env = dict(os.environ, HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1", MPLBACKEND="Agg")
-    steps = plan(cfg, run_dir)
     only = set(cfg.demo.only or [])
-    times: dict[str, float] = {}
+    steps = [(n, a) for n, a in plan(cfg, run_dir) if not only or n in only]
     t0 = time.time()
-    for name, argv in steps:
-        if only and name not in only:
-            continue
-        times[name] = run_step(name, argv, run_dir / "logs", env)
+    times = run_steps(steps, run_dir / "logs", env, int(cfg.demo.get("jobs", 1) or 1))
     report_dir = run_dir / "report"
     summary = {"run_dir": str(run_dir), "report": str(report_dir / "report.md"), "seconds": times,
                "total_seconds": time.time() - t0,

@@ -138,8 +138,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     batch_size = int(cfg.size.batch_size if tcfg.batch_size is None else tcfg.batch_size)
 
     # Normalisation statistics of the training split, stored inside the model (and its exports).
-    norm_batches = (train_set.batch(torch.arange(s, min(s + 256, len(train_set))))
-                    for s in range(0, len(train_set), 256))
+    # (a window set may offer its frames once instead of every window: the planner's image stacks)
+    norm_batches = train_set.normalization_batches() if hasattr(train_set, "normalization_batches") else \
+        (train_set.batch(torch.arange(s, min(s + 256, len(train_set)))) for s in range(0, len(train_set), 256))
     model.set_normalization(model.compute_normalization(norm_batches))
 
     optimizer = instantiate(tcfg.optimizer, params=model.parameters())

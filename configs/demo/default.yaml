@@ -23,6 +23,8 @@ demo:
     clips: 5
     seconds: 8.0
   only: null                # a list of step names to run only those (e.g. [eval])
+  jobs: 2                   # training / export steps side by side, one thread each, once what they read
+                            # is done (eval/demo.py run_steps); 1 = one step at a time with torch's threads
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
   # mimicam-train overrides per recipe of the pipeline's own models (style FG+BG+Att, motion proposed and
   # Duan et al., viewpoint on professional clips, planner at the model's M/N; seed = `seed`): exported,

@@ -19,6 +19,7 @@ demo:
     clips: 0                # every clip already goes through SfM
     seconds: 8.0
   only: null
+  jobs: 2                   # training / export steps side by side (eval/demo.py run_steps)
   build_overrides: []
   train:
     style: [train.epochs=100]

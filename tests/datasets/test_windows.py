@@ -204,6 +204,20 @@ def test_planner_windows_follow_the_model_spec():
         assert torch.equal(b["keypoint_maps"][:, 0, 0, 0, 0], last - (m - 1))
 
 
+def test_planner_normalization_sees_each_frame_once():
+    from mimicam.models.convlstm_planner import ConvLSTMPlanner
+
+    eps = [_map_episode(0, 12), _map_episode(1, 9)]
+    data = W.PlannerData.from_spec(eps, ConvLSTMPlanner(n_input=3, n_output=2).window_spec, flip=True)
+    batches = list(data.normalization_batches())
+    assert [b["flow"].shape[1] for b in batches] == [12, 9]  # the source clips, not their mirrored copies
+    img = torch.cat([b["image"][0] for b in batches])
+    assert img.shape[1] == 3 and img.min() >= 0.0 and img.max() <= 1.0
+    flow = torch.cat([b["flow"][0] for b in batches])
+    stats = ConvLSTMPlanner.compute_normalization(batches)
+    assert torch.allclose(stats["flow_scale"], flow.movedim(1, -1).reshape(-1, 2).pow(2).mean(0).sqrt(), atol=1e-5)
+
+
 def test_style_windows_read_the_snippet_spec(dataset_root):
     from mimicam.models.style_extractor import StyleExtractor
 

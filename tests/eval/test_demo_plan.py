@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from hydra import compose, initialize_config_dir
 
-from mimicam.eval.demo import CONFIG_DIR, plan
+import sys
+import time
+
+import pytest
+
+from mimicam.eval.demo import CONFIG_DIR, DemoError, plan, run_steps, step_dependencies
 
 
 def _steps(tmp_path, overrides):
@@ -35,3 +40,38 @@ def test_no_dagger_round_by_default(tmp_path):
     assert not any(a.startswith("dagger_ckpt=") for a in dict(steps)["eval"])
     full = [n for n, _ in _steps(tmp_path, ["demo=full"])]
     assert "rollouts" in full and full.index("train_motion_dagger") < full.index("eval")
+
+
+def test_step_dependencies_follow_the_paths(tmp_path):
+    steps = _steps(tmp_path, [])
+    deps = step_dependencies(steps)
+    assert deps["build"] == {"synth"} and deps["build_random"] == {"synth_random"}
+    assert deps["train_style"] == {"build"}
+    assert deps["train_motion"] == {"build", "train_style"}
+    assert deps["export_motion"] == {"train_motion"}
+    held = [n for n, _ in steps if n.startswith("train_heldout_orbiting_motion")]
+    assert held and "train_heldout_orbiting_style_fg_bg_att_seed_0" in deps[held[0]]
+    assert "train_style" not in deps["train_viewpoint"]
+    assert {"build_random", "train_planner"} <= deps["eval"]  # (and eval runs alone, after every step)
+
+
+def _py(code):
+    return [sys.executable, "-c", code]
+
+
+def test_run_steps_in_parallel_keeps_the_order_that_matters(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    # a writes a file that b reads (b names a path under a's ckpt_dir); c is independent and slow
+    a = ("train_a", _py(f"import time, pathlib; time.sleep(0.5); pathlib.Path('{out}/a/x').parent.mkdir(); "
+                        f"pathlib.Path('{out}/a/x').write_text('1')") + [f"ckpt_dir={out}/a"])
+    b = ("train_b", _py(f"import pathlib; assert pathlib.Path('{out}/a/x').read_text() == '1'")
+         + [f"ckpt_dir={out}/b", f"recipe.data.style_ckpt={out}/a"])
+    c = ("train_c", _py("import time; time.sleep(1.0)") + [f"ckpt_dir={out}/c"])
+    ev = ("eval", _py(f"import pathlib; assert pathlib.Path('{out}/a/x').exists()") + [f"ckpt={out}"])
+    t0 = time.time()
+    times = run_steps([a, c, b, ev], tmp_path / "logs", {}, jobs=2)
+    assert set(times) == {"train_a", "train_b", "train_c", "eval"}
+    assert time.time() - t0 < sum(times.values())  # a and c overlapped
+    with pytest.raises(DemoError, match="train_bad"):
+        run_steps([("train_bad", _py("raise SystemExit(3)")), c], tmp_path / "logs", {}, jobs=2)
