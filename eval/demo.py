@@ -19,6 +19,7 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -46,11 +47,20 @@ def _size_overrides(size: DictConfig) -> list[str]:
     return out
 
 
+_PRINT = threading.Lock()
+
+
+def _say(line: str) -> None:
+    with _PRINT:  # steps may run side by side (run_steps): one whole line at a time
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+
 def run_step(name: str, argv: list[str], log_dir: Path, env: dict[str, str]) -> float:
     """Run one console command, its output into `<log_dir>/<name>.log`; raise DemoError on failure."""
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
-    print(f"[demo] {name}: {' '.join(shlex.quote(a) for a in argv)}", flush=True)
+    _say(f"[demo] {name}: {' '.join(shlex.quote(a) for a in argv)}")
     t0 = time.time()
     with open(log_path, "w") as log:
         proc = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, env=env)
@@ -59,7 +69,7 @@ def run_step(name: str, argv: list[str], log_dir: Path, env: dict[str, str]) -> 
         tail = log_path.read_text(errors="replace").splitlines()[-25:]
         raise DemoError(f"step {name!r} failed (exit {proc.returncode}) after {seconds:.0f}s; "
                         f"log: {log_path}\n" + "\n".join(tail))
-    print(f"[demo] {name}: done in {seconds:.0f}s", flush=True)
+    _say(f"[demo] {name}: done in {seconds:.0f}s")
     return seconds
 
 
@@ -300,20 +310,36 @@ def run_steps(steps: list[tuple[str, list[str]]], log_dir: Path, env: dict[str, 
                 except BaseException as e:  # noqa: BLE001 - re-raised once the others stopped
                     error = error or e
 
+    known = {n for n, _ in steps}
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for name, argv in steps:
-            if error is not None:
-                break
-            if name.startswith(PARALLEL_PREFIXES):
-                known = {n for n, _ in steps}
-                reap(lambda: len(running) >= jobs or not (deps[name] & known) <= done)
-                if error is None:
-                    running[pool.submit(run_step, name, argv, log_dir, one)] = name
-            else:
+        i = 0
+        while i < len(steps) and error is None:
+            name, argv = steps[i]
+            if not name.startswith(PARALLEL_PREFIXES):
                 reap(lambda: True)
                 if error is None:
                     times[name] = run_step(name, argv, log_dir, env)
                     done.add(name)
+                i += 1
+                continue
+            # a block of consecutive parallel steps: start any whose inputs are done, in plan order
+            j = i
+            while j < len(steps) and steps[j][0].startswith(PARALLEL_PREFIXES):
+                j += 1
+            block = list(steps[i:j])
+            while block and error is None:
+                ready = [st for st in block if deps[st[0]] & known <= done]
+                if ready and len(running) < jobs:
+                    st = ready[0]
+                    block.remove(st)
+                    running[pool.submit(run_step, st[0], st[1], log_dir, one)] = st[0]
+                    continue
+                if not running:  # nothing can start and nothing runs: a dependency outside the block
+                    raise DemoError(f"steps {[n for n, _ in block]} wait for steps that never ran")
+                n_before = len(running)
+                reap(lambda: len(running) == n_before)
+            reap(lambda: True)
+            i = j
         reap(lambda: True)
     if error is not None:
         raise error

@@ -70,8 +70,8 @@ def test_run_steps_in_parallel_keeps_the_order_that_matters(tmp_path):
     c = ("train_c", _py("import time; time.sleep(1.0)") + [f"ckpt_dir={out}/c"])
     ev = ("eval", _py(f"import pathlib; assert pathlib.Path('{out}/a/x').exists()") + [f"ckpt={out}"])
     t0 = time.time()
-    times = run_steps([a, c, b, ev], tmp_path / "logs", {}, jobs=2)
+    times = run_steps([a, b, c, ev], tmp_path / "logs", {}, jobs=2)  # c need not wait behind b
     assert set(times) == {"train_a", "train_b", "train_c", "eval"}
-    assert time.time() - t0 < sum(times.values())  # a and c overlapped
+    assert time.time() - t0 < sum(times.values()) - 0.3  # a and c overlapped
     with pytest.raises(DemoError, match="train_bad"):
         run_steps([("train_bad", _py("raise SystemExit(3)")), c], tmp_path / "logs", {}, jobs=2)
