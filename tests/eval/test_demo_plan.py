@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from hydra import compose, initialize_config_dir
-
 import sys
 import time
 
 import pytest
+from hydra import compose, initialize_config_dir
 
 from mimicam.eval.demo import CONFIG_DIR, DemoError, plan, run_steps, step_dependencies
 
