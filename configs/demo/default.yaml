@@ -37,7 +37,7 @@ demo:
   # ... of every other run the evaluation needs (ablations, seeds, held-out styles, M/N choices, random
   # camera): one mimicam-train per run of `mimicam-eval task=plan`, at `size.*` plus these
   train_extra:
-    style: []
+    style: [train.epochs=60]   # the ablations and held-out runs at the FG+BG+Att run's budget (issue 15)
     motion: [train.epochs=20]
     viewpoint: [train.epochs=2, recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=25, train.batch_size=8]
