@@ -40,8 +40,9 @@ def batches() -> dict[str, tuple[torch.nn.Module, dict[str, torch.Tensor]]]:
     st = {"fg_snippets": torch.rand(Bs, S, 8, 6), "bg_snippets": torch.randn(Bs, S, 8, 128) * 0.02,
           "snippet_mask": torch.ones(Bs, S, dtype=torch.bool), "style": torch.arange(Bs) % 5}
     mp = {"style_feature": torch.randn(B, 160), "fg_embed": torch.randn(B, 64), "bg_embed": torch.randn(B, 128),
-          "motion": _motion(B), "motion_next": _motion(B), "style_fg_embed": torch.randn(B, 64),
-          "style_bg_embed": torch.randn(B, 128), "style_motion": _motion(B), "style_motion_next": _motion(B)}
+          "motion_prev": _motion(B), "motion": _motion(B), "motion_next": _motion(B),
+          "style_fg_embed": torch.randn(B, 64), "style_bg_embed": torch.randn(B, 128),
+          "style_motion_prev": _motion(B), "style_motion": _motion(B), "style_motion_next": _motion(B)}
     return {
         "viewpoint_lstm": (ViewpointLSTM(), vp),
         "convlstm_planner": (ConvLSTMPlanner(n_input=M, n_output=N), pl),
@@ -85,6 +86,21 @@ def bench(model: torch.nn.Module, batch: dict[str, torch.Tensor], seconds: float
     return sps, lat
 
 
+def normalization_speed(windows: int = 64, seconds: float = 2.0) -> tuple[float, float]:
+    """Seconds for the planner's RGB statistics of `windows` M=5 windows (160x320): channels moved last
+    and copied into float64 rows (the former `Moments.update`) vs summed along the channel dim."""
+    from mimicam.models.layers import Moments
+
+    img = torch.rand(windows, 5, 3, 160, 320)
+
+    def rows():
+        x = img.movedim(-3, -1).reshape(-1, 3).double()
+        x = x[torch.isfinite(x).all(dim=1)]
+        return x.sum(0), (x * x).sum(0), x.abs().amax(0)
+
+    return _timed(rows, seconds, min_iters=2), _timed(lambda: Moments(3).update(img, dim=-3), seconds, min_iters=2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=2.0, help="time budget per measurement")
@@ -109,6 +125,10 @@ def main() -> None:
         vals = " | ".join(f"{per[t][0]:.1f} | {per[t][1]:.2f}" for t in args.threads)
         ratio = per[args.threads[0]][0] / per[args.threads[-1]][0]
         print(f"| {name} | {n} | {vals} | {ratio:.2f} |")
+    old, new = normalization_speed(seconds=args.seconds)
+    print(f"planner normalisation statistics, 64 windows: rows in float64 {old * 1e3:.0f} ms, Moments along the "
+          f"channel dim {new * 1e3:.0f} ms, ratio {old / new:.1f}x (the training loop now also reads each frame "
+          f"once, PlannerData.normalization_batches)")
 
 
 if __name__ == "__main__":
