@@ -310,7 +310,6 @@ def run_steps(steps: list[tuple[str, list[str]]], log_dir: Path, env: dict[str, 
                 except BaseException as e:  # noqa: BLE001 - re-raised once the others stopped
                     error = error or e
 
-    known = {n for n, _ in steps}
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         i = 0
         while i < len(steps) and error is None:
@@ -328,7 +327,7 @@ def run_steps(steps: list[tuple[str, list[str]]], log_dir: Path, env: dict[str, 
                 j += 1
             block = list(steps[i:j])
             while block and error is None:
-                ready = [st for st in block if deps[st[0]] & known <= done]
+                ready = [st for st in block if deps[st[0]] <= done]
                 if ready and len(running) < jobs:
                     st = ready[0]
                     block.remove(st)

@@ -64,21 +64,16 @@ class Moments:
         """Add the rows of `x` whose channels lie along `dim` (default last); NaN rows are skipped."""
         x = x.detach()
         dim = dim % x.dim()
-        if bool(torch.isfinite(x).all()):  # fast path: no copy into rows (the planner's image stacks)
-            other = [d for d in range(x.dim()) if d != dim]
-            self.n += x.numel() // max(x.shape[dim], 1)
-            self.sum += x.sum(other, dtype=torch.float64)
-            self.sq += _chunked_sq(x, dim)
-            self.absmax = torch.maximum(self.absmax, x.abs().amax(other).double())
-            return
-        x = x.movedim(dim, -1).reshape(-1, self.sum.numel()).double()
-        x = x[torch.isfinite(x).all(dim=1)]
-        if x.numel() == 0:
-            return
-        self.n += x.shape[0]
-        self.sum += x.sum(0)
-        self.sq += (x * x).sum(0)
-        self.absmax = torch.maximum(self.absmax, x.abs().amax(0))
+        if not bool(torch.isfinite(x).all()):  # only then copy into rows, to drop the NaN ones
+            x = x.movedim(dim, -1).reshape(-1, self.sum.numel())
+            x, dim = x[torch.isfinite(x).all(dim=1)], 1
+            if x.numel() == 0:
+                return
+        other = [d for d in range(x.dim()) if d != dim]  # summed in place: no copy of an image stack
+        self.n += x.numel() // max(x.shape[dim], 1)
+        self.sum += x.sum(other, dtype=torch.float64)
+        self.sq += _chunked_sq(x, dim)
+        self.absmax = torch.maximum(self.absmax, x.abs().amax(other).double())
 
     def mean(self) -> Tensor:
         return (self.sum / max(self.n, 1)).float()

@@ -119,16 +119,12 @@ def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, d
         return None
     onboard = dict(onboard or {})
     planner = onboard_planner(scene, onboard.pop("planner", None))
-    if name == "expert-labels":
-        if expert_rec is None:
+    if name in ("expert-labels", "demo-labels"):
+        if name == "expert-labels" and expert_rec is None:
             raise ValueError("expert-labels needs the expert's flight of the scene (expert_rec)")
-        stride = round(dt * scene.fps)
-        return ExpertLabelPolicy(expert_labels(expert_rec, stride, scene.fps, scene.size[1]), scene.K, scene.size,
-                                 dt, scene.motion.height, planner=planner, **onboard)
-    if name == "demo-labels":
-        stride = round(dt * scene.fps)
-        return ExpertLabelPolicy(expert_labels(demo_rec, stride, scene.fps, scene.size[1]), scene.K, scene.size,
-                                 dt, scene.motion.height, planner=planner, **onboard)
+        rec = expert_rec if name == "expert-labels" else demo_rec
+        labels = expert_labels(rec, round(dt * scene.fps), scene.fps, scene.size[1])
+        return ExpertLabelPolicy(labels, scene.K, scene.size, dt, scene.motion.height, planner=planner, **onboard)
     if name == "follow":
         return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, planner=planner, **follow)
     if name == "best-view":
