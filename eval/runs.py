@@ -191,8 +191,8 @@ def flight_specs(cfg: dict[str, Any]) -> list[RunSpec]:
     """The closed-loop flight's models when not given as files: FG+BG+Att seed 0 and its predictors."""
     if cfg.get("style_ckpt"):
         return []
-    methods = [p for p in cfg.get("policies", []) if p in ("proposed", "duan")
-               and not cfg.get("motion_ckpt" if p == "proposed" else "duan_ckpt")]
+    given = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "literal": "literal_ckpt"}
+    methods = [p for p in cfg.get("policies", []) if p in given and not cfg.get(given[p])]
     return [RunSpec("style", MOTION_STYLE_VARIANT, 0)] + motion_specs(methods, [0])
 
 

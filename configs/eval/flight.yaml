@@ -13,13 +13,15 @@ _target_: mimicam.eval.flight.task.run
 styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
 repeats: 1             # demos per style and per mixed combination, each in new demo and flight scenes
-policies: [proposed, duan, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect
+workers: 1             # demos flown side by side, one process and one torch thread each (same numbers)
+policies: [proposed, duan, literal, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect
                        # predictor; add `dagger` (proposed retrained on its rollouts) when there is one
 # top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
 duan_ckpt: ${oc.select:duan_ckpt,null}
 dagger_ckpt: ${oc.select:dagger_ckpt,null}
+literal_ckpt: ${oc.select:literal_ckpt,null}
 seconds: ${size.flight_seconds}
 mixed_seconds: 4.0     # a mixed demo lasts max(seconds, mixed_seconds): two styles need >= 2 s each
 width: ${size.width}

@@ -8,7 +8,8 @@ _target_: mimicam.eval.flight.rollouts.run
 out_root: null
 styles: ${oc.select:tasks.flight.styles,null}
 per_style: 4
-horizon: 8             # decisions to rejoin the scripted path in (2 s at 4 Hz); 1 = the next step (see rollouts.py)
+horizon: 8             # decisions to rejoin the scripted path in (2 s at 4 Hz); 1 = the next step; 0 = the scripted
+                       # camera's own next motion at that time, a_t as given onboard (see rollouts.py)
 policy: proposed
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}

@@ -4,9 +4,10 @@ The drone starts where the style's scripted camera starts and films at the rende
 `stride` frames (4 Hz at the dataset rate) the rendered frame goes through the GT perception and the
 builder's motion features, and the policy decides the next min-snap segment and gimbal rates:
 
-- `proposed` / `duan` / `dagger`: the exported TorchScript style extractor + motion predictor (loaded with
+- `proposed` / `duan` / `dagger` / `literal`: the exported TorchScript style extractor + motion predictor (loaded with
   torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
-  `dagger` is the proposed predictor retrained on DAgger rollouts (eval/flight/rollouts.py);
+  `dagger` is the proposed predictor retrained on DAgger rollouts (eval/flight/rollouts.py), `literal` the
+  network exactly as the thesis writes it (configs/model/motion_predictor_literal.yaml);
 - `follow`: active-track baseline (subject centred, fixed distance and height);
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
 - `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
@@ -41,7 +42,7 @@ from mimicam.export.runtime.minsnap import MinSnapPlanner
 from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
 from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_snippets
 
-LEARNED = ("proposed", "duan", "dagger")
+LEARNED = ("proposed", "duan", "dagger", "literal")
 BASELINES = ("follow", "best-view")
 ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels", "demo-labels")
 
@@ -201,6 +202,8 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
                     policy.set_progress(k / max(N - 1, 1))
                 cmd = policy.step(obs, {"keypoints3d": o["keypoints3d"] if (o["detected"] or o["filled"]) else None})
                 rec.status.append(cmd.status)
+                fed = getattr(getattr(policy, "policy", None), "_motion_in", None)
+                rec.motion_in.append(np.full(7, np.nan) if fed is None else np.asarray(fed, float).copy())
                 rec.step_ms.append(float(cmd.timings_ms.get("total", np.nan)))
                 t_traj = 0.0
                 drone.yaw_offset = 0.0

@@ -1,9 +1,9 @@
 """Which exported models the learned policies fly (read-only: nothing is trained here).
 
-`style_ckpt` / `motion_ckpt` / `duan_ckpt` / `dagger_ckpt` given: used as they are (an exported `.pt`, or a checkpoint
+`style_ckpt` / `motion_ckpt` / `duan_ckpt` / `dagger_ckpt` / `literal_ckpt` given: used as they are (an exported `.pt`, or a checkpoint
 folder / training root exported on the fly with the exporter's parity check). Not given: found under
 `ckpt_root` by `mimicam.eval.runs.find_runs` from each checkpoint's identity (`run`): the style
-extractor of variant fg_bg_att, the motion predictors of variants proposed / duan / dagger, all without held-out
+extractor of variant fg_bg_att, the motion predictors of variants proposed / duan / dagger / literal, all without held-out
 styles, the lowest seed; a motion run trained on the chosen style extractor is preferred. A model that
 is neither given nor found skips its policy with a message naming the `mimicam-train` command that
 makes it.
@@ -20,9 +20,9 @@ from mimicam.eval.flight.sim import FlightError
 
 STYLE_VARIANT = "fg_bg_att"
 #: policy -> motion predictor variant
-MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger"}
+MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "literal": "literal"}
 #: policy -> the eval key that gives its motion predictor
-MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt"}
+MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt", "literal": "literal_ckpt"}
 
 
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
@@ -120,7 +120,8 @@ def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str, dataset:
 
 def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: str | None, *,
                    ckpt_root: str | None, export_dir: Path, dataset: dict | None = None,
-                   dagger_ckpt: str | None = None, policies: tuple[str, ...] = LEARNED
+                   dagger_ckpt: str | None = None, literal_ckpt: str | None = None,
+                   policies: tuple[str, ...] = LEARNED
                    ) -> dict[str, tuple[str, str] | str]:
     """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "dagger": ..., "_style_ckpt":
     the style extractor used (or absent)} for the learned `policies`; given paths first, then the runs
@@ -133,7 +134,7 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
     exported_style = Path(style_ckpt).suffix == ".pt"
     out: dict[str, Any] = {}
     style_pt = None
-    given_by = {"proposed": motion_ckpt, "duan": duan_ckpt, "dagger": dagger_ckpt}
+    given_by = {"proposed": motion_ckpt, "duan": duan_ckpt, "dagger": dagger_ckpt, "literal": literal_ckpt}
     for method in (m for m in LEARNED if m in policies):
         given = given_by[method]
         if given is None and exported_style:

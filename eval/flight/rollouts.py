@@ -71,13 +71,21 @@ def relabel(flown: FlightRecord, expert: FlightRecord, stride: int, fps: float, 
     label `action.camera_motion_expert` (D, 7; NaN where no scripted pose is `horizon` decisions ahead):
     rotation and direction towards the scripted camera's pose `horizon` decisions later (rates over that
     time: the path is rejoined in `horizon` steps, not in one jump), size = the scripted camera's at the
-    next decision."""
+    next decision. `horizon` 0: the label is the scripted camera's own next motion at that time (what the
+    `expert-labels` yardstick flies), and `action.camera_motion` the a_t the predictor was given onboard."""
     dt = stride / fps
     frames = np.asarray(flown.sampled, int)
     P, R, H = np.asarray(flown.positions, float), np.asarray(flown.R_c2w, float), np.asarray(flown.box_h, float)
     Pe, Re, He = np.asarray(expert.positions, float), np.asarray(expert.R_c2w, float), np.asarray(expert.box_h, float)
     flown_motion = _labels_at(P, R, H, frames, dt, image_h)
     expert_motion = _labels_at(Pe, Re, He, frames, dt, image_h)
+    if int(horizon) == 0:  # the scripted camera's own next motion; a_t as the predictor was given it
+        fed = np.asarray(flown.motion_in, float).reshape(-1, 7) if len(flown.motion_in) == len(frames) \
+            else np.full((len(frames), 7), np.nan)
+        current = np.where(np.isfinite(fed).all(1, keepdims=True), fed, flown_motion)
+        target = np.full((len(frames), 7), np.nan)
+        target[:-1] = expert_motion[1:]
+        return {"action.camera_motion": current, EXPERT_KEY: target}
     w_cap = float(np.max(np.linalg.norm(expert_motion[:, :3], axis=1)))
     target = np.full((len(frames), 7), np.nan)
     for j, k in enumerate(frames):
@@ -109,7 +117,8 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
         raw.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(raw, **{f"{who}_{k}": np.asarray(getattr(r, k)) for who, r in (("flown", rec),
                                     ("expert", expert_rec)) for k in ("positions", "R_c2w", "box_h", "sampled")},
-                            fg=np.asarray(rec.fg), bg_motion=np.asarray(rec.bg_motion))
+                            fg=np.asarray(rec.fg), bg_motion=np.asarray(rec.bg_motion),
+                            motion_in=np.asarray(rec.motion_in, float).reshape(-1, 7))
     D = len(rec.sampled)
     style = STYLE_IDS[scene.styles[0]]
     data = {"observation.fg": np.asarray(rec.fg, np.float32),

@@ -230,3 +230,4 @@ class FlightRecord:
     sampled: list = field(default_factory=list)  # D frame indices
     status: list = field(default_factory=list)  # D policy status strings
     step_ms: list = field(default_factory=list)  # D decision times
+    motion_in: list = field(default_factory=list)  # D (7,) a_t the learned predictor was given (NaN: none)

@@ -72,15 +72,17 @@ def segment_demo(style_ckpt: str, demo_rec: FlightRecord, styles: Sequence[str])
 def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
         styles: Sequence[str] = STYLE_NAMES, mixed: Sequence[Sequence[str]] = (("follow", "orbiting"),),
         policies: Sequence[str] = ALL_POLICIES, style_ckpt: str | None = None, motion_ckpt: str | None = None,
-        duan_ckpt: str | None = None, dagger_ckpt: str | None = None, seconds: float = 12.0, mixed_seconds: float = 4.0,
+        duan_ckpt: str | None = None, dagger_ckpt: str | None = None, literal_ckpt: str | None = None,
+        seconds: float = 12.0, mixed_seconds: float = 4.0,
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
         subject_speed_max: float | None = 1.4, onboard: dict | None = None, repeats: int = 1, video: bool = True,
-        progress: bool = True) -> dict[str, Any]:
+        progress: bool = True, workers: int = 1) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
     configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`. `onboard` None:
-    the thesis' size-only camera-motion estimation (the config's `onboard` is what the task flies)."""
+    the thesis' size-only camera-motion estimation (the config's `onboard` is what the task flies).
+    `workers` > 1: demos flown in that many processes (one torch thread each), the same numbers."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -95,6 +97,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     if any(p in LEARNED for p in policies):
         models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root,
                                 export_dir=out_dir / "export", dataset=dataset, dagger_ckpt=dagger_ckpt,
+                                literal_ckpt=literal_ckpt,
                                 policies=tuple(p for p in policies if p in LEARNED))
         for p in policies:
             if p in LEARNED and isinstance(models.get(p), str):
@@ -105,68 +108,41 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     # repetition r > 0 of a demo: new demo and flight scenes (seeds after the first round's, which stay)
     kinds = [[s] for s in styles] + [list(m) for m in mixed]
     demos = [(k, r) for r in range(int(repeats)) for k in kinds]
+    ctx = {"seconds": seconds, "mixed_seconds": mixed_seconds, "width": width, "height": height, "fps": fps,
+           "seed": seed, "spec": spec, "subject_speed_max": subject_speed_max, "stride": stride, "dt": dt,
+           "perception": perception, "models": models, "policies": list(policies), "follow": follow or {},
+           "best_view": best_view or {}, "onboard": onboard, "judge_path": judge_info.get("extractor"),
+           "video": video, "out_dir": str(out_dir), "radius": radius}
     results: dict[str, dict[str, Any]] = {}
     topview: dict[str, dict[str, Any]] = {}
-    for i, (demo_styles, rep) in enumerate(tqdm(demos, desc="flight demos", disable=not progress)):
-        base = "+".join(demo_styles)
-        name = base if rep == 0 else f"{base} #{rep}"
-        secs = seconds if len(demo_styles) == 1 else max(seconds, mixed_seconds)
-        demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}",
-                                spec=spec)
-        scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
-                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=subject_speed_max, name=name,
-                           spec=spec)
-        demo_rec = fly(demo_scene, None, stride, perception)
-        segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
-        if len(demo_styles) > 1:
-            seg_source = "gt"
-            eager = models.get("_style_ckpt")
-            if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
-                found = segment_demo(eager, demo_rec, demo_styles)
-                segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
-        per: dict[str, Any] = {"_scene": {"demo_motion": demo_scene.motion.kind, "flight_motion": scene.motion.kind,
-                                          "demo_seed": demo_scene.seed, "flight_seed": scene.seed,
-                                          "segments": seg_source,
-                                          "n_frames": scene.n_frames,
-                                          "flight_subject_speed": float(subject_ref(scene.motion).speed.mean())}}
-        flights = {}
-        for pol_name in policies:
-            if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
-                per[pol_name] = {"skipped": str(models.get(pol_name, "not requested"))}
-                continue
-            expert_rec = None
-            if pol_name == "expert-labels":
-                expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False)
-            pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow or {}, best_view or {}, onboard,
-                              expert_rec)
-            rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
-            flights[pol_name] = rec
-            per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
-            # what the flight is judged on: the expert its own scene's segments, a policy the demo's
-            labelled = scene if pol_name in ("expert", "expert-labels") else demo_scene
-            judged = judged_segments(labelled.expert.segments, labelled.n_frames, len(rec.positions))
-            per[pol_name] |= imitation(rec, demo_rec, scene, demo_scene, judged, scene.size)
-            if judge is not None:
-                per[pol_name] |= judge_scores(judge_clip(judge, rec, judged), per[pol_name]["style_segments"])
-        if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
-            for pol_name in (p for p in LEARNED if p in flights):
-                pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {}, onboard)
-                per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
-        if judge is not None:
-            per["_scene"]["demo_judged"] = judge_clip(judge, demo_rec, judged_segments(
-                demo_scene.expert.segments, demo_scene.n_frames, demo_scene.n_frames))
-        if base not in topview and flights:
-            topview[base] = {"demo": subject_path(demo_rec, demo_scene).travel_positions(),
-                             "flown": {p: subject_path(r, scene).travel_positions() for p, r in flights.items()},
-                             "passed": {p: per[p]["style_success"] for p in flights}}
+    jobs = [(i, k, r) for i, (k, r) in enumerate(demos)]
+    done = {}
+    n_workers = max(1, min(int(workers), len(jobs)))
+    bar = tqdm(total=len(jobs), desc="flight demos", disable=not progress)
+    if n_workers == 1:
+        for job in jobs:
+            done[job[0]] = _fly_demo(job, ctx, judge)
+            bar.update()
+    else:  # demos are independent: one process each, one torch thread each (spawned, not forked)
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
+            futures = {pool.submit(_fly_demo, job, ctx): job[0] for job in jobs}
+            for f in as_completed(futures):
+                done[futures[f]] = f.result()
+                bar.update()
+    bar.close()
+    for i in sorted(done):  # in demo order, whichever process finished first
+        name, base, per, paths, tracks = done[i]
         results[name] = per
-        if video and flights and rep == 0:
-            write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
+        if base not in topview and paths is not None:
+            topview[base] = paths
         if log is not None:
-            log.log_trajectory(f"flight/{name}/subject", np.asarray(scene.motion.centre()), color=(255, 200, 0))
-            log.log_trajectory(f"flight/{name}/demo_camera", aligned_demo_path(demo_scene, scene), color=(0, 120, 255))
-            for pol_name, rec in flights.items():
-                log.log_trajectory(f"flight/{name}/{pol_name}_camera", np.asarray(rec.positions),
+            log.log_trajectory(f"flight/{name}/subject", tracks["subject"], color=(255, 200, 0))
+            log.log_trajectory(f"flight/{name}/demo_camera", tracks["demo_camera"], color=(0, 120, 255))
+            for pol_name, pos in tracks["flown"].items():
+                log.log_trajectory(f"flight/{name}/{pol_name}_camera", pos,
                                    color=(0, 200, 0) if pol_name in LEARNED else (200, 0, 200))
     scored = {d: {p: r for p, r in per.items() if not p.startswith("_")} for d, per in results.items()}
     summary = summarise(scored, policies)
@@ -187,6 +163,83 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     tmp.write_text(json.dumps(metrics, indent=1, default=json_default))
     tmp.replace(out_dir / "metrics.json")
     return metrics
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any], judge: Any = None):
+    """One demo of `run`: its demo and flight scenes, every policy flown and scored. Returns (name, base,
+    per-policy results, top-view paths or None, 3D tracks for the recording); the side-by-side video of a
+    first repetition is written here. `judge` None: loaded from ctx["judge_path"] (a worker process)."""
+    i, demo_styles, rep = job
+    if judge is None and ctx["judge_path"]:
+        judge = load_judge(str(ctx["judge_path"]))
+    seed, spec, stride, dt = ctx["seed"], ctx["spec"], ctx["stride"], ctx["dt"]
+    width, height, fps, perception = ctx["width"], ctx["height"], ctx["fps"], ctx["perception"]
+    models, policies, onboard, video = ctx["models"], ctx["policies"], ctx["onboard"], ctx["video"]
+    follow, best_view, radius = ctx["follow"], ctx["best_view"], ctx["radius"]
+    out_dir = Path(ctx["out_dir"])
+    base = "+".join(demo_styles)
+    name = base if rep == 0 else f"{base} #{rep}"
+    secs = ctx["seconds"] if len(demo_styles) == 1 else max(ctx["seconds"], ctx["mixed_seconds"])
+    demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}",
+                            spec=spec)
+    scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
+                       avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=ctx["subject_speed_max"], name=name,
+                       spec=spec)
+    demo_rec = fly(demo_scene, None, stride, perception)
+    segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
+    if len(demo_styles) > 1:
+        seg_source = "gt"
+        eager = models.get("_style_ckpt")
+        if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
+            found = segment_demo(eager, demo_rec, demo_styles)
+            segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
+    per: dict[str, Any] = {"_scene": {"demo_motion": demo_scene.motion.kind, "flight_motion": scene.motion.kind,
+                                      "demo_seed": demo_scene.seed, "flight_seed": scene.seed,
+                                      "segments": seg_source,
+                                      "n_frames": scene.n_frames,
+                                      "flight_subject_speed": float(subject_ref(scene.motion).speed.mean())}}
+    flights = {}
+    for pol_name in policies:
+        if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
+            per[pol_name] = {"skipped": str(models.get(pol_name, "not requested"))}
+            continue
+        expert_rec = None
+        if pol_name == "expert-labels":
+            expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False)
+        pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow, best_view, onboard,
+                          expert_rec)
+        rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
+        flights[pol_name] = rec
+        per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
+        # what the flight is judged on: the expert its own scene's segments, a policy the demo's
+        labelled = scene if pol_name in ("expert", "expert-labels") else demo_scene
+        judged = judged_segments(labelled.expert.segments, labelled.n_frames, len(rec.positions))
+        per[pol_name] |= imitation(rec, demo_rec, scene, demo_scene, judged, scene.size)
+        if judge is not None:
+            per[pol_name] |= judge_scores(judge_clip(judge, rec, judged), per[pol_name]["style_segments"])
+    if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
+        for pol_name in (p for p in LEARNED if p in flights):
+            pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {}, onboard)
+            per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
+    if judge is not None:
+        per["_scene"]["demo_judged"] = judge_clip(judge, demo_rec, judged_segments(
+            demo_scene.expert.segments, demo_scene.n_frames, demo_scene.n_frames))
+    paths = None
+    if flights and rep == 0:
+        paths = {"demo": subject_path(demo_rec, demo_scene).travel_positions(),
+                 "flown": {p: subject_path(r, scene).travel_positions() for p, r in flights.items()},
+                 "passed": {p: per[p]["style_success"] for p in flights}}
+    if video and flights and rep == 0:
+        write_side_by_side(out_dir / f"{name}.mp4", demo_rec, flights, fps)
+    tracks = {"subject": np.asarray(scene.motion.centre()), "demo_camera": aligned_demo_path(demo_scene, scene),
+              "flown": {p: np.asarray(r.positions) for p, r in flights.items()}}
+    return name, base, per, paths, tracks
 
 
 def _judge(models: dict, style_ckpt: str | None) -> tuple[Any, dict[str, Any]]:
@@ -323,8 +376,12 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
         plots[f"{key}_bars"] = str(path.relative_to(out_dir.parent))
     # position error over progress (thesis Fig. 4.21 top), one panel per demo
     demos = list(results)
-    fig, axes = plt.subplots(1, len(demos), figsize=(3.2 * len(demos), 2.8), squeeze=False)
-    for ax, d in zip(axes[0], demos):
+    cols = min(len(demos), 6)
+    rows = -(-len(demos) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), squeeze=False)
+    for ax in axes.flat[len(demos):]:
+        ax.axis("off")
+    for ax, d in zip(axes.flat, demos):
         for p in policies:
             r = results[d].get(p)
             if r is None or "skipped" in r:
@@ -333,8 +390,9 @@ def _plots(out_dir: Path, results: dict, policies: Sequence[str], log=None) -> d
             ax.plot(np.linspace(0, 1, len(ys)), ys, label=p, lw=1)
         ax.set_title(d, fontsize=8)
         ax.set_xlabel("progress", fontsize=7)
-    axes[0][0].set_ylabel("position error (px)", fontsize=7)
-    axes[0][-1].legend(fontsize=6)
+    for row in axes:
+        row[0].set_ylabel("position error (px)", fontsize=7)
+    axes.flat[0].legend(fontsize=6)
     fig.tight_layout()
     path = out_dir / "position_error_over_time.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")

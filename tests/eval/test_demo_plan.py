@@ -29,7 +29,7 @@ def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
     assert roots == [f"recipe.data.extra_roots=[{'data/demo/rollouts'}]"]
     assert "model=motion_predictor_dagger" in argv["train_motion_dagger"]
     assert any(a.startswith("dagger_ckpt=") and a.endswith("motion/dagger/seed_0") for a in argv["eval"])
-    assert "tasks.flight.policies=[proposed,duan,follow,best-view,expert,expert-labels,dagger]" in argv["eval"]
+    assert "tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert,expert-labels,dagger]" in argv["eval"]
 
 
 def test_no_dagger_round_by_default(tmp_path):

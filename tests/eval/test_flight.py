@@ -355,8 +355,8 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     r, listed, calls = fake_root
     empty = tmp_path / "empty"
     got = M.resolve_models(None, None, None, ckpt_root=str(empty), export_dir=r)
-    assert set(got) == {"proposed", "duan", "dagger"} and not calls  # nothing exported, nothing trained
-    for m in ("proposed", "duan", "dagger"):
+    assert set(got) == {"proposed", "duan", "dagger", "literal"} and not calls  # nothing exported, nothing trained
+    for m in ("proposed", "duan", "dagger", "literal"):
         assert "mimicam-train recipe=style model=style_fg_bg_att seed=0" in got[m]
         assert f"ckpt_dir={empty}/style/fg_bg_att/seed_0" in got[m]
     assert "ckpt=checkpoints" in M.resolve_models(None, None, None, ckpt_root=None, export_dir=r)["proposed"]
@@ -364,6 +364,7 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
     got = M.resolve_models(None, None, None, ckpt_root=str(r), export_dir=r)
     assert isinstance(got["proposed"], tuple)
     assert "mimicam-train recipe=motion model=motion_predictor_duan seed=0" in got["duan"]
+    assert "model=motion_predictor_literal seed=0" in got["literal"]  # the thesis-literal network
     # the DAgger predictor: rollouts first, then the proposed network trained with them
     assert "task=rollouts" in got["dagger"] and "model=motion_predictor_dagger" in got["dagger"]
     assert "recipe.data.extra_roots=[<rollouts>]" in got["dagger"]
@@ -382,3 +383,16 @@ def test_repeats_fly_new_scenes_per_demo(tmp_path):
     assert m["style_success_by_style"]["expert"]["n"]["follow"] == 2
     with pytest.raises(FlightError, match="repeats"):
         run(run_dir=tmp_path, styles=["follow"], mixed=[], policies=["expert"], repeats=0, video=False)
+
+
+def test_workers_fly_the_same_demos_in_processes(tmp_path):
+    kw = dict(styles=["follow", "super-dolly"], mixed=[], policies=["expert", "follow"], seconds=3.0, width=160,
+              height=120, video=False, progress=False)
+    one = run(run_dir=tmp_path / "one", **kw)
+    two = run(run_dir=tmp_path / "two", workers=2, **kw)
+    assert list(two["demos"]) == list(one["demos"]) == ["follow", "super-dolly"]  # demo order, not finish order
+    for demo in one["demos"]:
+        for pol in ("expert", "follow"):
+            a, b = one["demos"][demo][pol], two["demos"][demo][pol]
+            assert a["style_success"] == b["style_success"]
+            assert a["position_error_px"] == pytest.approx(b["position_error_px"], abs=1e-9)

@@ -56,6 +56,26 @@ def test_relabel_on_course_is_the_scripted_motion_and_off_course_points_back():
     np.testing.assert_allclose(far[j, 3:6], np.array([d4[0], -d4[2], d4[1]]) / np.linalg.norm(d4), atol=1e-9)
 
 
+
+def test_relabel_horizon_zero_is_the_scripted_cameras_next_motion_with_the_fed_history():
+    N = 25
+    t = np.arange(N) / FPS
+    expert = _record(np.stack([t * 2.0, np.zeros(N), np.full(N, 3.0)], 1), box_h=36.0)  # +x at 2 m/s
+    low = _record(np.stack([np.zeros(N), np.zeros(N), np.full(N, 2.0)], 1), box_h=20.0)  # hovering elsewhere
+    D = len(low.sampled)
+    fed = np.tile([0.1, 0.0, 0.0, 0.0, 0.0, 1.0, 0.2], (D, 1))
+    fed[0] = np.nan  # the first decision's input was not recorded: the flown motion stands in
+    low.motion_in = list(fed)
+    out = relabel(low, expert, STRIDE, FPS, H, horizon=0)
+    lab = out[EXPERT_KEY]
+    assert np.isnan(lab[-1]).all()
+    # wherever the drone is, the label is what the scripted camera does next: +x_c, no turn, its size
+    np.testing.assert_allclose(lab[:-1, :3], 0.0, atol=1e-9)
+    np.testing.assert_allclose(lab[:-1, 3:6], np.tile([1.0, 0.0, 0.0], (D - 1, 1)), atol=1e-9)
+    np.testing.assert_allclose(lab[:-1, 6], 36.0 / H)
+    np.testing.assert_allclose(out["action.camera_motion"][1:], fed[1:])  # a_t as given onboard
+    np.testing.assert_allclose(out["action.camera_motion"][0, 6], 20.0 / H)  # flown, where nothing was fed
+
 def test_relabel_caps_turn_rate_at_the_scripted_cameras():
     N = 13
     expert = _record(np.zeros((N, 3)))
