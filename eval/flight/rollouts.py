@@ -26,11 +26,11 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from mimicam.core.jsonio import atomic_write_json
 from mimicam.datasets.geometry import STYLE_IDS
@@ -39,6 +39,7 @@ from mimicam.datasets.windows import EXPERT_KEY
 from mimicam.datasets.write import write_episodes_extra
 from mimicam.eval.flight.fly import decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
+from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
 
@@ -132,6 +133,20 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
     return data, summary
 
 
+def _rollout_job(job: tuple[int, str, int], ctx: dict[str, Any]):
+    """Rollout `job` = (n, style, i) of `run`: (clip id, style, per-decision arrays, summary)."""
+    n, style, i = job
+    base = ctx["seed"] * 1000 + SEED_OFFSET + 2 * n
+    args = (ctx["seconds"], ctx["width"], ctx["height"], ctx["fps"])
+    demo_scene = make_scene([style], base, *args, name=f"rollout demo {style} {i}", spec=ctx["spec"])
+    scene = make_scene([style], base + 1, *args, spec=ctx["spec"], name=f"rollout {style} {i}",
+                       avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
+    clip_id = f"rollout_{style}_{ctx['seed']}_{i}"
+    data, summ = rollout_episode(scene, demo_scene, ctx["models"], ctx["policy"], ctx["stride"], ctx["perception"],
+                                 ctx["onboard"], ctx["horizon"], raw=Path(ctx["raw_dir"]) / f"{clip_id}.npz")
+    return clip_id, style, data, summ
+
+
 def write_rollouts(out_root: Path, episodes: list[tuple[str, str, dict[str, np.ndarray]]], fps: int,
                    repo_id: str) -> None:
     """Write (clip_id, style, arrays) episodes as a LeRobot dataset at `out_root` (temporary folder, then
@@ -169,10 +184,11 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
         seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
         seed: int = 0, perception: dict | None = None, onboard: dict | None = None, horizon: int = 4,
-        repo_id: str = "mimicam/rollouts", progress: bool = True) -> dict[str, Any]:
+        repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1) -> dict[str, Any]:
     """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
     to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`).
-    `styles`, `perception`, `onboard` None: those of configs/eval/flight.yaml."""
+    `styles`, `perception`, `onboard` None: those of configs/eval/flight.yaml; `workers` > 1: rollouts
+    flown in that many processes (eval/flight/parallel.py), the same episodes."""
     from omegaconf import OmegaConf
 
     from mimicam.eval.flight.task import FLIGHT_CONFIG
@@ -192,17 +208,12 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
                             export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
     if not isinstance(models.get(policy), tuple):
         raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
-    spec = scene_spec()
+    ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(),
+           "models": models, "policy": policy, "stride": stride, "perception": perception, "onboard": onboard,
+           "horizon": horizon, "raw_dir": str(out_dir / "raw")}
+    jobs = [(n, s, i) for n, (s, i) in enumerate((s, i) for s in styles for i in range(int(per_style)))]
     episodes, summaries = [], {}
-    jobs = [(s, i) for s in styles for i in range(int(per_style))]
-    for n, (style, i) in enumerate(tqdm(jobs, desc="rollouts", disable=not progress)):
-        base = (seed * 1000 + SEED_OFFSET + 2 * n)
-        demo_scene = make_scene([style], base, seconds, width, height, fps, name=f"rollout demo {style} {i}", spec=spec)
-        scene = make_scene([style], base + 1, seconds, width, height, fps, spec=spec, name=f"rollout {style} {i}",
-                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
-        clip_id = f"rollout_{style}_{seed}_{i}"
-        data, summ = rollout_episode(scene, demo_scene, models, policy, stride, perception, onboard, horizon,
-                                     raw=out_dir / "raw" / f"{clip_id}.npz")
+    for clip_id, style, data, summ in map_jobs(partial(_rollout_job, ctx=ctx), jobs, workers, "rollouts", progress):
         episodes.append((clip_id, style, data))
         summaries[clip_id] = summ
     root = Path(out_root) if out_root else out_dir / "lerobot"

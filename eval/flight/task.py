@@ -24,11 +24,11 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES
@@ -36,6 +36,7 @@ from mimicam.datasets.synthetic.style_tests import thresholds_dict
 from mimicam.datasets.synthetic.styles import subject_ref
 from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
+from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.score import (
     imitation,
@@ -103,6 +104,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
             if p in LEARNED and isinstance(models.get(p), str):
                 print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)
     judge, judge_info = _judge(models, style_ckpt)
+    if judge is not None:  # this process flies with the one already loaded
+        _JUDGES[str(judge_info["extractor"])] = judge
     if int(repeats) < 1:
         raise FlightError(f"repeats must be >= 1 (demos per style and per mixed combination), got {repeats}")
     # repetition r > 0 of a demo: new demo and flight scenes (seeds after the first round's, which stay)
@@ -111,30 +114,13 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     ctx = {"seconds": seconds, "mixed_seconds": mixed_seconds, "width": width, "height": height, "fps": fps,
            "seed": seed, "spec": spec, "subject_speed_max": subject_speed_max, "stride": stride, "dt": dt,
            "perception": perception, "models": models, "policies": list(policies), "follow": follow or {},
-           "best_view": best_view or {}, "onboard": onboard, "judge_path": judge_info.get("extractor"),
+           "best_view": best_view or {}, "onboard": onboard, "judge_path": judge_info.get("extractor") and str(judge_info["extractor"]),
            "video": video, "out_dir": str(out_dir), "radius": radius}
     results: dict[str, dict[str, Any]] = {}
     topview: dict[str, dict[str, Any]] = {}
     jobs = [(i, k, r) for i, (k, r) in enumerate(demos)]
-    done = {}
-    n_workers = max(1, min(int(workers), len(jobs)))
-    bar = tqdm(total=len(jobs), desc="flight demos", disable=not progress)
-    if n_workers == 1:
-        for job in jobs:
-            done[job[0]] = _fly_demo(job, ctx, judge)
-            bar.update()
-    else:  # demos are independent: one process each, one torch thread each (spawned, not forked)
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
-            futures = {pool.submit(_fly_demo, job, ctx): job[0] for job in jobs}
-            for f in as_completed(futures):
-                done[futures[f]] = f.result()
-                bar.update()
-    bar.close()
-    for i in sorted(done):  # in demo order, whichever process finished first
-        name, base, per, paths, tracks = done[i]
+    done = map_jobs(partial(_fly_demo, ctx=ctx), jobs, workers, "flight demos", progress)
+    for name, base, per, paths, tracks in done:
         results[name] = per
         if base not in topview and paths is not None:
             topview[base] = paths
@@ -165,19 +151,19 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     return metrics
 
 
-def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)
+_JUDGES: dict[str, Any] = {}
 
 
-def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any], judge: Any = None):
+def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
     """One demo of `run`: its demo and flight scenes, every policy flown and scored. Returns (name, base,
     per-policy results, top-view paths or None, 3D tracks for the recording); the side-by-side video of a
-    first repetition is written here. `judge` None: loaded from ctx["judge_path"] (a worker process)."""
+    first repetition is written here. The learned judge is ctx["judge_path"], loaded once per process."""
     i, demo_styles, rep = job
-    if judge is None and ctx["judge_path"]:
-        judge = load_judge(str(ctx["judge_path"]))
+    judge = None
+    if ctx["judge_path"]:
+        if ctx["judge_path"] not in _JUDGES:
+            _JUDGES[ctx["judge_path"]] = load_judge(str(ctx["judge_path"]))
+        judge = _JUDGES[ctx["judge_path"]]
     seed, spec, stride, dt = ctx["seed"], ctx["spec"], ctx["stride"], ctx["dt"]
     width, height, fps, perception = ctx["width"], ctx["height"], ctx["fps"], ctx["perception"]
     models, policies, onboard, video = ctx["models"], ctx["policies"], ctx["onboard"], ctx["video"]
