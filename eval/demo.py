@@ -177,19 +177,36 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
                       + hyd(f"export_{name}")))
     if int(d.dagger.per_style) > 0:
-        # DAgger (issue #17): the proposed policy's labelled rollouts, the predictor retrained with them
+        # DAgger (issue #17): `rounds` of the current policy's labelled rollouts, each followed by the
+        # predictor retrained on every rollout so far; the last round's is the flight's `dagger`
         style_dir, motion_dir = ckpts / main["train_style"].ckpt_dir, ckpts / main["train_motion"].ckpt_dir
-        rollouts = data / "rollouts"
+        rounds = int(d.dagger.get("rounds", 1))
         dagger = RunSpec("motion", "dagger", int(cfg.seed), style=main["train_style"])
-        steps.append(("rollouts", [_bin("mimicam-eval"), "task=rollouts", f"ckpt={ckpts}", f"style_ckpt={style_dir}",
-                                   f"motion_ckpt={motion_dir}", f"tasks.rollouts.out_root={rollouts}",
-                                   f"tasks.rollouts.per_style={int(d.dagger.per_style)}"]
-                      + [o for o in d.eval_overrides if o.startswith(("tasks.flight.", "torch_threads"))]
-                      + common + hyd("rollouts")))
-        steps.append(("train_motion_dagger", _train_step(
-            dagger, ckpts, lerobot, repo_id,
-            size + list(d.train.motion) + [f"recipe.data.extra_roots=[{rollouts}]"] + hyd("train_motion_dagger"),
-            None)))
+        flown_by, roots = motion_dir, []
+        for r in range(rounds):
+            last = r == rounds - 1
+            tag = "" if rounds == 1 else f"_{r}"
+            rollouts = data / f"rollouts{tag}"
+            roots.append(str(rollouts))
+            # each round flies new scenes (the rollouts' seed), never the flight evaluation's
+            steps.append((f"rollouts{tag}", [_bin("mimicam-eval"), "task=rollouts", f"ckpt={ckpts}",
+                                             f"style_ckpt={style_dir}", f"motion_ckpt={flown_by}",
+                                             f"tasks.rollouts.out_root={rollouts}",
+                                             f"tasks.rollouts.per_style={int(d.dagger.per_style)}"]
+                          + ([f"tasks.rollouts.horizon={int(d.dagger.horizon)}"] if d.dagger.get("horizon") is not None
+                             else [])
+                          + [o for o in d.eval_overrides if o.startswith(("tasks.flight.", "torch_threads"))]
+                          + [o for o in common if not o.startswith("seed=")] + [f"seed={int(cfg.seed) + r}"]
+                          + hyd(f"rollouts{tag}")))
+            root = ckpts if last else data / f"dagger_round_{r}"  # a round's run outside the flight's root
+            name = "train_motion_dagger" if last else f"train_motion_dagger_{r}"
+            argv = dagger.argv(root, lerobot, repo_id, ["train.progress=false"] + size + list(d.train.motion)
+                               + [f"recipe.data.extra_roots=[{','.join(roots)}]"] + hyd(name),
+                               style_ckpt=style_dir, exe=_bin("mimicam-train"))
+            if (root / dagger.ckpt_dir / "last").exists():
+                argv.append("resume=true")
+            steps.append((name, argv))
+            flown_by = root / dagger.ckpt_dir
         steps.append(("export_motion_dagger", [_bin("mimicam-export"), f"ckpt={ckpts / dagger.ckpt_dir}"]
                       + hyd("export_motion_dagger")))
         pols = [p for p in ecfg.tasks.flight.policies if p != "dagger"] + ["dagger"]

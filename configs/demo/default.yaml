@@ -46,6 +46,8 @@ demo:
   # here: 4 per style took 9 min (busy 2-core machine) and did not raise style success (README); demo=full runs it
   dagger:
     per_style: 0
+    rounds: 1               # rollouts + retraining, each round flying the previous round's predictor
+    horizon: null           # tasks.rollouts.horizon of the labels (null: the rollouts config's)
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]

@@ -33,6 +33,8 @@ demo:
     planner: []
   dagger:                   # one DAgger round: rollouts per style, the predictor retrained on them
     per_style: 8
+    rounds: 1
+    horizon: null
   eval_overrides:           # issue #17's flight scale: >= 4 demos per style (20) and 5 mixed combinations (x 4)
     - tasks.flight.repeats=4
     - "tasks.flight.mixed=[[follow,orbiting],[super-dolly,orbiting],[fly-by,follow],[follow,super-dolly],[orbiting,fly-through]]"

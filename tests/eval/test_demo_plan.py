@@ -32,6 +32,26 @@ def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
     assert "tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert,expert-labels,dagger]" in argv["eval"]
 
 
+
+def test_dagger_rounds_fly_the_previous_rounds_predictor_and_aggregate(tmp_path):
+    steps = _steps(tmp_path, ["demo.dagger.per_style=2", "demo.dagger.rounds=2", "demo.dagger.horizon=0"])
+    names = [n for n, _ in steps]
+    i = names.index("rollouts_0")
+    assert names[i:i + 5] == ["rollouts_0", "train_motion_dagger_0", "rollouts_1", "train_motion_dagger",
+                              "export_motion_dagger"]
+    argv = dict(steps)
+    assert "motion_ckpt=checkpoints/demo/motion/proposed/seed_0" in argv["rollouts_0"]
+    assert "motion_ckpt=data/demo/dagger_round_0/motion/dagger/seed_0" in argv["rollouts_1"]
+    assert "tasks.rollouts.horizon=0" in argv["rollouts_1"]
+    seeds = [[a for a in argv[n] if a.startswith("seed=")] for n in ("rollouts_0", "rollouts_1")]
+    assert seeds == [["seed=0"], ["seed=1"]]  # new scenes each round
+    assert "ckpt_dir=data/demo/dagger_round_0/motion/dagger/seed_0" in argv["train_motion_dagger_0"]
+    assert "ckpt_dir=checkpoints/demo/motion/dagger/seed_0" in argv["train_motion_dagger"]
+    assert "recipe.data.extra_roots=[data/demo/rollouts_0,data/demo/rollouts_1]" in argv["train_motion_dagger"]
+    assert "recipe.data.style_ckpt=checkpoints/demo/style/fg_bg_att/seed_0" in argv["train_motion_dagger_0"]
+    deps = step_dependencies(steps)
+    assert "train_motion_dagger_0" in deps["rollouts_1"] and "rollouts_0" in deps["train_motion_dagger"]
+
 def test_no_dagger_round_by_default(tmp_path):
     steps = _steps(tmp_path, [])
     names = [n for n, _ in steps]
