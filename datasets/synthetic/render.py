@@ -351,14 +351,16 @@ def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
 
 
 def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarray, t_c2w: np.ndarray,
-                 look: SubjectLook | None = None, size: tuple[int, int] | None = None) -> tuple[np.ndarray, FrameGT]:
+                 look: SubjectLook | None = None, size: tuple[int, int] | None = None,
+                 gt_only: bool = False) -> tuple[np.ndarray | None, FrameGT]:
     """Render one frame (H, W, 3) uint8 BGR of `world` with the subject at `body` (16, 3) (world
     coordinates, order `bvh.BODY_NAMES`: the 13 keypoints, hip joints, neck) seen by a pinhole camera
     K (3, 3) with camera-to-world pose R_c2w (3, 3), t_c2w (3,) (docs/interface.md §1).
     `look`: the subject's appearance (default: grey clothes, height from the body); `size` (W, H):
     default from the principal point. Other people: `body` (1 + n, 16, 3) and `look` a list of 1 + n
     looks, the subject first; they are drawn (hiding the subject where nearer) but have no GT.
-    Returns the image and the frame's `FrameGT`."""
+    Returns the image and the frame's `FrameGT`; `gt_only`: (None, the same FrameGT), drawing only
+    what shapes the subject's silhouette (the subject, the people and objects in front of it)."""
     others = []
     if np.ndim(body) == 3:
         others = list(zip(body[1:], look[1:]))
@@ -371,18 +373,18 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
                            (220, 90, 60), (30, 30, 30))
     W, H = size
     R, t = np.asarray(R_c2w, float), np.asarray(t_c2w, float)
-    img = _background(world, K, R, t, size)
+    img = np.zeros((H, W, 3), np.uint8) if gt_only else _background(world, K, R, t, size)
     mask = np.zeros((H, W), np.uint8)
     centre = body[:13].mean(0)
     order = sorted(world.objects, key=lambda o: -float(np.linalg.norm(o.centre - t)))
     front = [o for o in order if _separates(o, t, centre)]
     for o in order:
-        if not any(o is f for f in front):
+        if not gt_only and not any(o is f for f in front):
             _draw_object(img, o, world, K, R, t)
     d_subject = float(np.linalg.norm(centre - t))
     near = [(b, lk) for b, lk in others if np.linalg.norm(b[:13].mean(0) - t) < d_subject]
     for b, lk in sorted(others, key=lambda o: -float(np.linalg.norm(o[0][:13].mean(0) - t))):
-        if not any(b is n for n, _ in near):
+        if not gt_only and not any(b is n for n, _ in near):
             _draw_subject(img, None, b, lk, world, K, R, t)
     _draw_subject(img, mask, body, look, world, K, R, t)
     people = None
@@ -405,7 +407,7 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
     x, y, w, h = cv2.boundingRect(mask)
     n_sil = int(cv2.countNonZero(mask))
     bbox = np.array([x, y, w, h], float) if n_sil else np.zeros(4)
-    return img, FrameGT(uv, z, in_frame, visible, bbox, n_sil)
+    return (None if gt_only else img), FrameGT(uv, z, in_frame, visible, bbox, n_sil)
 
 
 def postprocess(img: np.ndarray, rng: np.random.Generator, noise_sigma: float = 0.0,

@@ -164,7 +164,9 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
             p, R = scene.expert.positions[k].copy(), scene.expert.R_c2w[k].copy()
         else:
             p, R = drone.p.copy(), drone.R_c2w
-        img, gt = render_frame(scene.world, scene.motion.body[k], scene.K, R, p, scene.look, (W, H))
+        # between decisions only the subject's box is read (the gimbal's): no image unless it is kept
+        img, gt = render_frame(scene.world, scene.motion.body[k], scene.K, R, p, scene.look, (W, H),
+                               gt_only=not keep_frames and k % stride != 0)
         c = skeleton_centre(kp3[k])  # (3,)
         uv, depth = project(c[None], scene.K, R, p)
         rec.screen_xy.append(uv[0] if depth[0] > 1e-3 else np.full(2, np.nan))

@@ -177,7 +177,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
     scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
                        avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=ctx["subject_speed_max"], name=name,
                        spec=spec)
-    demo_rec = fly(demo_scene, None, stride, perception)
+    demo_rec = fly(demo_scene, None, stride, perception, keep_frames=video and rep == 0)
     segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
     if len(demo_styles) > 1:
         seg_source = "gt"
@@ -200,7 +200,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
             expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False)
         pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow, best_view, onboard,
                           expert_rec)
-        rec = fly(scene, pol, stride, perception, keep_frames=video, desc=f"{name} {pol_name}")
+        rec = fly(scene, pol, stride, perception, keep_frames=video and rep == 0, desc=f"{name} {pol_name}")
         flights[pol_name] = rec
         per[pol_name] = score(rec, demo_rec, scene.size, fps, radius)
         # what the flight is judged on: the expert its own scene's segments, a policy the demo's

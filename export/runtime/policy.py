@@ -85,6 +85,24 @@ def observe_subject(policy, obs: Observation, t0: float):
                                np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
 
 
+#: a segment end inside this multiple of the safety radius is lifted onto it (`_over_the_sphere`): the
+#: planner refuses any plan that enters the sphere, and a chord between two points on it dips inside
+SPHERE_MARGIN = 1.15
+
+
+def _over_the_sphere(end: np.ndarray, subject: np.ndarray | None, radius: float) -> np.ndarray | None:
+    """`end` (3,) raised, its horizontal position kept, until it is `radius` from the subject (above it);
+    None when it is that far already."""
+    if subject is None or not np.all(np.isfinite(subject)) or radius <= 0:
+        return None
+    rel = np.asarray(end, float) - np.asarray(subject, float)
+    if float(np.linalg.norm(rel)) >= radius:
+        return None
+    out = np.asarray(end, float).copy()
+    out[2] = subject[2] + np.sqrt(radius * radius - float(rel[:2] @ rel[:2]))
+    return out
+
+
 #: what the predictor is given as the current motion a_t: the motion the drone flew over the last step
 #: ("flown", the thesis' onboard loop) or its own last prediction with the measured size ("predicted")
 MOTION_FEEDBACK = ("flown", "predicted")
@@ -240,6 +258,10 @@ class OneShotPolicy:
         n = float(np.linalg.norm(dv))
         v_end = v0 + (dv if n <= lim else dv * (lim / n))
         end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
+        lifted = _over_the_sphere(end, subject, SPHERE_MARGIN * self.planner.safety_radius)
+        if lifted is not None:  # slide over the safety sphere instead of stopping at it (a fly-through passes)
+            end = lifted
+            v_end = 2.0 * (end - pose[:3]) / self.dt - v0
         yaw_end = pose[3] + np.angle(np.exp(1j * (wp.yaw + yaw_correction - pose[3])))
         yaw_rate_end = (yaw_end - pose[3]) / self.dt
         traj = self.planner.plan(np.stack([pose, np.array([*end, yaw_end])]), durations=np.array([self.dt]),

@@ -5,7 +5,7 @@ from torch import nn
 
 from mimicam.datasets.geometry import intrinsics, look_at, project
 from mimicam.export.runtime.camera_motion import screen_height
-from mimicam.export.runtime.policy import Observation, OneShotPolicy
+from mimicam.export.runtime.policy import Observation, OneShotPolicy, _over_the_sphere
 from mimicam.export.torchscript import export_model
 
 W, H = 640, 480
@@ -139,16 +139,37 @@ def test_nan_prediction_hovers(tmp_path):
     np.testing.assert_allclose(cmd.trajectory.evaluate(0.2)[0, :3], p)
 
 
-def test_safety_sphere_stops_the_approach(tmp_path):
+def test_safety_sphere_is_never_entered_the_approach_rises_over_it(tmp_path):
     s1 = screen_height(1.0, K[1, 1], H)  # asks to get within 1 m: inside the 2 m sphere
     pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, s1])
+    radius = pol.planner.safety_radius
+    ts = np.linspace(0.0, 0.25, 26)
+    # already at the sphere, flying at the subject: too late to climb over it, so it stops
     subject = np.array([2.2, 0.0, 1.5])
     p = np.array([0.0, 0.0, 1.5])
     obs = _observe(p, look_at(p, subject), subject, np.random.default_rng(0))
-    obs.velocity = np.array([1.5, 0.0, 0.0])  # flying at the subject: the next point is inside 2 m
+    obs.velocity = np.array([1.5, 0.0, 0.0])
     cmd = pol.step(obs)
-    assert cmd.status == "hover:safety"
+    assert cmd.status.startswith("hover")
     np.testing.assert_allclose(cmd.trajectory.evaluate(0.25)[0, :3], p)
+    # a metre above the subject's centre, 2.3 m short: it flies on over, never inside the sphere
+    pol = _policy(tmp_path, [0, 0, 0, 0, 0, 1, s1])
+    subject = np.array([2.3, 0.0, 1.5])
+    p = np.array([0.0, 0.0, 2.5])
+    obs = _observe(p, look_at(p, subject), subject, np.random.default_rng(0))
+    obs.velocity = np.array([1.5, 0.0, 0.0])
+    cmd = pol.step(obs)
+    path = np.stack([cmd.trajectory.evaluate(t)[0, :3] for t in ts])
+    assert not cmd.status.startswith("hover") and path[-1, 0] > p[0] + 0.2
+    assert np.linalg.norm(path - subject, axis=1).min() >= radius - 1e-6
+
+
+def test_over_the_sphere_known_answers():
+    subject = np.array([0.0, 0.0, 1.0])
+    assert _over_the_sphere(np.array([3.0, 0.0, 1.0]), subject, 2.0) is None  # outside: kept
+    up = _over_the_sphere(np.array([1.2, 0.0, 1.0]), subject, 2.0)  # 1.2 m off: raised by sqrt(4 - 1.44)
+    np.testing.assert_allclose(up, [1.2, 0.0, 1.0 + 1.6])
+    assert _over_the_sphere(np.array([1.2, 0.0, 1.0]), np.full(3, np.nan), 2.0) is None
 
 
 def test_no_subject_and_no_demo(tmp_path):
