@@ -73,7 +73,7 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
                   subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
                   subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None,
                   size_tol: float = 0.03, screen_now: np.ndarray | None = None, framing_weight: float = 0.0,
-                  coast_step: float | None = None) -> Waypoint:
+                  coast_step: float | None = None, radial_gain: float = 0.0) -> Waypoint:
     """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
     chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
     `max_step` (m) lowers the bound v_max Δt, e.g. to what the drone can reach from its current speed.
@@ -94,7 +94,9 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     framed (orbiting, fly-by, follow) must move at the speed that turn implies, and a size-only search
     keeps a sideways camera nearly still. ``coast_step`` (m): when the target size is not usable (the
     subject out of the demo's frame, s = 0), move this far along v instead of holding (a fly-through
-    that has passed its subject keeps going).
+    that has passed its subject keeps going). ``radial_gain`` (> 0, with framing; an addition): the point is
+    then moved along the line of sight by that share of the distance error of size s (at most half a
+    full step), which holds an orbit's radius and a follow's distance.
     """
     p_t = np.asarray(p_t, float)
     R_t = np.asarray(R_t, float)
@@ -127,8 +129,16 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     if framing_weight > 0 and screen_now is not None and np.all(np.isfinite(screen_now)):
         lam, dist = _framed_step(p_t, d, R_next, p_s, K, image_h, subject_height, s, lam_max,
                                  np.asarray(screen_now, float), framing_weight)
+        pos = p_t + lam * d
+        if radial_gain > 0 and dist > 1e-6:
+            # along the line of sight (the subject keeps its place on screen) towards the distance of size s:
+            # steps along a fixed direction alone spiral out of an orbit (each tangent step adds r (ωΔt)²/2)
+            D = fy * subject_height / (s * image_h)
+            mu = float(np.clip(radial_gain * (D - dist), -0.5 * lam_max, 0.5 * lam_max))
+            pos = pos + mu * (pos - p_s) / dist
+            dist = float(np.linalg.norm(pos - p_s))
         # framing is a per-step target, not a point to stop at: no braking towards it (goal_step inf)
-        return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam,
+        return Waypoint(pos, R_next, yaw, pitch, float(np.linalg.norm(pos - p_t)),
                         float(screen_height(dist, fy, image_h, subject_height)), goal_step=float("inf"))
     D = fy * subject_height / (s * image_h)  # distance at which the subject has height s
     a = p_t - p_s

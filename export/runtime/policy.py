@@ -115,7 +115,7 @@ class OneShotPolicy:
                  dt: float = 0.25, subject_height: float = 1.8, planner: MinSnapPlanner | None = None,
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
                  num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
-                 motion_feedback: str = "flown"):
+                 motion_feedback: str = "flown", radial_gain: float = 0.0):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -134,6 +134,7 @@ class OneShotPolicy:
         self.kalman = kalman or ConstantVelocityKalman()
         self.framing_weight = float(framing_weight)  # camera_motion.next_waypoint: 0 = size only (thesis)
         self.coast = bool(coast)  # s = 0 (subject out of the demo's frame): keep the current speed
+        self.radial_gain = float(radial_gain)  # camera_motion.next_waypoint: 0 = no line-of-sight correction
         if motion_feedback not in MOTION_FEEDBACK:
             raise ValueError(f"OneShotPolicy: motion_feedback must be one of {MOTION_FEEDBACK}, got {motion_feedback!r}")
         self.motion_feedback = motion_feedback
@@ -209,7 +210,7 @@ class OneShotPolicy:
         current = self._current_uv(obs, p, R)
         wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
-                           screen_now=current, framing_weight=self.framing_weight,
+                           screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
                            coast_step=float(np.linalg.norm(v0)) * self.dt if self.coast else None)
         # PD gimbal: the error is between where the subject is now and where the previous step's
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)

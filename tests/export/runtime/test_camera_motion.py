@@ -106,6 +106,28 @@ def test_framing_recovers_the_orbit_speed_from_omega():
         assert wp.goal_step == np.inf  # a per-step target: no braking towards it
 
 
+
+def test_radial_gain_holds_an_orbit_radius_and_keeps_the_framing():
+    """A tangent step alone drifts outwards (r sqrt(1 + (ωΔt)²)); the line-of-sight correction takes that
+    share of the distance error back without moving the subject on screen."""
+    r, dt, w = 6.0, 0.25, 0.4
+    p, R, subject = _setup(r)
+    uv_now, _ = project(subject[None], K, R, p)
+    s = screen_height(r, K[1, 1], 480)
+    omega = np.array([0.0, -w, 0.0])
+    kw = dict(dt=dt, v_max=8.0, screen_now=uv_now[0], framing_weight=4.0)
+    plain = next_waypoint(p, R, omega, np.array([1.0, 0, 0]), s, subject, K, 480, **kw)
+    held = next_waypoint(p, R, omega, np.array([1.0, 0, 0]), s, subject, K, 480, radial_gain=1.0, **kw)
+    d_plain = np.linalg.norm(plain.position - subject)
+    d_held = np.linalg.norm(held.position - subject)
+    assert d_plain > r + 0.01  # the spiral
+    assert d_held == pytest.approx(r, abs=1e-6)  # gain 1: the whole error, along the line of sight
+    # on the same ray from the subject: its screen position from the new pose does not change
+    u1, u2 = plain.position - subject, held.position - subject
+    np.testing.assert_allclose(u1 / np.linalg.norm(u1), u2 / np.linalg.norm(u2), atol=1e-9)
+    half = next_waypoint(p, R, omega, np.array([1.0, 0, 0]), s, subject, K, 480, radial_gain=0.5, **kw)
+    assert np.linalg.norm(half.position - subject) == pytest.approx(r + 0.5 * (d_plain - r), abs=1e-6)
+
 def test_coast_keeps_going_when_the_size_is_unknown():
     p, R, subject = _setup(5.0)
     held = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), 0.0, subject, K, 480)
