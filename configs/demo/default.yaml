@@ -41,17 +41,20 @@ demo:
     motion: [train.epochs=20]
     viewpoint: [train.epochs=2, recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=25, train.batch_size=8]
-  # DAgger round (issue #17): rollouts of the proposed policy per style (flight scenes, task=rollouts), then
-  # the predictor retrained with them (demo.train.motion), flown as the `dagger` policy; 0 = no round. Off
-  # here: 4 per style took 9 min (busy 2-core machine) and did not raise style success (README); demo=full runs it
+  # DAgger (issue #17): `rounds` of rollouts per style (new flight scenes, task=rollouts) flown by the latest
+  # predictor, each state labelled with the scripted camera's own next motion (horizon 0), then the predictor
+  # retrained on all rollouts so far (demo.train.motion); the last one flies as the `dagger` policy; per_style 0 = off
   dagger:
-    per_style: 0
-    rounds: 1               # rollouts + retraining, each round flying the previous round's predictor
-    horizon: null           # tasks.rollouts.horizon of the labels (null: the rollouts config's)
+    per_style: 4
+    rounds: 2
+    horizon: 0
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]
     - tasks.viewpoint.max_tuples_per_clip=100
     - tasks.flight.width=320
     - tasks.flight.height=240
+    - tasks.flight.repeats=4          # issue #17's scale: 4 demos per style (20) and 2 mixed combinations (8)
+    - "tasks.flight.mixed=[[follow,orbiting],[super-dolly,orbiting]]"
+    - tasks.flight.workers=2
     - torch_threads=1

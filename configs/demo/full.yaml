@@ -31,10 +31,11 @@ demo:
     motion: []
     viewpoint: []
     planner: []
-  dagger:                   # one DAgger round: rollouts per style, the predictor retrained on them
+  dagger:                   # DAgger rounds as the default demo's, with more rollouts per style
     per_style: 8
-    rounds: 1
-    horizon: null
+    rounds: 2
+    horizon: 0
   eval_overrides:           # issue #17's flight scale: >= 4 demos per style (20) and 5 mixed combinations (x 4)
     - tasks.flight.repeats=4
+    - tasks.flight.workers=2
     - "tasks.flight.mixed=[[follow,orbiting],[super-dolly,orbiting],[fly-by,follow],[follow,super-dolly],[orbiting,fly-through]]"

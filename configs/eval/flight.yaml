@@ -44,8 +44,9 @@ best_view:             # thesis chapter 3 heuristic
 onboard:               # the learned policy's camera-motion estimation (export/runtime/camera_motion.next_waypoint)
   framing_weight: 4.0  # λ from size AND framing (0: size only, the thesis; it keeps a sideways camera still)
   coast: true          # target size 0 (subject out of the demo's frame): keep the current speed, do not hold
-  radial_gain: 0.5     # share of the distance error to size s corrected along the line of sight per step (0: the
-                       # thesis' point on the ray; README: expert-labels 0.60 -> 0.71 style success on 24 demos)
+  radial_gain: 0.0     # share of the distance error to size s corrected along the line of sight per step (0: the
+                       # thesis' point on the ray). README: 0.5 lifts expert-labels 0.60 -> 0.71 on 24 demos, but the
+                       # learned policies then follow their own size errors (45 safety violations, DAgger 0.50 -> 0.38)
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)

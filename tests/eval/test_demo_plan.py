@@ -18,19 +18,19 @@ def _steps(tmp_path, overrides):
 
 
 def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
-    steps = _steps(tmp_path, ["demo.dagger.per_style=4"])
+    steps = _steps(tmp_path, ["demo.dagger.per_style=4", "demo.dagger.rounds=1", "demo.dagger.horizon=null"])
     names = [n for n, _ in steps]
     i = names.index("rollouts")
     assert names[i:i + 3] == ["rollouts", "train_motion_dagger", "export_motion_dagger"]
     assert names.index("export_motion") < i and names[-1] == "eval"
     argv = dict(steps)
     assert "task=rollouts" in argv["rollouts"] and "tasks.rollouts.per_style=4" in argv["rollouts"]
+    assert not any(a.startswith("tasks.rollouts.horizon=") for a in argv["rollouts"])  # the config's
     roots = [a for a in argv["train_motion_dagger"] if a.startswith("recipe.data.extra_roots=")]
     assert roots == [f"recipe.data.extra_roots=[{'data/demo/rollouts'}]"]
     assert "model=motion_predictor_dagger" in argv["train_motion_dagger"]
     assert any(a.startswith("dagger_ckpt=") and a.endswith("motion/dagger/seed_0") for a in argv["eval"])
     assert "tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert,expert-labels,dagger]" in argv["eval"]
-
 
 
 def test_dagger_rounds_fly_the_previous_rounds_predictor_and_aggregate(tmp_path):
@@ -52,13 +52,16 @@ def test_dagger_rounds_fly_the_previous_rounds_predictor_and_aggregate(tmp_path)
     deps = step_dependencies(steps)
     assert "train_motion_dagger_0" in deps["rollouts_1"] and "rollouts_0" in deps["train_motion_dagger"]
 
-def test_no_dagger_round_by_default(tmp_path):
-    steps = _steps(tmp_path, [])
+def test_dagger_rounds_by_default_and_none_when_off(tmp_path):
+    names = [n for n, _ in _steps(tmp_path, [])]
+    assert ["rollouts_0", "train_motion_dagger_0", "rollouts_1", "train_motion_dagger"] == [
+        n for n in names if n.startswith(("rollouts", "train_motion_dagger"))]
+    steps = _steps(tmp_path, ["demo.dagger.per_style=0"])
     names = [n for n, _ in steps]
-    assert not {"rollouts", "train_motion_dagger", "export_motion_dagger"} & set(names)
+    assert not any(n.startswith(("rollouts", "train_motion_dagger", "export_motion_dagger")) for n in names)
     assert not any(a.startswith("dagger_ckpt=") for a in dict(steps)["eval"])
     full = [n for n, _ in _steps(tmp_path, ["demo=full"])]
-    assert "rollouts" in full and full.index("train_motion_dagger") < full.index("eval")
+    assert "rollouts_1" in full and full.index("train_motion_dagger") < full.index("eval")
 
 
 def test_step_dependencies_follow_the_paths(tmp_path):
