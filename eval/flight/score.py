@@ -174,6 +174,30 @@ def summarise(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[s
     return summary
 
 
+
+#: (learned policy, baseline) pairs compared with paired intervals over demos, where both flew
+COMPARED = (("proposed", "follow"), ("proposed", "best-view"), ("dagger", "follow"), ("dagger", "best-view"),
+            ("dagger", "proposed"), ("duan", "proposed"), ("literal", "proposed"))
+
+
+def compare_policies(scored: dict[str, dict[str, dict[str, Any]]], pairs=COMPARED,
+                     keys: Sequence[str] = ("style_success", "path_error")) -> list[dict[str, Any]]:
+    """Paired 95 % bootstrap over demos (eval/metrics.bootstrap_compare) of `a` minus `b` for each (a, b)
+    in `pairs` that both flew every demo with the imitation score: [{"policy_a", "policy_b", "key", and the
+    comparison: "a" / "b" their means, "diff", "ci", "verdict", ...}]."""
+    from mimicam.eval.metrics import bootstrap_compare
+
+    out = []
+    for a, b in pairs:
+        rows = [(per[a], per[b]) for per in scored.values()
+                if all(p in per and "skipped" not in per[p] for p in (a, b))]
+        if not rows or len(rows) != len(scored) or not all(k in r for pair in rows for r in pair for k in keys):
+            continue
+        for k in keys:
+            cmp = bootstrap_compare([ra[k] for ra, _ in rows], [rb[k] for _, rb in rows], n_boot=2000)
+            out.append(cmp | {"policy_a": a, "policy_b": b, "key": k})
+    return out
+
 def style_success_by_style(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]
                            ) -> dict[str, dict[str, float]]:
     """Per policy: the share of passing demos per demo style (single-style demos), `mixed` (share of the

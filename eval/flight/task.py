@@ -39,6 +39,7 @@ from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.score import (
+    compare_policies,
     imitation,
     judge_clip,
     judge_scores,
@@ -133,12 +134,14 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     scored = {d: {p: r for p, r in per.items() if not p.startswith("_")} for d, per in results.items()}
     summary = summarise(scored, policies)
     by_style = style_success_by_style(scored, policies)
+    comparisons = compare_policies(scored)
     plots = _plots(out_dir, scored, policies, log)
     if topview:
         plots["subject_frame_paths"] = _topview_plot(out_dir, topview, policies, log)
-    table = table_markdown(scored, policies, summary, radius, by_style, judge_info)
+    table = table_markdown(scored, policies, summary, radius, by_style, judge_info, comparisons)
     (out_dir / "table.md").write_text(table + "\n")
     metrics = {"summary": summary, "demos": results, "plots": plots, "style_success_by_style": by_style,
+               "comparisons": comparisons,
                "judge": judge_info, "style_thresholds": thresholds_dict(),
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
                           "repeats": int(repeats), "n_demos": len(demos),
@@ -245,7 +248,8 @@ def _judge(models: dict, style_ckpt: str | None) -> tuple[Any, dict[str, Any]]:
 # ----------------------------------------------------------------------------------------- outputs
 def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str],
                    summary: dict[str, dict[str, float]] | None = None, radius: float | None = None,
-                   by_style: dict[str, dict[str, Any]] | None = None, judge: dict[str, Any] | None = None) -> str:
+                   by_style: dict[str, dict[str, Any]] | None = None, judge: dict[str, Any] | None = None,
+                   comparisons: list[dict[str, Any]] | None = None) -> str:
     """Markdown: the mean over demos per policy (when `summary` is given), the style success per demo
     style (`by_style`, score.style_success_by_style), then one row per (demo, policy); `radius`: the safety
     sphere the violations were counted in (m; default: the synthetic dataset's); `judge`: the learned
@@ -282,6 +286,12 @@ def table_markdown(results: dict[str, dict[str, dict[str, Any]]], policies: Sequ
                       "| policy | " + " | ".join(keys) + " |", "| --- | " + " | ".join("---" for _ in keys) + " |"]
             lines += [f"| {p} | " + " | ".join(f"{v[k]:.2f} (n {v['n'][k]})" if k in v else "—" for k in keys) + " |"
                       for p, v in by_style.items()]
+        if comparisons:
+            lines += ["", "Paired comparisons over the demos (95 % bootstrap interval of the difference; the verdict "
+                      "is read from the interval):", "", "| a − b | metric | a | b | a − b [95 %] | verdict |",
+                      "| --- | --- | --- | --- | --- | --- |"]
+            lines += [f"| {c['policy_a']} − {c['policy_b']} | {c['key']} | {c['a']:.3f} | {c['b']:.3f} | "
+                      f"{c['diff']:+.3f} [{c['ci'][0]:+.3f}, {c['ci'][1]:+.3f}] | {c['verdict']} |" for c in comparisons]
         if judge is not None:
             lines += ["", f"Learned judge (the style extractor's class of the flown clip): {judge['extractor']}"
                       if judge.get("extractor") else f"Learned judge: off ({judge.get('note', 'no style extractor')})"]

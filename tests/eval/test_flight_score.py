@@ -212,3 +212,17 @@ def test_expert_labels_fly_the_style_only_with_the_framed_chain():
             got[name], _ = _score(pol, scene, scene, expert_rec)
         assert got["framed"]["style_success"] == 1.0, (style, got["framed"]["style_segments"])
         assert got["thesis"]["style_success"] == 0.0, (style, got["thesis"]["style_segments"])
+
+
+def test_compare_policies_pairs_demos_and_reads_the_verdict_from_the_interval():
+    from mimicam.eval.flight.score import compare_policies
+
+    scored = {f"d{i}": {"dagger": {"style_success": 1.0, "path_error": 0.2 + 0.01 * i},
+                        "follow": {"style_success": 0.0, "path_error": 0.2 + 0.01 * i},
+                        "proposed": {"skipped": "no model"}} for i in range(8)}
+    out = compare_policies(scored)
+    assert {(c["policy_a"], c["policy_b"]) for c in out} == {("dagger", "follow")}  # skipped: not compared
+    by = {c["key"]: c for c in out}
+    assert by["style_success"]["diff"] == 1.0 and by["style_success"]["verdict"] == "higher"
+    assert by["path_error"]["diff"] == 0.0 and by["path_error"]["verdict"] == "not separable"
+    assert by["style_success"]["n_clips"] == 8
