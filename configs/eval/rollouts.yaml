@@ -1,6 +1,7 @@
 # DAgger rollouts (issue #17, eval/flight/rollouts.py): the learned policy flies `per_style` new scenes per
-# style (seeds apart from the flight evaluation's) and each visited state is labelled with the motion back to
-# the scripted camera's next pose; written as a LeRobot dataset (`out_root`, default <run>/rollouts/lerobot).
+# style (seeds apart from the flight evaluation's) and each visited state is labelled with the scripted
+# camera's motion in the same scene (`horizon`); written as a LeRobot dataset (`out_root`, default
+# <run>/rollouts/lerobot).
 # Not part of task=all: `mimicam-eval task=rollouts ckpt=<runs> [motion_ckpt=...]`, then
 # `mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]`. Scenes, perception and the onboard
 # chain are the flight task's (tasks.flight; null: those of configs/eval/flight.yaml).
@@ -8,8 +9,9 @@ _target_: mimicam.eval.flight.rollouts.run
 out_root: null
 styles: ${oc.select:tasks.flight.styles,null}
 per_style: 4
-horizon: 8             # decisions to rejoin the scripted path in (2 s at 4 Hz); 1 = the next step; 0 = the scripted
-                       # camera's own next motion at that time, a_t as given onboard (see rollouts.py)
+horizon: 0             # 0: the scripted camera's own next motion at that time, a_t as given onboard (README:
+                       # two rounds 0.33 -> 0.50 style success); N >= 1: the motion that rejoins the scripted
+                       # path in N decisions (8 = 2 s; one round did not help; see rollouts.py)
 policy: proposed
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}

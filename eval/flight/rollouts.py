@@ -1,24 +1,25 @@
 """DAgger rollouts (issue #17): the learned one-shot policy flies new scenes, and every state it visits
-is labelled with the motion that takes the camera from there to where the style's scripted camera is
-one decision step later (`mimicam-eval task=rollouts`).
+is labelled with a motion of the style's scripted camera in the same scene (`mimicam-eval task=rollouts`).
 
 Along the scripted flight the motion predictor is accurate one step at a time; in closed loop it drifts
-into states its training clips never show (a hovering start, an orbit too wide). A rollout labelled
-this way shows those states with the motion that returns to the style's path. The episodes are a
+into states its training clips never show (a hovering start, an orbit too wide). The episodes are a
 LeRobot dataset like the builder's (the keys the motion stage reads) plus
-`action.camera_motion_expert`, the corrective label of each state: `MotionData` takes it as the
-target in place of the next flown motion. Retrain with
-`mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]` (the rollouts as extra content
-clips; the demos stay the dataset's own clips).
+`action.camera_motion_expert`, the label of each state: `MotionData` takes it as the target in place
+of the next motion. Retrain with `mimicam-train recipe=motion recipe.data.extra_roots=[<out_root>]`
+(the rollouts as extra content clips; the demos stay the dataset's own clips).
 
-Label of the state at decision j (drone at p_j, R_j; the scripted camera at p*, R* `horizon` decisions
-later, in the same scene, so the same subject): ω = log(R_jᵀ R*) / (horizon Δt) and v = R_jᵀ (p* - p_j) / |·|
-in the drone's camera frame (what the onboard chain applies from its current pose, docs/interface.md §3),
-s = the subject's screen height seen from the scripted camera at the next decision. A horizon of one
-step asks for the whole offset at once: on the first rollouts (4 per style) that made the targets
-10-30x the dataset's step-to-step change and the retrained predictor's validation loss tripled
-(0.33 -> 1.01); 4 steps gave 0.74, 8 steps (the default) 0.52. |ω| is capped at the scripted camera's largest
-rate in that flight: a camera far off course is turned back at the style's rates, not in one step.
+`horizon` 0 (the demo's DAgger): the label is the scripted camera's own next motion at that time, what
+the `expert-labels` yardstick flies, and the state's current motion is the a_t the predictor was given
+onboard: the predictor learns to produce the style's motion from the states its own motion leads to.
+Two rounds of these raised style success from 0.33 to 0.50 on 24 flight demos (README).
+
+`horizon` N ≥ 1: the label rejoins the scripted path. Drone at p_j, R_j; the scripted camera at p*, R*
+N decisions later: ω = log(R_jᵀ R*) / (N Δt) and v = R_jᵀ (p* - p_j) / |·| in the drone's camera frame
+(what the onboard chain applies from its current pose, docs/interface.md §3), s = the subject's screen
+height seen from the scripted camera at the next decision; |ω| capped at the scripted camera's largest
+rate in that flight. One step asks for the whole offset at once: on the first rollouts (4 per style)
+that made the targets 10-30x the dataset's step-to-step change and the retrained predictor's validation
+loss tripled (0.33 -> 1.01); 4 steps gave 0.74, 8 steps 0.52; one round did not raise style success.
 """
 
 from __future__ import annotations

@@ -134,7 +134,7 @@ def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp
         D = e.length
         assert D == 13  # 3 s at 12 Hz: 37 frames, a decision every 3rd
         assert e.data["observation.bg_motion"].shape == (D, 2, 8, 8) and e.data[EXPERT_KEY].shape == (D, 7)
-        # horizon 4 (the config's): the last 4 states have no scripted pose that far ahead
+        # horizon 4: the last 4 states have no scripted pose that far ahead
         assert not e.data["frame_valid"][-4:].any() and e.data["frame_valid"][:-4].all()
         assert np.isfinite(e.data[EXPERT_KEY]).all()
         # the stand-in keeps the camera still; the labels say where the scripted camera went
