@@ -5,7 +5,8 @@ from mimicam's training code), computes the demo's style feature once, then each
 
   subject box → Lim et al. localisation → Kalman filter → predicted subject position p_s(t + Δt)
   fg/bg observation of the latest 8 frames → snippet embeddings → predictor(v, fg, bg, motion) → (ω, v, s)
-  camera-motion estimation → waypoint → min-snap trajectory (limits, safety sphere, hover fallback)
+  camera-motion estimation → waypoint (lifted over the safety sphere) → min-snap trajectory (limits,
+  safety sphere, hover fallback)
   PD gimbal: the subject's screen position now vs where the previous predicted orientation was to put
   it; the correction goes to the yaw target and to the gimbal pitch (Command.gimbal.pitch).
 
@@ -85,12 +86,12 @@ def observe_subject(policy, obs: Observation, t0: float):
                                np.full(3, np.nan), "hover:no-subject", {"total": 1e3 * (time.perf_counter() - t0)})
 
 
-#: a segment end inside this multiple of the safety radius is lifted onto it (`_over_the_sphere`): the
+#: a segment end inside this multiple of the safety radius is lifted onto it (`lift_over_sphere`): the
 #: planner refuses any plan that enters the sphere, and a chord between two points on it dips inside
 SPHERE_MARGIN = 1.15
 
 
-def _over_the_sphere(end: np.ndarray, subject: np.ndarray | None, radius: float) -> np.ndarray | None:
+def lift_over_sphere(end: np.ndarray, subject: np.ndarray | None, radius: float) -> np.ndarray | None:
     """`end` (3,) raised, its horizontal position kept, until it is `radius` from the subject (above it);
     None when it is that far already."""
     if subject is None or not np.all(np.isfinite(subject)) or radius <= 0:
@@ -259,7 +260,7 @@ class OneShotPolicy:
         n = float(np.linalg.norm(dv))
         v_end = v0 + (dv if n <= lim else dv * (lim / n))
         end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
-        lifted = _over_the_sphere(end, subject, SPHERE_MARGIN * self.planner.safety_radius)
+        lifted = lift_over_sphere(end, subject, SPHERE_MARGIN * self.planner.safety_radius)
         if lifted is not None:  # slide over the safety sphere instead of stopping at it (a fly-through passes)
             end = lifted
             v_end = 2.0 * (end - pose[:3]) / self.dt - v0

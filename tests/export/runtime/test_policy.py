@@ -5,7 +5,7 @@ from torch import nn
 
 from mimicam.datasets.geometry import intrinsics, look_at, project
 from mimicam.export.runtime.camera_motion import screen_height
-from mimicam.export.runtime.policy import Observation, OneShotPolicy, _over_the_sphere
+from mimicam.export.runtime.policy import Observation, OneShotPolicy, lift_over_sphere
 from mimicam.export.torchscript import export_model
 
 W, H = 640, 480
@@ -164,12 +164,12 @@ def test_safety_sphere_is_never_entered_the_approach_rises_over_it(tmp_path):
     assert np.linalg.norm(path - subject, axis=1).min() >= radius - 1e-6
 
 
-def test_over_the_sphere_known_answers():
+def testlift_over_sphere_known_answers():
     subject = np.array([0.0, 0.0, 1.0])
-    assert _over_the_sphere(np.array([3.0, 0.0, 1.0]), subject, 2.0) is None  # outside: kept
-    up = _over_the_sphere(np.array([1.2, 0.0, 1.0]), subject, 2.0)  # 1.2 m off: raised by sqrt(4 - 1.44)
+    assert lift_over_sphere(np.array([3.0, 0.0, 1.0]), subject, 2.0) is None  # outside: kept
+    up = lift_over_sphere(np.array([1.2, 0.0, 1.0]), subject, 2.0)  # 1.2 m off: raised by sqrt(4 - 1.44)
     np.testing.assert_allclose(up, [1.2, 0.0, 1.0 + 1.6])
-    assert _over_the_sphere(np.array([1.2, 0.0, 1.0]), np.full(3, np.nan), 2.0) is None
+    assert lift_over_sphere(np.array([1.2, 0.0, 1.0]), np.full(3, np.nan), 2.0) is None
 
 
 def test_no_subject_and_no_demo(tmp_path):
