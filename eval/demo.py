@@ -84,11 +84,14 @@ def _compose(config_name: str, overrides: list[str]) -> DictConfig:
         return compose(config_name=config_name, overrides=overrides)
 
 
-def _train_step(spec, ckpts: Path, lerobot: Path, repo_id: str, extra: list[str], threads: int | None) -> list[str]:
+def _train_step(spec, ckpts: Path, lerobot: Path, repo_id: str, extra: list[str], threads: int | None,
+                style_ckpt: Path | None = None) -> list[str]:
     """`mimicam-train` of one RunSpec into `<ckpts>/<spec.ckpt_dir>`; resumes (a no-op when finished)
     a run already there. `threads`: OMP_NUM_THREADS of the process (the evaluation trained these runs
-    in-process with torch_threads before issue #12; the same thread count keeps their numbers)."""
-    argv = spec.argv(ckpts, lerobot, repo_id, ["train.progress=false"] + extra, exe=_bin("mimicam-train"))
+    in-process with torch_threads before issue #12; the same thread count keeps their numbers).
+    `style_ckpt`: a motion run's extractor when it is not under `ckpts` (RunSpec.overrides)."""
+    argv = spec.argv(ckpts, lerobot, repo_id, ["train.progress=false"] + extra, style_ckpt=style_ckpt,
+                     exe=_bin("mimicam-train"))
     if (ckpts / spec.ckpt_dir / "last").exists():
         argv.append("resume=true")  # continue (or no-op when the run already reached its end)
     return (["env", f"OMP_NUM_THREADS={int(threads)}"] if threads else []) + argv
@@ -200,12 +203,9 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
                           + hyd(f"rollouts{tag}")))
             root = ckpts if last else data / f"dagger_round_{r}"  # a round's run outside the flight's root
             name = "train_motion_dagger" if last else f"train_motion_dagger_{r}"
-            argv = dagger.argv(root, lerobot, repo_id, ["train.progress=false"] + size + list(d.train.motion)
-                               + [f"recipe.data.extra_roots=[{','.join(roots)}]"] + hyd(name),
-                               style_ckpt=style_dir, exe=_bin("mimicam-train"))
-            if (root / dagger.ckpt_dir / "last").exists():
-                argv.append("resume=true")
-            steps.append((name, argv))
+            steps.append((name, _train_step(dagger, root, lerobot, repo_id, size + list(d.train.motion)
+                                            + [f"recipe.data.extra_roots=[{','.join(roots)}]"] + hyd(name),
+                                            None, style_ckpt=style_dir)))
             flown_by = root / dagger.ckpt_dir
         steps.append(("export_motion_dagger", [_bin("mimicam-export"), f"ckpt={ckpts / dagger.ckpt_dir}"]
                       + hyd("export_motion_dagger")))

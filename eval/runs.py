@@ -187,12 +187,17 @@ def planner_specs(mn: Sequence[Sequence[int]], seeds: int | Sequence[int], root:
             for m, n in mn for s in _seeds(seeds)]
 
 
+
+#: the flight's learned policy -> the eval key that gives its motion predictor (eval/flight/models.py)
+FLIGHT_MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt",
+                      "literal": "literal_ckpt"}
+
 def flight_specs(cfg: dict[str, Any]) -> list[RunSpec]:
     """The closed-loop flight's models when not given as files: FG+BG+Att seed 0 and its predictors."""
     if cfg.get("style_ckpt"):
         return []
-    given = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "literal": "literal_ckpt"}
-    methods = [p for p in cfg.get("policies", []) if p in given and not cfg.get(given[p])]
+    methods = [p for p in cfg.get("policies", []) if p in FLIGHT_MOTION_ARGS and p != "dagger"  # dagger: rollouts first
+               and not cfg.get(FLIGHT_MOTION_ARGS[p])]
     return [RunSpec("style", MOTION_STYLE_VARIANT, 0)] + motion_specs(methods, [0])
 
 

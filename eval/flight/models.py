@@ -17,12 +17,13 @@ from typing import Any
 
 from mimicam.eval.flight.fly import LEARNED
 from mimicam.eval.flight.sim import FlightError
+from mimicam.eval.runs import FLIGHT_MOTION_ARGS
 
 STYLE_VARIANT = "fg_bg_att"
 #: policy -> motion predictor variant
 MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "literal": "literal"}
 #: policy -> the eval key that gives its motion predictor
-MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt", "literal": "literal_ckpt"}
+MOTION_ARGS = FLIGHT_MOTION_ARGS
 
 
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:

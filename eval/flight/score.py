@@ -174,7 +174,6 @@ def summarise(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[s
     return summary
 
 
-
 #: (learned policy, baseline) pairs compared with paired intervals over demos, where both flew
 COMPARED = (("proposed", "follow"), ("proposed", "best-view"), ("dagger", "follow"), ("dagger", "best-view"),
             ("dagger", "proposed"), ("duan", "proposed"), ("literal", "proposed"))
@@ -197,6 +196,7 @@ def compare_policies(scored: dict[str, dict[str, dict[str, Any]]], pairs=COMPARE
             cmp = bootstrap_compare([ra[k] for ra, _ in rows], [rb[k] for _, rb in rows], n_boot=2000)
             out.append(cmp | {"policy_a": a, "policy_b": b, "key": k})
     return out
+
 
 def style_success_by_style(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[str]
                            ) -> dict[str, dict[str, float]]:
