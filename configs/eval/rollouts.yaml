@@ -8,7 +8,11 @@
 _target_: mimicam.eval.flight.rollouts.run
 out_root: null
 styles: ${oc.select:tasks.flight.styles,null}
+mixed: []             # style combinations flown per_style times each, one episode per segment, the later ones
+                       # starting where the earlier style left the drone (null: tasks.flight.mixed). README: on
+                       # the demo's 28 flight demos two rounds with them 0.48 vs 0.55 without (not separable)
 per_style: 4
+mixed_seconds: ${oc.select:tasks.flight.mixed_seconds,4.0}
 horizon: 0             # 0: the scripted camera's own next motion at that time, a_t as given onboard (README:
                        # two rounds 0.33 -> 0.50 style success); N >= 1: the motion that rejoins the scripted
                        # path in N decisions (8 = 2 s; one round did not help; see rollouts.py)

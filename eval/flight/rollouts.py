@@ -13,6 +13,12 @@ the `expert-labels` yardstick flies, and the state's current motion is the a_t t
 onboard: the predictor learns to produce the style's motion from the states its own motion leads to.
 Two rounds of these raised style success from 0.33 to 0.50 on 24 flight demos (README).
 
+Mixed rollouts (`mixed`, as the flight's mixed demos): the policy is shown a mixed demo and its style
+feature switches at the demo's segment; the flight is written as one single-style episode per segment of
+the scene's scripted camera, each later segment with the 7 states before it as history (not labelled).
+Those episodes start where the previous style left the drone (content of another style's start), the
+state a mixed demo's second style begins from, which single-style rollouts never show.
+
 `horizon` N ≥ 1: the label rejoins the scripted path. Drone at p_j, R_j; the scripted camera at p*, R*
 N decisions later: ω = log(R_jᵀ R*) / (N Δt) and v = R_jᵀ (p* - p_j) / |·| in the drone's camera frame
 (what the onboard chain applies from its current pose, docs/interface.md §3), s = the subject's screen
@@ -34,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from mimicam.core.jsonio import atomic_write_json
-from mimicam.datasets.geometry import STYLE_IDS
+from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
 from mimicam.datasets.labels import camera_motion_labels
 from mimicam.datasets.windows import EXPERT_KEY
 from mimicam.datasets.write import write_episodes_extra
@@ -43,6 +49,7 @@ from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
+from mimicam.models.style_extractor import SNIPPET_LENGTH
 
 #: seeds of rollout scenes start here (× 1000 + the run seed): never the flight evaluation's scenes
 SEED_OFFSET = 500
@@ -122,10 +129,9 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
                             fg=np.asarray(rec.fg), bg_motion=np.asarray(rec.bg_motion),
                             motion_in=np.asarray(rec.motion_in, float).reshape(-1, 7))
     D = len(rec.sampled)
-    style = STYLE_IDS[scene.styles[0]]
     data = {"observation.fg": np.asarray(rec.fg, np.float32),
             "observation.bg_motion": np.asarray(rec.bg_motion, np.float32),
-            "style": np.full(D, style, np.int64),
+            "style": segment_styles(scene, rec.sampled),
             "frame_valid": np.isfinite(arrays[EXPERT_KEY]).all(1) & np.isfinite(arrays["action.camera_motion"]).all(1)}
     data |= {k: np.nan_to_num(v, nan=0.0).astype(np.float32) for k, v in arrays.items()}
     off = np.linalg.norm(np.asarray(rec.positions)[rec.sampled] - np.asarray(expert_rec.positions)[rec.sampled], axis=1)
@@ -134,18 +140,54 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
     return data, summary
 
 
-def _rollout_job(job: tuple[int, str, int], ctx: dict[str, Any]):
-    """Rollout `job` = (n, style, i) of `run`: (clip id, style, per-decision arrays, summary)."""
-    n, style, i = job
+def segment_styles(scene, sampled: Sequence[int]) -> np.ndarray:
+    """Style id (D,) of each decision frame: that of the scripted camera's segment holding it."""
+    segs = scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
+    out = np.full(len(sampled), STYLE_IDS[segs[-1]["style"]], np.int64)
+    for j, k in enumerate(sampled):
+        for sg in segs:
+            if sg["start"] <= k < sg["end"]:
+                out[j] = STYLE_IDS[sg["style"]]
+                break
+    return out
+
+
+def split_by_style(data: dict[str, np.ndarray], history: int = SNIPPET_LENGTH - 1) -> list[dict[str, np.ndarray]]:
+    """A rollout's arrays (D, ...) cut into single-style runs; each run after the first keeps `history`
+    states before it, marked not valid (`frame_valid` False, their labels another style's)."""
+    style = data["style"]
+    cuts = [0] + [j for j in range(1, len(style)) if style[j] != style[j - 1]] + [len(style)]
+    out = []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        h = min(a, int(history))
+        part = {k: v[a - h:b].copy() for k, v in data.items()}
+        part["style"][:] = style[a]
+        part["frame_valid"][:h] = False
+        out.append(part)
+    return out
+
+
+def _rollout_job(job: tuple[int, tuple[str, ...], int], ctx: dict[str, Any]):
+    """Rollout `job` = (n, styles, i) of `run`: [(clip id, style, per-decision arrays)], summary; a mixed
+    rollout gives one single-style episode per segment (`split_by_style`)."""
+    n, styles, i = job
     base = ctx["seed"] * 1000 + SEED_OFFSET + 2 * n
-    args = (ctx["seconds"], ctx["width"], ctx["height"], ctx["fps"])
-    demo_scene = make_scene([style], base, *args, name=f"rollout demo {style} {i}", spec=ctx["spec"])
-    scene = make_scene([style], base + 1, *args, spec=ctx["spec"], name=f"rollout {style} {i}",
-                       avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
-    clip_id = f"rollout_{style}_{ctx['seed']}_{i}"
+    name = "+".join(styles)
+    secs = ctx["seconds"] if len(styles) == 1 else max(ctx["seconds"], ctx["mixed_seconds"])
+    args = (secs, ctx["width"], ctx["height"], ctx["fps"])
+    clip_id = f"rollout_{name}_{ctx['seed']}_{i}"
+    try:
+        demo_scene = make_scene(list(styles), base, *args, name=f"rollout demo {name} {i}", spec=ctx["spec"])
+        scene = make_scene(list(styles), base + 1, *args, spec=ctx["spec"], name=f"rollout {name} {i}",
+                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
+    except FlightError as e:  # a scene the scripted camera cannot fly: reported and skipped
+        return [], clip_id, {"skipped": str(e)}
     data, summ = rollout_episode(scene, demo_scene, ctx["models"], ctx["policy"], ctx["stride"], ctx["perception"],
                                  ctx["onboard"], ctx["horizon"], raw=Path(ctx["raw_dir"]) / f"{clip_id}.npz")
-    return clip_id, style, data, summ
+    parts = split_by_style(data) if len(styles) > 1 else [data]
+    eps = [(clip_id if len(parts) == 1 else f"{clip_id}_seg{k}", str(STYLE_NAMES[int(p["style"][0])]), p)
+           for k, p in enumerate(parts)]
+    return eps, clip_id, summ
 
 
 def write_rollouts(out_root: Path, episodes: list[tuple[str, str, dict[str, np.ndarray]]], fps: int,
@@ -182,13 +224,15 @@ def write_rollouts(out_root: Path, episodes: list[tuple[str, str, dict[str, np.n
 
 def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None, ckpt_root: str | None = None,
         out_root: str | None = None, styles: Sequence[str] | None = None, per_style: int = 4,
+        mixed: Sequence[Sequence[str]] | None = (), mixed_seconds: float = 4.0,
         policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
         seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
         seed: int = 0, perception: dict | None = None, onboard: dict | None = None, horizon: int = 4,
         repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1) -> dict[str, Any]:
     """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
     to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`).
-    `styles`, `perception`, `onboard` None: those of configs/eval/flight.yaml; `workers` > 1: rollouts
+    `mixed`: style combinations flown `per_style` times each as well (mixed demos, one episode per segment).
+    `styles`, `mixed`, `perception`, `onboard` None: those of configs/eval/flight.yaml; `workers` > 1: rollouts
     flown in that many processes (eval/flight/parallel.py), the same episodes."""
     from omegaconf import OmegaConf
 
@@ -196,6 +240,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
 
     flight = OmegaConf.load(FLIGHT_CONFIG)  # what the flight task flies, for what is not given
     styles = list(styles) if styles else list(flight.styles)
+    mixed = [list(m) for m in (flight.mixed if mixed is None else mixed)]
     perception = OmegaConf.to_container(flight.perception) if perception is None else perception
     onboard = OmegaConf.to_container(flight.onboard) if onboard is None else onboard
     run_dir = Path(run_dir)
@@ -211,18 +256,26 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
     ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(),
            "models": models, "policy": policy, "stride": stride, "perception": perception, "onboard": onboard,
-           "horizon": horizon, "raw_dir": str(out_dir / "raw")}
-    jobs = [(n, s, i) for n, (s, i) in enumerate((s, i) for s in styles for i in range(int(per_style)))]
+           "horizon": horizon, "raw_dir": str(out_dir / "raw"), "mixed_seconds": mixed_seconds}
+    kinds = [(s,) for s in styles] + [tuple(m) for m in mixed]
+    jobs = [(n, k, i) for n, (k, i) in enumerate((k, i) for k in kinds for i in range(int(per_style)))]
     episodes, summaries = [], {}
-    for clip_id, style, data, summ in map_jobs(partial(_rollout_job, ctx=ctx), jobs, workers, "rollouts", progress):
-        episodes.append((clip_id, style, data))
+    skipped = {}
+    for eps, clip_id, summ in map_jobs(partial(_rollout_job, ctx=ctx), jobs, workers, "rollouts", progress):
+        if "skipped" in summ:
+            skipped[clip_id] = summ["skipped"]
+            print(f"[rollouts] skipped {clip_id}: {summ['skipped']}")
+            continue
+        episodes.extend(eps)
         summaries[clip_id] = summ
+    if not episodes:
+        raise FlightError(f"no rollout could be flown: {skipped}")
     root = Path(out_root) if out_root else out_dir / "lerobot"
     write_rollouts(root, episodes, int(round(dataset_fps)), repo_id)
-    out = {"root": str(root), "episodes": len(episodes), "policy": policy, "models": list(models[policy]),
+    out = {"root": str(root), "episodes": len(episodes), "flights": len(jobs), "policy": policy, "models": list(models[policy]),
            "decisions": int(sum(s["decisions"] for s in summaries.values())),
            "mean_offset_m": float(np.mean([s["mean_offset_m"] for s in summaries.values()])),
-           "clips": summaries}
+           "clips": summaries, "skipped": skipped}
     atomic_write_json(out_dir / "metrics.json", out)
     print(f"[rollouts] {len(episodes)} episodes, {out['decisions']} labelled states, mean offset from the "
           f"scripted camera {out['mean_offset_m']:.2f} m -> {root}")

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mimicam.datasets.windows import EXPERT_KEY, Episode, MotionData
-from mimicam.eval.flight.rollouts import relabel
+from mimicam.eval.flight.rollouts import relabel, split_by_style
 from mimicam.eval.flight.rollouts import run as rollouts_run
 from mimicam.eval.flight.sim import FlightError, FlightRecord
 from mimicam.train.data import rollouts
@@ -144,3 +144,33 @@ def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp
 def test_rollouts_refuse_a_model_free_policy(tmp_path):
     with pytest.raises(FlightError, match="learned policy"):
         rollouts_run(run_dir=tmp_path, policy="follow", progress=False)
+
+
+def test_a_mixed_rollout_splits_into_single_style_episodes_with_unlabelled_history():
+    D = 20
+    style = np.array([2] * 12 + [3] * 8)  # follow, then orbiting from decision 12
+    data = {"style": style, "frame_valid": np.ones(D, bool), "observation.fg": np.arange(D, dtype=np.float32)[:, None]}
+    first, second = split_by_style(data, history=7)
+    assert first["style"].tolist() == [2] * 12 and first["frame_valid"].all()
+    # the orbit episode starts 7 follow states early: its first snippet ends at the switch
+    assert len(second["style"]) == 15 and (second["style"] == 3).all()
+    assert second["observation.fg"][:, 0].tolist() == list(range(5, 20))
+    assert second["frame_valid"].tolist() == [False] * 7 + [True] * 8
+    assert data["frame_valid"].all()  # the input is not changed
+    # one style: one episode, unchanged
+    (only,) = split_by_style({k: v[:12] for k, v in data.items()})
+    assert only["style"].tolist() == [2] * 12 and only["frame_valid"].all()
+
+
+def test_rollouts_task_writes_a_mixed_flight_as_one_episode_per_segment(flight_models, tmp_path):
+    out = rollouts_run(run_dir=tmp_path, styles=["follow"], mixed=[["follow", "orbiting"]], per_style=1, horizon=0,
+                       style_ckpt=flight_models["style"], motion_ckpt=flight_models["motion"], seconds=5.0,
+                       width=160, height=120, progress=False)
+    assert out["flights"] == 2 and out["episodes"] == 3 and not out["skipped"]
+    eps = rollouts([out["root"]])
+    assert [e.clip_id.split("@")[0] for e in eps] == ["rollout_follow_0_0", "rollout_follow+orbiting_0_0_seg0",
+                                                      "rollout_follow+orbiting_0_0_seg1"]
+    assert [e.single_style for e in eps] == [2, 2, 3]
+    orbit = eps[2]
+    assert not orbit.data["frame_valid"][:7].any() and orbit.data["frame_valid"][7:-1].all()
+    assert eps[1].length + orbit.length - 7 == 21  # 5 s at 12 Hz: 61 frames, a decision every 3rd
