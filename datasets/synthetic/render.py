@@ -215,12 +215,31 @@ def _in_view(obj: SceneObject, K, R, t, W, H) -> bool:
     return True
 
 
+def _may_reach(obj: SceneObject, K, R, t, box) -> bool:
+    """False when the object's bounding sphere, wholly in front of the camera, projects outside the
+    pixel box (x, y, w, h) (a conservative test: x/z over the sphere's bounding box)."""
+    centre, r = obj._sphere  # set by _in_view
+    x, y, z = (centre - t) @ R
+    if z - r <= NEAR:
+        return True
+    for c, f, k, lo, n in ((x, K[0, 0], K[0, 2], box[0], box[2]), (y, K[1, 1], K[1, 2], box[1], box[3])):
+        a = k + f * min((c - r) / (z - r), (c - r) / (z + r))
+        b = k + f * max((c + r) / (z - r), (c + r) / (z + r))
+        if b < lo - 2 or a > lo + n + 2:
+            return False
+    return True
+
+
 _FLAT_PX = 10        # faces smaller than this (pixels) are filled with the texture's mean colour
 
 
-def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
-    W, H = img.shape[1], img.shape[0]
+def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None, within=None):
+    """Draw `obj` into `img` and cut it from `mask`; `img` None: the cut only (a GT-only frame), of the
+    faces that reach the box `within` (x, y, w, h: where the mask is set)."""
+    H, W = (img if img is not None else mask).shape[:2]
     if not _in_view(obj, K, R, t, W, H):
+        return
+    if img is None and within is not None and not _may_reach(obj, K, R, t, within):
         return
     bases, mean_col = _object_cache(obj)
     cam_side = obj.normals @ t - obj.offsets                        # > 0: face looks at the camera
@@ -236,6 +255,13 @@ def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
         x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
         x1, y1 = min(int(hi[0]) + 2, W), min(int(hi[1]) + 2, H)
         if x1 <= x0 or y1 <= y0:
+            continue
+        if img is None:
+            if within is not None and (x1 <= within[0] or y1 <= within[1] or x0 >= within[0] + within[2]
+                                       or y0 >= within[1] + within[3]):
+                continue
+            cv2.fillConvexPoly(mask[y0:y1, x0:x1], np.round((uv - (x0, y0)) * (1 << _SHIFT)).astype(np.int32), 0,
+                               cv2.LINE_8, _SHIFT)
             continue
         n = obj.normals[fi]
         shade = world.ambient + (1 - world.ambient) * max(0.0, float(n @ world.light_dir))
@@ -261,30 +287,55 @@ def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None):
             cv2.fillConvexPoly(mask[y0:y1, x0:x1], poly, 0, cv2.LINE_8, _SHIFT)
 
 
-def _separates(obj: SceneObject, t: np.ndarray, point: np.ndarray) -> bool:
-    """True when a face plane of the object has the camera outside and `point` inside: the object
-    lies between them (drawn after the subject)."""
-    cam = obj.normals @ t - obj.offsets
-    pt = obj.normals @ point - obj.offsets
-    return bool(np.any((cam > 0) & (pt < 0)))
+class _Faces:
+    """Every face plane of a list of objects stacked (F, 3) / (F,), `starts` the first face of each
+    object, and the objects' centres (n, 3): the per-frame tests run once over all objects."""
+
+    def __init__(self, objects: list[SceneObject]):
+        self.objects = list(objects)
+        self.normals = np.concatenate([o.normals for o in objects]) if objects else np.zeros((0, 3))
+        self.offsets = np.concatenate([o.offsets for o in objects]) if objects else np.zeros(0)
+        self.starts = np.cumsum([0] + [len(o.offsets) for o in objects[:-1]]).astype(np.intp)
+        self.centres = np.stack([o.centre for o in objects]) if objects else np.zeros((0, 3))
+
+    @staticmethod
+    def of(objects: list[SceneObject]) -> "_Faces":
+        """The stack of `objects`, cached while the list holds the same objects."""
+        key = tuple(id(o) for o in objects)
+        cache = _Faces._cache
+        if cache is None or cache[0] != key:
+            cache = _Faces._cache = (key, _Faces(objects))
+        return cache[1]
+
+    _cache: tuple | None = None
+
+
+def _separating(faces: _Faces, t: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(n,) bool per object: a face plane has the camera outside and `point` inside: the object lies
+    between them (drawn after the subject)."""
+    if not faces.objects:
+        return np.zeros(0, bool)
+    cam = faces.normals @ t - faces.offsets
+    pt = faces.normals @ point - faces.offsets
+    return np.logical_or.reduceat((cam > 0) & (pt < 0), faces.starts)
 
 
 def occluded(objects: list[SceneObject], t: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(N,) bool: the segment camera → point crosses one of the convex objects (Cyrus-Beck)."""
     points = np.atleast_2d(points)
-    out = np.zeros(len(points), bool)
+    if not objects:
+        return np.zeros(len(points), bool)
+    faces = _Faces.of(objects)
     d = points - t                                                  # (N, 3)
-    for obj in objects:
-        num = obj.offsets[None, :] - (obj.normals @ t)[None, :]     # (1, F)
-        den = d @ obj.normals.T                                     # (N, F)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = num / den
-        enter = np.where(den < 0, s, -np.inf).max(1)
-        exit_ = np.where(den > 0, s, np.inf).min(1)
-        parallel_out = ((np.abs(den) < 1e-12) & (num < 0)).any(1)
-        hit = (enter <= exit_) & (enter < 1 - 1e-6) & (exit_ > 1e-6) & ~parallel_out
-        out |= hit
-    return out
+    num = faces.offsets[None, :] - (faces.normals @ t)[None, :]     # (1, F)
+    den = d @ faces.normals.T                                       # (N, F)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = num / den
+    enter = np.maximum.reduceat(np.where(den < 0, s, -np.inf), faces.starts, axis=1)  # (N, n)
+    exit_ = np.minimum.reduceat(np.where(den > 0, s, np.inf), faces.starts, axis=1)
+    parallel_out = np.logical_or.reduceat((np.abs(den) < 1e-12) & (num < 0), faces.starts, axis=1)
+    hit = (enter <= exit_) & (enter < 1 - 1e-6) & (exit_ > 1e-6) & ~parallel_out
+    return hit.any(1)
 
 
 def _subject_primitives(body: np.ndarray, look: SubjectLook):
@@ -341,9 +392,11 @@ def _draw_subject(img, mask, body, look: SubjectLook, world: World, K, R, t):
         hi = tuple(min(255.0, float(c) * (0.8 + 0.4 * amb)) for c in col)
         outline = np.concatenate([uv[i] + rad[i] * _CIRCLE for i in range(len(uv))])
         hull = cv2.convexHull(np.round(outline * (1 << _SHIFT)).astype(np.int32))
-        cv2.fillConvexPoly(img, hull, base, cv2.LINE_AA, _SHIFT)
         if mask is not None:
             cv2.fillConvexPoly(mask, hull, 255, cv2.LINE_8, _SHIFT)
+        if img is None:  # the silhouette only
+            continue
+        cv2.fillConvexPoly(img, hull, base, cv2.LINE_AA, _SHIFT)
         # highlight on the lit side: a thinner copy shifted towards the light
         inner = np.concatenate([uv[i] + 0.3 * rad[i] * ld + 0.55 * rad[i] * _CIRCLE for i in range(len(uv))])
         hull2 = cv2.convexHull(np.round(inner * (1 << _SHIFT)).astype(np.int32))
@@ -376,25 +429,31 @@ def render_frame(world: World, body: np.ndarray, K: np.ndarray, R_c2w: np.ndarra
     img = np.zeros((H, W, 3), np.uint8) if gt_only else _background(world, K, R, t, size)
     mask = np.zeros((H, W), np.uint8)
     centre = body[:13].mean(0)
-    order = sorted(world.objects, key=lambda o: -float(np.linalg.norm(o.centre - t)))
-    front = [o for o in order if _separates(o, t, centre)]
-    for o in order:
-        if not gt_only and not any(o is f for f in front):
-            _draw_object(img, o, world, K, R, t)
+    faces = _Faces.of(world.objects)
+    far_first = np.argsort(-np.linalg.norm(faces.centres - t, axis=1), kind="stable")
+    between = _separating(faces, t, centre)
+    front = [world.objects[i] for i in far_first if between[i]]
+    if not gt_only:
+        for i in far_first:
+            if not between[i]:
+                _draw_object(img, world.objects[i], world, K, R, t)
     d_subject = float(np.linalg.norm(centre - t))
     near = [(b, lk) for b, lk in others if np.linalg.norm(b[:13].mean(0) - t) < d_subject]
     for b, lk in sorted(others, key=lambda o: -float(np.linalg.norm(o[0][:13].mean(0) - t))):
         if not gt_only and not any(b is n for n, _ in near):
             _draw_subject(img, None, b, lk, world, K, R, t)
-    _draw_subject(img, mask, body, look, world, K, R, t)
+    _draw_subject(None if gt_only else img, mask, body, look, world, K, R, t)
     people = None
     if near:  # nearer people hide the subject: off its silhouette, and its keypoints behind them
         people = np.zeros_like(mask)
         for b, lk in sorted(near, key=lambda o: -float(np.linalg.norm(o[0][:13].mean(0) - t))):
-            _draw_subject(img, people, b, lk, world, K, R, t)
+            _draw_subject(None if gt_only else img, people, b, lk, world, K, R, t)
         mask[people > 0] = 0
+    within = cv2.boundingRect(mask) if gt_only else None
     for o in front:
-        _draw_object(img, o, world, K, R, t, mask)
+        if within is not None and within[2] == 0:
+            break  # nothing left to cut
+        _draw_object(None if gt_only else img, o, world, K, R, t, mask, within)
     kp = body[:13]
     uv, z = project(kp, K, R, t)                                    # (13, 2), (13,)
     in_front = z > NEAR

@@ -105,3 +105,25 @@ def test_ground_texture_has_features():
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     corners = cv2.goodFeaturesToTrack(grey, 2000, 0.01, 4)
     assert corners is not None and len(corners) > 300
+
+
+def test_gt_only_frames_have_the_full_renders_ground_truth():
+    """The flight renders only the silhouette between decisions: its GT must be the full render's, with
+    walls half over the subject, in front of it, behind it and away from it."""
+    w, m = _scene()
+    c = m.centre()[0]
+    tex = np.full((64, 64, 3), 128, np.uint8)
+    w.objects = [box_object("box", (c[0] + 3.0, c[1]), (0.4, 0.6, 1.2), 0.0, tex, 0.01),  # half over it
+                 box_object("box", (c[0] - 3.0, c[1]), (0.4, 3.0, 3.0), 0.0, tex, 0.01),        # behind it
+                 box_object("box", (c[0] + 2.0, c[1] + 6.0), (1.0, 1.0, 2.0), 0.3, tex, 0.01)]  # elsewhere
+    covered = 0
+    for offset in ([6.0, 0.0, 0.5], [6.0, 1.0, 1.5], [5.0, -2.0, 0.8], [-6.0, 0.5, 1.0]):
+        K, R, eye = _camera(m, offset)
+        _, full = render_frame(w, m.body[0], K, R, eye)
+        img, gt = render_frame(w, m.body[0], K, R, eye, gt_only=True)
+        assert img is None
+        for f in ("keypoints2d", "depth", "in_frame", "visible", "bbox_xywh"):
+            np.testing.assert_array_equal(getattr(gt, f), getattr(full, f))
+        assert gt.silhouette_pixels == full.silhouette_pixels
+        covered += int(0 < (~full.visible).sum() < 13)
+    assert covered >= 1  # at least one view has the subject partly hidden
