@@ -7,8 +7,11 @@ through a homography and test rays against them for keypoint occlusion.
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -47,11 +50,49 @@ def _jitter(rng, c, amount=18):
     return np.clip(np.asarray(c, float) + rng.uniform(-amount, amount, 3), 0, 255)
 
 
+#: where ground textures are kept between processes (`MIMICAM_CACHE`, empty: no disk cache)
+CACHE_ENV = "MIMICAM_CACHE"
+_SOURCE = hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:12]  # any edit here makes new textures
+
+
+def material_cache_dir() -> Path | None:
+    """The disk cache of ground textures: $MIMICAM_CACHE/materials (default ~/.cache/mimicam); None when
+    the variable is set empty."""
+    root = os.environ.get(CACHE_ENV)
+    if root == "":
+        return None
+    return (Path(root) if root else Path.home() / ".cache" / "mimicam") / "materials"
+
+
 @lru_cache(maxsize=16)
 def cached_material(material: str, variant: int, size: int, texel: float) -> np.ndarray:
-    """Ground texture of (material, variant): a pure function of its arguments, cached per process
-    (making a 2048² texture takes ~0.5 s; clips draw one of a few variants)."""
-    img = material_texture(np.random.default_rng([variant, ALL_MATERIALS.index(material)]), material, size, texel)
+    """Ground texture of (material, variant): a pure function of its arguments and of this file, cached
+    per process and on disk (`material_cache_dir`): making a 2048² texture takes ~1 s, and every scene
+    of every worker process draws two of a few variants."""
+    folder = material_cache_dir()
+    path = None if folder is None else folder / f"{material}_{variant}_{size}_{texel:g}_{_SOURCE}.npy"
+    img = None
+    if path is not None and path.is_file():
+        try:
+            img = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):  # a damaged file: made again below
+            img = None
+        if img is not None and (img.shape != (size, size, 3) or img.dtype != np.uint8):
+            img = None
+    if img is None:
+        img = material_texture(np.random.default_rng([variant, ALL_MATERIALS.index(material)]), material, size, texel)
+        if path is not None:
+            try:  # atomic: a reader never sees half a file; a cache that cannot be written is only slower
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+                with open(tmp, "wb") as f:
+                    np.save(f, img, allow_pickle=False)
+                os.replace(tmp, path)
+                for old in folder.glob(f"{material}_{variant}_{size}_{texel:g}_*.npy"):
+                    if old != path:  # made by an earlier version of this file
+                        old.unlink(missing_ok=True)
+            except OSError:
+                pass
     img.setflags(write=False)
     return img
 
