@@ -424,9 +424,10 @@ class MotionData(WindowSet):
                  pairs_per_clip: int = 2, flip: bool = True, seed: int = 0,
                  motion_key: str = "action.camera_motion", demos: list[Episode] | None = None,
                  snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE,
-                 target_key: str = EXPERT_KEY):
+                 target_key: str = EXPERT_KEY, rollout_pairs: int | None = None):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
-        same episodes; e.g. validation clips as content with training clips as demos)."""
+        same episodes; e.g. validation clips as content with training clips as demos). `rollout_pairs`:
+        demos per content clip that has its own targets (a rollout; None: `pairs_per_clip`)."""
         rng = np.random.default_rng(seed)
 
         flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
@@ -459,13 +460,14 @@ class MotionData(WindowSet):
             partners = [e for e in by_style.get(content.single_style, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
             if not partners:
                 continue
-            for j in rng.choice(len(partners), min(pairs_per_clip, len(partners)), replace=False):
+            # target of the state at t: the next flown motion, or a rollout's own label of that state
+            own = target_key in content.data
+            n_pairs = pairs_per_clip if not own or rollout_pairs is None else int(rollout_pairs)
+            for j in rng.choice(len(partners), min(n_pairs, len(partners)), replace=False):
                 style = partners[int(j)]
                 ce, se = embeddings[content.clip_id], embeddings[style.clip_id]
                 match = matched_index(match_videos(ce["fg"], ce["bg"], se["fg"], se["bg"]), len(ce["fg"]))
                 mc, ms = content.data[motion_key], style.data[motion_key]
-                # target of the state at t: the next flown motion, or a rollout's own label of that state
-                own = target_key in content.data
                 target = content.data[target_key] if own else mc[1:]
                 ok = content.data["frame_valid"] if own and "frame_valid" in content.data else np.ones(len(mc), bool)
                 for a, b in enumerate(match.tolist()):
@@ -496,15 +498,17 @@ class MotionData(WindowSet):
 
 def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
                      window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
-                     root: str | Path = "", extra_content: Sequence[Episode] = ()) -> dict[str, MotionData]:
+                     root: str | Path = "", extra_content: Sequence[Episode] = (),
+                     rollout_pairs: int | None = None) -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
     and the validation + training clips of its style as demos (a style rarely has two val clips).
     Falls back to validating on the training pairs, with a warning, when there are no val clips.
     `embeddings` must hold the training clips' mirrored copies when `flip`. `extra_content`: clips that are
-    training content only, never demos (DAgger rollouts)."""
+    training content only, never demos (DAgger rollouts), each paired with `rollout_pairs` demos (None:
+    `pairs_per_clip`)."""
     extra = list(extra_content)
     train_set = MotionData.from_spec(train + extra, embeddings, window_spec, pairs_per_clip=pairs_per_clip,
-                                     flip=flip, seed=seed, demos=train if extra else None)
+                                     flip=flip, seed=seed, demos=train if extra else None, rollout_pairs=rollout_pairs)
     try:
         val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
                                        seed=seed, demos=val + train)

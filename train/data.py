@@ -114,7 +114,7 @@ def rollouts(roots: Sequence[str], exclude_styles: Sequence[int] = ()) -> list[W
 
 def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
            flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = (),
-           extra_roots: Sequence[str] = ()) -> dict[str, Any]:
+           extra_roots: Sequence[str] = (), rollout_pairs: int | None = None) -> dict[str, Any]:
     """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
     length / stride from the predictor's window_spec (they must be the extractor's). `extra_roots`: DAgger
     rollout datasets whose states join the training content (their demos stay the dataset's clips)."""
@@ -127,4 +127,5 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     train, val = _episodes(root, repo_id, keys, exclude_styles)
     extra = rollouts(extra_roots, exclude_styles)
     embeddings = style_embeddings(style_model, train + extra, flip) | style_embeddings(style_model, val, flip=False)
-    return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra)
+    return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
+                              rollout_pairs)

@@ -13,6 +13,7 @@ recipe:
     flip: true
     seed: ${seed}
     extra_roots: []   # DAgger rollout datasets (mimicam-eval task=rollouts) as extra training content
+    rollout_pairs: null   # demos per rollout content clip (null: pairs_per_clip): the weight of the rollouts' states
 train:
   optimizer:
     lr: 1.0e-3

@@ -120,6 +120,10 @@ def test_motion_pairs_take_rollout_targets_and_never_use_rollouts_as_demos():
     assert bool((both.tensors["style_motion_next"].abs() < 50).all())
     # the invalid state (frame 11 = last frame of snippet 1) gives no pair
     assert len(new) == len(extra) * (S - 1 - 1)  # the last snippet has no next step; snippet 1 is invalid
+    # rollout_pairs: each rollout paired with more demos (their states weigh more), the dataset's pairs kept
+    more = MotionData(train + extra, emb, pairs_per_clip=1, flip=False, seed=0, demos=train, rollout_pairs=2)
+    torch.testing.assert_close(more.tensors["motion"][:nb], base.tensors["motion"])
+    assert len(more.tensors["motion"]) - nb == 2 * len(new)
 
 
 def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp_path):
