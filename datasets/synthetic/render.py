@@ -245,12 +245,20 @@ def _draw_object(img, obj: SceneObject, world: World, K, R, t, mask=None, within
     cam_side = obj.normals @ t - obj.offsets                        # > 0: face looks at the camera
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     KRt = K @ R.T
+    vc = (obj.vertices - t) @ R                                     # (V, 3) camera frame
+    front = vc[:, 2] >= NEAR
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vuv = vc[:, :2] / vc[:, 2:3] * (fx, fy) + (cx, cy)          # (V, 2), used where all of a face is in front
     for fi in np.nonzero(cam_side > 1e-9)[0]:
-        P = obj.vertices[obj.faces[fi]]                             # (n, 3)
-        pc = _clip_near((P - t) @ R)
-        if len(pc) < 3:
-            continue
-        uv = pc[:, :2] / pc[:, 2:3] * (fx, fy) + (cx, cy)
+        f = obj.faces[fi]
+        P = obj.vertices[f]                                         # (n, 3)
+        if front[f].all():
+            uv = vuv[f]
+        else:
+            pc = _clip_near(vc[f])
+            if len(pc) < 3:
+                continue
+            uv = pc[:, :2] / pc[:, 2:3] * (fx, fy) + (cx, cy)
         lo, hi = uv.min(0), uv.max(0)
         x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
         x1, y1 = min(int(hi[0]) + 2, W), min(int(hi[1]) + 2, H)
