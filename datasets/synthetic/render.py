@@ -299,6 +299,8 @@ class _Faces:
     """Every face plane of a list of objects stacked (F, 3) / (F,), `starts` the first face of each
     object, and the objects' centres (n, 3): the per-frame tests run once over all objects."""
 
+    _cache: tuple | None = None  # (object ids, stack) of the last list; the stack holds the objects, so ids stay theirs
+
     def __init__(self, objects: list[SceneObject]):
         self.objects = list(objects)
         self.normals = np.concatenate([o.normals for o in objects]) if objects else np.zeros((0, 3))
@@ -314,8 +316,6 @@ class _Faces:
         if cache is None or cache[0] != key:
             cache = _Faces._cache = (key, _Faces(objects))
         return cache[1]
-
-    _cache: tuple | None = None
 
 
 def _separating(faces: _Faces, t: np.ndarray, point: np.ndarray) -> np.ndarray:
