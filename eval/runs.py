@@ -187,10 +187,10 @@ def planner_specs(mn: Sequence[Sequence[int]], seeds: int | Sequence[int], root:
             for m, n in mn for s in _seeds(seeds)]
 
 
-
 #: the flight's learned policy -> the eval key that gives its motion predictor (eval/flight/models.py)
 FLIGHT_MOTION_ARGS = {"proposed": "motion_ckpt", "duan": "duan_ckpt", "dagger": "dagger_ckpt",
                       "literal": "literal_ckpt"}
+
 
 def flight_specs(cfg: dict[str, Any]) -> list[RunSpec]:
     """The closed-loop flight's models when not given as files: FG+BG+Att seed 0 and its predictors."""

@@ -197,12 +197,18 @@ def _object_cache(obj: SceneObject):
     return c
 
 
-def _in_view(obj: SceneObject, K, R, t, W, H) -> bool:
-    """Bounding-sphere test against the view frustum."""
+def _bounding_sphere(obj: SceneObject) -> tuple[np.ndarray, float]:
+    """(centre (3,), radius) of the object's vertices, cached on the object."""
     c = getattr(obj, "_sphere", None)
     if c is None:
         centre = obj.vertices.mean(0)
         c = obj._sphere = (centre, float(np.linalg.norm(obj.vertices - centre, axis=1).max()))
+    return c
+
+
+def _in_view(obj: SceneObject, K, R, t, W, H) -> bool:
+    """Bounding-sphere test against the view frustum."""
+    c = _bounding_sphere(obj)
     pc = (c[0] - t) @ R
     r = c[1]
     if pc[2] + r < NEAR:
@@ -218,7 +224,7 @@ def _in_view(obj: SceneObject, K, R, t, W, H) -> bool:
 def _may_reach(obj: SceneObject, K, R, t, box) -> bool:
     """False when the object's bounding sphere, wholly in front of the camera, projects outside the
     pixel box (x, y, w, h) (a conservative test: x/z over the sphere's bounding box)."""
-    centre, r = obj._sphere  # set by _in_view
+    centre, r = _bounding_sphere(obj)
     x, y, z = (centre - t) @ R
     if z - r <= NEAR:
         return True

@@ -52,7 +52,12 @@ def _jitter(rng, c, amount=18):
 
 #: where ground textures are kept between processes (`MIMICAM_CACHE`, empty: no disk cache)
 CACHE_ENV = "MIMICAM_CACHE"
-_SOURCE = hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:12]  # any edit here makes new textures
+
+
+@lru_cache(maxsize=1)
+def _source_hash() -> str:
+    """Of this file: any edit here makes new textures."""
+    return hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:12]
 
 
 def material_cache_dir() -> Path | None:
@@ -70,7 +75,7 @@ def cached_material(material: str, variant: int, size: int, texel: float) -> np.
     per process and on disk (`material_cache_dir`): making a 2048² texture takes ~1 s, and every scene
     of every worker process draws two of a few variants."""
     folder = material_cache_dir()
-    path = None if folder is None else folder / f"{material}_{variant}_{size}_{texel:g}_{_SOURCE}.npy"
+    path = None if folder is None else folder / f"{material}_{variant}_{size}_{texel:g}_{_source_hash()}.npy"
     img = None
     if path is not None and path.is_file():
         try:

@@ -17,13 +17,11 @@ from typing import Any
 
 from mimicam.eval.flight.fly import LEARNED
 from mimicam.eval.flight.sim import FlightError
-from mimicam.eval.runs import FLIGHT_MOTION_ARGS
+from mimicam.eval.runs import FLIGHT_MOTION_ARGS as MOTION_ARGS  # policy -> the eval key of its predictor
 
 STYLE_VARIANT = "fg_bg_att"
 #: policy -> motion predictor variant
 MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "literal": "literal"}
-#: policy -> the eval key that gives its motion predictor
-MOTION_ARGS = FLIGHT_MOTION_ARGS
 
 
 def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:

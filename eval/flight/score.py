@@ -32,6 +32,7 @@ from mimicam.datasets.synthetic.style_tests import (
     subject_frame_path,
 )
 from mimicam.eval.flight.sim import FlightRecord
+from mimicam.eval.metrics import bootstrap_compare
 from mimicam.models.style_extractor import SNIPPET_LENGTH
 
 METRIC_KEYS = ("position_error_px", "size_error", "orientation_error_deg", "flow_epe", "bg_epe_px",
@@ -184,8 +185,6 @@ def compare_policies(scored: dict[str, dict[str, dict[str, Any]]], pairs=COMPARE
     """Paired 95 % bootstrap over demos (eval/metrics.bootstrap_compare) of `a` minus `b` for each (a, b)
     in `pairs` that both flew every demo with the imitation score: [{"policy_a", "policy_b", "key", and the
     comparison: "a" / "b" their means, "diff", "ci", "verdict", ...}]."""
-    from mimicam.eval.metrics import bootstrap_compare
-
     out = []
     for a, b in pairs:
         rows = [(per[a], per[b]) for per in scored.values()

@@ -164,7 +164,7 @@ def test_safety_sphere_is_never_entered_the_approach_rises_over_it(tmp_path):
     assert np.linalg.norm(path - subject, axis=1).min() >= radius - 1e-6
 
 
-def testlift_over_sphere_known_answers():
+def test_lift_over_sphere_known_answers():
     subject = np.array([0.0, 0.0, 1.0])
     assert lift_over_sphere(np.array([3.0, 0.0, 1.0]), subject, 2.0) is None  # outside: kept
     up = lift_over_sphere(np.array([1.2, 0.0, 1.0]), subject, 2.0)  # 1.2 m off: raised by sqrt(4 - 1.44)
