@@ -34,6 +34,10 @@ from mimicam.datasets.geometry import NUM_KEYPOINTS
 # 13-14 knees, 15-16 ankles (subject's left first); our keypoints 3..12 straight from one each
 _COCO_DIRECT = [5, 6, 7, 8, 9, 10, 13, 14, 15, 16]
 
+# a hinted search runs the tiles within this many hint heights of the hint's centre: candidates must lie
+# within one height of it (`_pick_start`), and their duplicates NMS compares them with within about two more
+HINT_REACH = 3.0
+
 # how a frame's box was found (`found_by`, shared with the mediapipe backend's codes 0-3)
 FOUND_SEARCH, FOUND_CROP, FOUND_COAST = 4, 5, 6
 
@@ -219,18 +223,23 @@ class SubjectTracker:
         return float(np.sum(np.sqrt(h * self.hist)))
 
     # -- searches
-    def search(self, bgr: np.ndarray, full: bool = False) -> dict[str, np.ndarray]:
+    def search(self, bgr: np.ndarray, full: bool = False, near: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Detections over the whole frame in tiles; the centre tile first, alone if it is convincing
-        (unless `full`)."""
+        (unless `full`). `near` (a box): only the tiles that reach within `HINT_REACH` of its heights of
+        its centre (a detection's centre lies in its tile; the reach also covers the duplicates NMS
+        weighs against a candidate)."""
         H, W = bgr.shape[:2]
         tile = max(32.0, self.search_tile * H)
         centre = self.det.detect(bgr, (W - tile) / 2, (H - tile) / 2, tile, self.search_imgsz)
         if not full and len(centre["conf"]) and centre["conf"].max() >= self.search_stop_conf:
             return centre
         t = int(round(tile))
-        dets = [centre] + [self.det.detect(bgr, x, y, t, self.search_imgsz)
-                           for y in tile_origins(H, t, self.search_overlap)
-                           for x in tile_origins(W, t, self.search_overlap)]
+        origins = [(x, y) for y in tile_origins(H, t, self.search_overlap) for x in tile_origins(W, t, self.search_overlap)]
+        if near is not None:
+            c, r = _centre(near), HINT_REACH * max(float(near[3]), 4.0)
+            origins = [(x, y) for x, y in origins
+                       if np.hypot(np.clip(c[0], x, x + t) - c[0], np.clip(c[1], y, y + t) - c[1]) <= r]
+        dets = [centre] + [self.det.detect(bgr, x, y, t, self.search_imgsz) for x, y in origins]
         return _nms(_concat(dets))
 
     def crop_side(self, h: float) -> float:
@@ -291,7 +300,7 @@ class SubjectTracker:
         pick, d, how = None, None, 0
         if hint is not None and (self.box is None or np.linalg.norm(_centre(self.box) - _centre(hint)) > hint[3] / 2):
             self.box, self.vel, self.hist, self.last, self.misses = None, np.zeros(2), None, None, 0
-            d = self.search(bgr, full=True)
+            d = self.search(bgr, full=True, near=np.asarray(hint, float))
             pick, how = self._pick_start(bgr, d, hint=hint), FOUND_SEARCH
             pred = None
         elif self.box is not None:

@@ -16,7 +16,13 @@ from mimicam.datasets.perception import (
     frame_ranges,
     load_annotation,
 )
-from mimicam.datasets.person_tracking import coco_to_keypoints, lift_keypoints, tile_origins
+from mimicam.datasets.person_tracking import (
+    HINT_REACH,
+    SubjectTracker,
+    coco_to_keypoints,
+    lift_keypoints,
+    tile_origins,
+)
 from mimicam.datasets.pipeline import ClipRef, ClipRejected, load_npz
 from mimicam.datasets.sources import IngestStage, discover_clips
 
@@ -39,6 +45,44 @@ def test_detection_accuracy_counts_correct_iou_and_switches():
     assert acc["failed_frames"] == [3, 4, 5] and acc["id_switches"] == 1 and acc["found_unannotated"] == 1
     assert acc["iou_median"] == pytest.approx(np.median([1, 1, 200 / 1400, 0, 0, 1]), abs=1e-3)
     assert frame_ranges([1, 2, 3, 7, 9, 10]) == "1-3, 7, 9-10"
+
+
+class _Squares:
+    """A detector stand-in: records each call's square and finds one person at `person` (xywh) when the
+    square holds its centre."""
+
+    def __init__(self, person):
+        self.person, self.squares = np.asarray(person, float), []
+
+    def detect(self, bgr, x0, y0, side, imgsz):
+        self.squares.append((x0, y0, side))
+        c = self.person[:2] + self.person[2:] / 2
+        hit = x0 <= c[0] < x0 + side and y0 <= c[1] < y0 + side
+        n = int(hit)
+        return {"box": np.tile(self.person, (n, 1)), "conf": np.full(n, 0.9), "kp": np.zeros((n, 17, 2)),
+                "kp_conf": np.zeros((n, 17))}
+
+
+def test_hinted_start_searches_only_the_tiles_near_the_hint():
+    """A hint in the top-left corner of a 1280x720 frame: the start runs the centre tile and the tiles
+    within HINT_REACH hint heights of it, not all 15, and still finds the person; a search without a
+    hint covers the whole frame."""
+    person = np.array([100.0, 80.0, 20.0, 50.0])
+    bgr = np.zeros((720, 1280, 3), np.uint8)
+    det = _Squares(person)
+    tr = SubjectTracker(det)
+    out = tr(bgr, hint=person)
+    assert out["found"] and np.allclose(out["box"], person)
+    t = int(round(tr.search_tile * 720))
+    every = [(x, y) for y in tile_origins(720, t, tr.search_overlap) for x in tile_origins(1280, t, tr.search_overlap)]
+    searched = det.squares[1:]  # after the centre tile
+    c, r = person[:2] + person[2:] / 2, HINT_REACH * person[3]
+    assert 0 < len(searched) < len(every) == 15
+    for x, y, side in searched:
+        assert np.hypot(np.clip(c[0], x, x + side) - c[0], np.clip(c[1], y, y + side) - c[1]) <= r
+    det.squares.clear()
+    tr.search(bgr, full=True)
+    assert len(det.squares) == 1 + len(every)
 
 
 def test_annotation_file_found_and_parsed(tmp_path):
