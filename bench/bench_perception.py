@@ -9,8 +9,8 @@ to `--size` (cubic, JPEG 95; the annotation scaled alike; default: the stored fi
 build_folder defaults (4 fps, 640x480), then perceived by each backend with its config
 (configs/dataset/stages/perception_<backend>.yaml) on one thread. Prints, per clip and backend: wall
 and CPU ms per sampled frame (source decoding included; the yolo model loads once, on the first
-clip), found & correct, IoU median, id switches,
-then the yolo / mediapipe time ratio.
+clip), CPU ms per source frame (the clip's frames, of which the 4 fps ingest keeps about 4 in 10 at
+10 fps), found & correct, IoU median, id switches, then the yolo / mediapipe time ratio.
 """
 
 from __future__ import annotations
@@ -99,23 +99,25 @@ def main() -> None:
                 wall, cpu = time.perf_counter() - t, time.process_time() - c
                 acc = detection_rows(b, [clip])[0]
                 n = acc["annotated"]
+                n_src = len(list((tmp / "src" / name / "frames").glob("*.jpg")))
                 rows.append((name, backend, status, 1e3 * wall / max(out.get("frames", n), 1),
                              1e3 * cpu / max(out.get("frames", n), 1), acc["found_correct"], acc["iou_median"],
-                             acc["id_switches"], n))
+                             acc["id_switches"], n, 1e3 * cpu / max(n_src, 1)))
                 print(f"{name} {backend}: {rows[-1][3]:.0f} ms/frame wall, found & correct {acc['found_correct']}",
                       flush=True)
     src = args.size or "as stored"
-    print(f"\n| clip ({src}) | backend | status | ms/frame wall | ms/frame CPU | found & correct | IoU median | id switches |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"\n| clip ({src}) | backend | status | ms/frame wall | ms/frame CPU | ms/source frame CPU | found & correct "
+          "| IoU median | id switches |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.3f} | {r[6]:.3f} | {r[7]} |")
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.0f} | {r[4]:.0f} | {r[9]:.0f} | {r[5]:.3f} | {r[6]:.3f} | {r[7]} |")
     for backend in args.backends:
         sel = [r for r in rows if r[1] == backend]
         n = sum(r[8] for r in sel)
         ok = sum(round(r[5] * r[8]) for r in sel)
         wall = np.mean([r[3] for r in sel])
         print(f"{backend}: found & correct {ok}/{n} = {ok / max(n, 1):.3f}, mean {wall:.0f} ms/frame wall, "
-              f"{np.mean([r[4] for r in sel]):.0f} CPU")
+              f"{np.mean([r[4] for r in sel]):.0f} CPU, {np.mean([r[9] for r in sel]):.0f} CPU per source frame")
     if {"yolo", "mediapipe"} <= set(args.backends):
         y = np.mean([r[4] for r in rows if r[1] == "yolo"])
         m = np.mean([r[4] for r in rows if r[1] == "mediapipe"])

@@ -1,4 +1,5 @@
-"""`mimicam-build`: run the dataset-builder stages per clip, then write the LeRobot dataset.
+"""`mimicam-build`: run the dataset-builder stages per clip and write each built clip into the LeRobot
+dataset as soon as it and the clips before it are done (the write overlaps the other clips' chains).
 
 Stages come from the config (`dataset.stages.<name>._target_`, run in `dataset.stage_order`); each
 skips a clip it has already done, so an interrupted build resumes where it stopped. Clips run in
@@ -118,15 +119,27 @@ def _clip_lens(build_root: Path, clip_id: str) -> dict[str, Any]:
 
 
 def run_clips(clips: list[ClipRef], stages: list, build_root: Path, workers: int = 1,
-              progress: bool = True) -> list[dict[str, Any]]:
-    """Run every clip's chain, `workers` processes at a time; results in the clips' order."""
+              progress: bool = True, on_result=None) -> list[dict[str, Any]]:
+    """Run every clip's chain, `workers` processes at a time; results in the clips' order.
+    `on_result(clip, result)`: called in this process, in the clips' order, as soon as a clip and every
+    clip before it are done (while the workers go on with the next ones)."""
     build_root = Path(build_root)
     results: dict[str, dict[str, Any]] = {}
     bar = tqdm(total=len(clips), desc="clips", disable=not progress)
+    delivered = 0
+
+    def deliver() -> None:
+        nonlocal delivered
+        while delivered < len(clips) and clips[delivered].clip_id in results:
+            if on_result is not None:
+                on_result(clips[delivered], results[clips[delivered].clip_id])
+            delivered += 1
+
     if workers <= 1 or len(clips) <= 1:
         for c in clips:
             results[c.clip_id] = run_clip_chain(c, stages, build_root)
             bar.update(1)
+            deliver()
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
             futs = {pool.submit(run_clip_chain, c, stages, build_root): c for c in clips}
@@ -138,8 +151,43 @@ def run_clips(clips: list[ClipRef], stages: list, build_root: Path, workers: int
                     results[c.clip_id] = {"clip_id": c.clip_id, "status": "error", "stage": None,
                                           "reason": _summarise_exception(e), "seconds": {}, "info": {}}
                 bar.update(1)
+                deliver()
     bar.close()
     return [results[c.clip_id] for c in clips]
+
+
+class _Streamer:
+    """`on_result` of `run_clips` that writes each built clip into the dataset as soon as it and the
+    clips before it are done, so the LeRobot write overlaps the other clips' chains. Nothing is opened
+    while every built clip so far came from its caches: a rerun of a finished build ends in
+    `writer.run`, which keeps the dataset when its manifest matches. An error while writing stops
+    the streaming (the caches stay) and is raised by `finish`."""
+
+    def __init__(self, writer, build_root: Path, splits: dict[str, str]):
+        self.writer, self.build_root, self.splits = writer, build_root, splits
+        self.stream, self.waiting, self.error = None, [], None
+
+    def __call__(self, clip: ClipRef, result: dict[str, Any]) -> None:
+        if result["status"] != "built" or self.error is not None:
+            return
+        self.waiting.append(clip)
+        ran = any(v != "cached" for v in result["info"].values())
+        if self.stream is None and not ran:
+            return
+        try:
+            if self.stream is None:
+                self.stream = self.writer.open(self.build_root, self.splits)
+            while self.waiting:
+                self.stream.add(self.waiting.pop(0))
+        except Exception as e:  # noqa: BLE001 - reported by finish, the build goes on
+            self.error = e
+
+    def finish(self, built: list[ClipRef]) -> dict[str, Any]:
+        if self.error is not None:
+            raise self.error
+        if self.stream is None:
+            return self.writer.run(self.build_root, built, self.splits)
+        return self.stream.close()
 
 
 def accuracy_inputs(build_root: Path, clips: list[ClipRef]) -> list[dict[str, Any]]:
@@ -219,7 +267,8 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     build_root.mkdir(parents=True, exist_ok=True)
     save_clip_list(build_root, clips)
     t0 = time.perf_counter()
-    results = run_clips(clips, stages, build_root, workers, progress)
+    streamer = _Streamer(writer, build_root, splits) if hasattr(writer, "open") else None
+    results = run_clips(clips, stages, build_root, workers, progress, on_result=streamer)
     for r in results:
         r["frames"] = _clip_frames(build_root, r["clip_id"]) if r["status"] == "built" else 0
         r["pose_source"] = _clip_pose_source(build_root, r["clip_id"]) if r["status"] == "built" else ""
@@ -229,7 +278,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     if writer is not None and built:
         t1 = time.perf_counter()
         try:
-            write_info = writer.run(build_root, built, splits)
+            write_info = streamer.finish(built) if streamer is not None else writer.run(build_root, built, splits)
         except Exception as e:  # noqa: BLE001 - report, keep the caches
             write_info = {"error": _summarise_exception(e)}
         write_info.setdefault("seconds", round(time.perf_counter() - t1, 2))

@@ -221,49 +221,94 @@ class WriteStage:
         return {"repo_id": self.repo_id, "fps": self.fps, "clips": entries}
 
     def run(self, build_root: Path, clips: list[ClipRef], splits: dict[str, str]) -> dict[str, Any]:
-        """Write the dataset of `clips` (those fully built) under `<build_root>/lerobot`."""
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
+        """Write the dataset of `clips` (those fully built) under `<build_root>/lerobot`; skipped when the
+        manifest of the dataset there already lists the same clips and caches."""
         build_root = Path(build_root)
         todo = self.built_clips(build_root, clips)
         final = self.dataset_root(build_root)
-        manifest = self._manifest(build_root, todo, splits)
         man_path = final / "meta" / "build_manifest.json"
+        manifest = self._manifest(build_root, todo, splits)
         if man_path.is_file() and json.loads(man_path.read_text()) == json.loads(json.dumps(manifest)):
             n = sum(1 for _ in (final / "meta" / "episodes_extra.jsonl").open())
             return {"episodes": n, "frames": _total_frames(final), "skipped": True, "root": str(final)}
         if not todo:
             raise RuntimeError(f"{build_root}: no fully built clip to write")
+        stream = self.open(build_root, splits)
+        for clip in tqdm(todo, desc="write", disable=not self.progress):
+            stream.add(clip)
+        return stream.close()
+
+    def open(self, build_root: Path, splits: dict[str, str]) -> "EpisodeStream":
+        """A new dataset in a temporary folder beside `<build_root>/lerobot`, to add built clips to in
+        order (`mimicam-build` adds each one as soon as its chain is done) and `close` into place."""
+        return EpisodeStream(self, Path(build_root), splits)
+
+
+class EpisodeStream:
+    """An open write of `WriteStage`: `add` one built clip at a time, then `close` (atomic swap into
+    `<build_root>/lerobot`); on any error while adding, the temporary dataset is removed."""
+
+    def __init__(self, stage: WriteStage, build_root: Path, splits: dict[str, str]):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.stage, self.build_root, self.splits = stage, build_root, splits
         t0 = time.perf_counter()
         for stale in build_root.glob(".lerobot.tmp-*"):  # left by a killed build
             shutil.rmtree(stale, ignore_errors=True)
-        tmp = build_root / f".lerobot.tmp-{os.getpid()}"
-        ds = LeRobotDataset.create(self.repo_id, self.fps, root=tmp, features=lerobot_features(),
-                                   use_videos=False, image_writer_threads=self.image_writer_threads)
-        extras = []
+        self.tmp = build_root / f".lerobot.tmp-{os.getpid()}"
+        self.ds = LeRobotDataset.create(stage.repo_id, stage.fps, root=self.tmp, features=lerobot_features(),
+                                        use_videos=False, image_writer_threads=stage.image_writer_threads)
+        self.clips: list[ClipRef] = []
+        self.extras: list[dict[str, Any]] = []
+        self.busy = time.perf_counter() - t0  # seconds spent writing (the stream may stay open for long)
+
+    def add(self, clip: ClipRef) -> None:
+        """Append the built clip as the next episode (its stage caches must all exist)."""
+        t0 = time.perf_counter()
         try:
-            for ep, clip in enumerate(tqdm(todo, desc="write", disable=not self.progress)):
-                frames, meta = clip_frames(build_root, clip, self.default_styles)
-                for fr in frames():
-                    ds.add_frame(fr)
-                ds.save_episode()
-                extras.append({"episode_index": ep, "clip_id": meta["clip_id"], "source": meta["source"],
-                               "split": splits.get(clip.clip_id, "train"), "styles": meta["styles"],
-                               "segments": meta["segments"], "fps": self.fps, "keep": meta["keep"],
-                               "kind": meta["kind"], "pose_source": meta["pose_source"]})
-            ds.finalize()
+            frames, meta = clip_frames(self.build_root, clip, self.stage.default_styles)
+            for fr in frames():
+                self.ds.add_frame(fr)
+            self.ds.save_episode()
         except BaseException:
-            try:  # stop lerobot's writer threads and buffers before deleting what they write to
-                ds.stop_image_writer()
-                ds.finalize()
-            finally:
-                shutil.rmtree(tmp, ignore_errors=True)
+            self.abort()
             raise
-        write_episodes_extra(tmp, extras)
-        atomic_write_json(tmp / "meta" / "build_manifest.json", manifest)
-        _swap_in(tmp, final)
-        return {"episodes": len(extras), "frames": _total_frames(final), "skipped": False,
-                "seconds": round(time.perf_counter() - t0, 2), "root": str(final)}
+        self.clips.append(clip)
+        self.extras.append({"episode_index": len(self.extras), "clip_id": meta["clip_id"], "source": meta["source"],
+                            "split": self.splits.get(clip.clip_id, "train"), "styles": meta["styles"],
+                            "segments": meta["segments"], "fps": self.stage.fps, "keep": meta["keep"],
+                            "kind": meta["kind"], "pose_source": meta["pose_source"]})
+        self.busy += time.perf_counter() - t0
+
+    def close(self) -> dict[str, Any]:
+        """Finish the dataset and swap it in; the manifest lists the clips added."""
+        t0 = time.perf_counter()
+        if not self.clips:
+            self.abort()
+            raise RuntimeError(f"{self.build_root}: no fully built clip to write")
+        try:
+            self.ds.finalize()
+        except BaseException:
+            self.abort()
+            raise
+        write_episodes_extra(self.tmp, self.extras)
+        atomic_write_json(self.tmp / "meta" / "build_manifest.json",
+                          self.stage._manifest(self.build_root, self.clips, self.splits))
+        final = self.stage.dataset_root(self.build_root)
+        _swap_in(self.tmp, final)
+        self.busy += time.perf_counter() - t0
+        return {"episodes": len(self.extras), "frames": _total_frames(final), "skipped": False,
+                "seconds": round(self.busy, 2), "root": str(final)}
+
+    def abort(self) -> None:
+        """Stop lerobot's writer threads and buffers, then delete the temporary dataset."""
+        try:
+            self.ds.stop_image_writer()
+            self.ds.finalize()
+        except Exception:  # noqa: BLE001 - cleaning up after an error already being raised
+            pass
+        finally:
+            shutil.rmtree(self.tmp, ignore_errors=True)
 
 
 def write_episodes_extra(root: Path, extras: list[dict[str, Any]]) -> None:

@@ -157,3 +157,53 @@ def test_kill_and_resume_matches_uninterrupted(rendered, tmp_path):
     ia = json.loads((roots["straight"] / "lerobot" / "meta" / "info.json").read_text())
     ib = json.loads((roots["killed"] / "lerobot" / "meta" / "info.json").read_text())
     assert ia["total_frames"] == ib["total_frames"] == 8 * n and ia["total_episodes"] == ib["total_episodes"] == n
+
+
+def _episodes(root):
+    import pandas as pd
+
+    files = sorted((Path(root) / "lerobot" / "data").rglob("*.parquet"))
+    df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    return df.drop(columns=["observation.image"]), [d["bytes"] for d in df["observation.image"]]
+
+
+def test_write_streams_during_the_build_and_a_rerun_keeps_it(rendered, tmp_path):
+    """Episodes written while the other clips' chains run (2 workers) are the dataset a write from the
+    finished caches gives; a rerun with every stage cached keeps that dataset."""
+    clips = _fixture(rendered, tmp_path / "a", n=3)
+    cam = CameraStage(pose_source="gt", min_frames=6)
+    s = build(clips, [cam], WriteStage(progress=False), tmp_path / "a", {}, workers=2, progress=False)
+    assert s["write"]["episodes"] == 3 and s["write"]["skipped"] is False
+    _fixture(rendered, tmp_path / "b", n=3)
+    for c in clips:  # the same caches, written in one go afterwards
+        src = tmp_path / "a" / "stages" / "camera" / f"{c.clip_id}.npz"
+        (tmp_path / "b" / "stages" / "camera").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "b" / "stages" / "camera" / src.name).write_bytes(src.read_bytes())
+    WriteStage(progress=False).run(tmp_path / "b", clips, {})
+    (da, ia), (db, ib) = _episodes(tmp_path / "a"), _episodes(tmp_path / "b")
+    assert len(da) == 24 and ia == ib
+    for col in da.columns:
+        assert [np.asarray(v).tolist() for v in da[col]] == [np.asarray(v).tolist() for v in db[col]], col
+    info = tmp_path / "a" / "lerobot" / "meta" / "info.json"
+    before = info.stat().st_mtime_ns
+    again = build(clips, [cam], WriteStage(progress=False), tmp_path / "a", {}, workers=2, progress=False)
+    assert again["write"]["skipped"] is True and info.stat().st_mtime_ns == before
+
+
+def test_a_failed_streamed_write_is_reported_and_leaves_nothing(rendered, tmp_path, monkeypatch):
+    from mimicam.datasets import write
+
+    clips = _fixture(rendered, tmp_path, n=3)
+    real = write.clip_frames
+
+    def clip_frames(build_root, clip, default_styles=None):
+        if clip.clip_id == "clip1":
+            raise OSError("disk full")
+        return real(build_root, clip, default_styles)
+
+    monkeypatch.setattr(write, "clip_frames", clip_frames)
+    s = build(clips, [CameraStage(pose_source="gt", min_frames=6)], WriteStage(progress=False), tmp_path, {},
+              workers=1, progress=False)
+    assert s["n_built"] == 3 and "OSError: disk full" in s["write"]["error"]
+    assert not (tmp_path / "lerobot").exists() and not list(tmp_path.glob(".lerobot.tmp-*"))
+    assert len(list((tmp_path / "stages" / "camera").glob("*.npz"))) == 3  # the caches stay
