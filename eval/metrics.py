@@ -320,13 +320,16 @@ def per_clip_means(clip_ids: Sequence[Any], values: dict[str, np.ndarray]) -> di
 
 def training_budget(meta: dict[str, Any]) -> dict[str, Any]:
     """Training budget of a checkpoint from its config.json: {"steps" (trained), "epochs", "max_steps"
-    (configured: the resolved `train.*`, else `size.*`; None where unset)}."""
+    (configured: the resolved `train.*`, else `size.*`; None where unset; epochs None for a run that
+    stopped at max_steps)}."""
     cfg = meta.get("config") or {}
     train, size = cfg.get("train") or {}, cfg.get("size") or {}
     pick = lambda k: train.get(k) if train.get(k) is not None else size.get(k)
-    return {"steps": None if meta.get("step") is None else int(meta["step"]),
-            "epochs": None if pick("epochs") is None else int(pick("epochs")),
-            "max_steps": None if pick("max_steps") is None else int(pick("max_steps"))}
+    steps = None if meta.get("step") is None else int(meta["step"])
+    max_steps = None if pick("max_steps") is None else int(pick("max_steps"))
+    # a run that stopped at max_steps did not run its configured epochs: its budget is the steps alone
+    epochs = None if pick("epochs") is None or (max_steps is not None and steps == max_steps) else int(pick("epochs"))
+    return {"steps": steps, "epochs": epochs, "max_steps": max_steps}
 
 
 def budgets_differ(budgets: dict[str, dict[str, Any] | None]) -> str | None:
@@ -335,6 +338,8 @@ def budgets_differ(budgets: dict[str, dict[str, Any] | None]) -> str | None:
     parts = []
     for key, unit in (("steps", "steps"), ("epochs", "epochs")):
         vals = [b.get(key) for b in known.values()]
+        if key == "epochs" and None in vals:  # a run budgeted by steps: its steps are what compares
+            continue
         if len(set(vals)) > 1:
             parts.append(" vs ".join("?" if v is None else str(v) for v in vals) + f" {unit}")
     return ("budgets differ: " + ", ".join(parts) + " (" + " vs ".join(known) + ")") if parts else None

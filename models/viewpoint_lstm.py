@@ -14,6 +14,10 @@ Choices where the thesis is silent:
 - One LSTM layer each for encoder and decoder.
 - The tanh of Eq. 4.7 bounds the normalised prediction to (-1, 1): a subject outside the frame or a
   camera farther than the training maxima cannot be predicted (the thesis' choice, kept).
+- Departure (issue #15), `residual=True` (default): Eq. 4.7's output is the change from the last
+  past shot, s_e = s_t + tanh(W_c [C_t; h_d]), with W_c near zero at the start, so an untrained predictor
+  (almost) keeps the current shot (the honest baseline) and training learns the correction; the thesis'
+  absolute output is `residual=False`.
 
 Batch (docs/interface.md §4): ``shot_past`` (B, K, 5), ``shot_desired`` (B, 5), ``shot_next`` (B, 5).
 Windows: ``temporal_context`` gives ``observation.shot`` at offsets -K+1..0 (shot_past) and +1
@@ -42,15 +46,19 @@ class ViewpointLSTM(nn.Module):
     __jit_unused_properties__ = ["temporal_context", "desired_offset_min", "window_spec"]
 
     def __init__(self, hidden_size: int = 512, history: int = 5, num_layers: int = 1,
-                 min_window: int = 20):
+                 min_window: int = 20, residual: bool = True):
         super().__init__()
         self.hidden_size = hidden_size
+        self.residual = bool(residual)
         self.history = history
         self.min_window = min_window
         self.encoder = nn.LSTM(SHOT_DIM, hidden_size, num_layers, batch_first=True)
         self.decoder = nn.LSTM(SHOT_DIM, hidden_size, num_layers, batch_first=True)
         self.score = nn.Linear(hidden_size, hidden_size, bias=False)  # W of h_d^T W h_k
         self.concat = nn.Linear(2 * hidden_size, SHOT_DIM)  # W_c of Eq. 4.7
+        if self.residual:  # start (almost) as "keep the current shot"; not exactly 0, so gradients flow
+            nn.init.normal_(self.concat.weight, std=1e-2)
+            nn.init.zeros_(self.concat.bias)
         self.register_buffer("shot_scale", torch.ones(SHOT_DIM))
 
     # -- windows ---------------------------------------------------------------------------------
@@ -103,6 +111,8 @@ class ViewpointLSTM(nn.Module):
         a = torch.softmax(scores, dim=1)  # (B, K)
         context = torch.bmm(a.unsqueeze(1), enc).squeeze(1)  # (B, H), Eq. 4.5
         s_e = torch.tanh(self.concat(torch.cat([context, h_d], dim=1)))  # (B, 5), Eq. 4.7
+        if self.residual:
+            s_e = s_e + x[:, -1]
         return s_e * self.shot_scale, a
 
     def forward(self, shot_past: Tensor, shot_desired: Tensor) -> Tensor:

@@ -26,20 +26,23 @@ demo:
   jobs: 2                   # training / export steps side by side, one thread each, once what they read
                             # is done (eval/demo.py run_steps); 1 = one step at a time with torch's threads
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
+  # both viewpoint runs (professional and random camera, compared in the evaluation) train this many steps:
+  # equal budgets (issue 15); 3 epochs of the professional clips' tuples
+  viewpoint_steps: 621
   # mimicam-train overrides per recipe of the pipeline's own models (style FG+BG+Att, motion proposed and
   # Duan et al., viewpoint on professional clips, planner at the model's M/N; seed = `seed`): exported,
   # flown, and evaluated where the evaluation needs them
   train:
     style: [train.epochs=60]
     motion: [train.epochs=20]
-    viewpoint: [train.epochs=3, recipe.data.max_tuples_per_clip=100]
+    viewpoint: [train.epochs=1000, "train.max_steps=${demo.viewpoint_steps}", recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=40, train.batch_size=8]
   # ... of every other run the evaluation needs (ablations, seeds, held-out styles, M/N choices, random
   # camera): one mimicam-train per run of `mimicam-eval task=plan`, at `size.*` plus these
   train_extra:
     style: [train.epochs=60]   # the ablations and held-out runs at the FG+BG+Att run's budget (issue 15)
     motion: [train.epochs=20]
-    viewpoint: [train.epochs=2, recipe.data.max_tuples_per_clip=100]
+    viewpoint: [train.epochs=1000, "train.max_steps=${demo.viewpoint_steps}", recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=25, train.batch_size=8]
   # DAgger (issue #17): `rounds` of rollouts per style (new flight scenes, task=rollouts) flown by the latest
   # predictor, each state labelled with the scripted camera's own next motion (horizon 0), then the predictor

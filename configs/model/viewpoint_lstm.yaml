@@ -6,3 +6,4 @@ hidden_size: 512
 history: 5
 num_layers: 1
 min_window: 20   # shortest sliding window (frames); shot_desired offset >= min_window - history
+residual: true   # the output is the change from the last past shot (zero at the start: keep the shot); false: the thesis' absolute output

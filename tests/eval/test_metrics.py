@@ -155,6 +155,10 @@ def test_nan_samples_are_dropped_and_budgets_are_read():
     assert M.budgets_differ({"random": {"steps": 76, "epochs": 3}, "professional": {"steps": 621, "epochs": 3}}) \
         == "budgets differ: 76 vs 621 steps (random vs professional)"
     assert M.budgets_differ({"a": {"steps": 5, "epochs": 1}, "b": {"steps": 5, "epochs": 1}}) is None
+    capped = {**meta, "step": 500}  # stopped by max_steps, not by its epochs
+    assert M.training_budget(capped) == {"steps": 500, "epochs": None, "max_steps": 500}
+    assert M.budgets_differ({"a": {"steps": 500, "epochs": None}, "b": {"steps": 500, "epochs": 3}}) is None
+    assert "500 vs 621 steps" in M.budgets_differ({"a": {"steps": 500, "epochs": None}, "b": {"steps": 621, "epochs": 3}})
 
 
 def test_assign_clips_follows_the_order_of_the_clips():

@@ -68,3 +68,14 @@ def test_normalization_statistics_and_equivariance():
         m.set_normalization({"shot_scale": torch.ones(3)})
     with pytest.raises(NormalizationError, match="unknown"):
         m.set_normalization({"motion_std": torch.ones(5)})
+
+
+def test_residual_predictor_starts_by_keeping_the_current_shot():
+    """Untrained, the residual predictor (the default) gives the last past shot within a few per cent of
+    the normalised range; the thesis' absolute output does not."""
+    torch.manual_seed(0)
+    past = torch.rand(4, 5, 5) * 2 - 1
+    desired = torch.rand(4, 5) * 2 - 1
+    res, absolute = ViewpointLSTM(hidden_size=32), ViewpointLSTM(hidden_size=32, residual=False)
+    assert (res(past, desired) - past[:, -1]).abs().max() < 0.05
+    assert (absolute(past, desired) - past[:, -1]).abs().max() > 0.3
