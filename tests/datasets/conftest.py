@@ -355,3 +355,21 @@ def far_follow_clip(tmp_path_factory) -> PathClip:
     0.1 m/s along the walking subject's path while it pans after it, like a hand-held camera)."""
     return _render_camera_path(tmp_path_factory.mktemp("farfollow") / "synthetic", "farfollow",
                                lambda times, centre: _far_follow_camera(times, centre, speed=0.1))
+
+
+@pytest.fixture
+def fail_writing(monkeypatch):
+    """`fail_writing(clip_id, exc)`: the LeRobot write of that clip raises `exc` (its frames cannot be read)."""
+    import mimicam.datasets.write as wmod
+
+    real = wmod.clip_frames
+
+    def arm(clip_id: str, exc: BaseException) -> None:
+        def clip_frames(build_root, clip, default_styles=None):
+            if clip.clip_id == clip_id:
+                raise exc
+            return real(build_root, clip, default_styles)
+
+        monkeypatch.setattr(wmod, "clip_frames", clip_frames)
+
+    return arm

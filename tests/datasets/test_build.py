@@ -190,18 +190,9 @@ def test_write_streams_during_the_build_and_a_rerun_keeps_it(rendered, tmp_path)
     assert again["write"]["skipped"] is True and info.stat().st_mtime_ns == before
 
 
-def test_a_failed_streamed_write_is_reported_and_leaves_nothing(rendered, tmp_path, monkeypatch):
-    from mimicam.datasets import write
-
+def test_a_failed_streamed_write_is_reported_and_leaves_nothing(rendered, tmp_path, fail_writing):
     clips = _fixture(rendered, tmp_path, n=3)
-    real = write.clip_frames
-
-    def clip_frames(build_root, clip, default_styles=None):
-        if clip.clip_id == "clip1":
-            raise OSError("disk full")
-        return real(build_root, clip, default_styles)
-
-    monkeypatch.setattr(write, "clip_frames", clip_frames)
+    fail_writing("clip1", OSError("disk full"))
     s = build(clips, [CameraStage(pose_source="gt", min_frames=6)], WriteStage(progress=False), tmp_path, {},
               workers=1, progress=False)
     assert s["n_built"] == 3 and "OSError: disk full" in s["write"]["error"]

@@ -65,23 +65,14 @@ def test_write_reload_and_windows(tmp_path, stage_caches):
     assert not list(tmp_path.glob(".lerobot.tmp-*"))  # temp dir swapped in, nothing left
 
 
-def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch, stage_caches):
+def test_write_is_atomic_when_interrupted(tmp_path, fail_writing, stage_caches):
     clips = _built_clips(stage_caches, tmp_path, n=2)
     w = WriteStage(progress=False)
     w.run(tmp_path, clips, {})
     before = json.loads((tmp_path / "lerobot" / "meta" / "info.json").read_text())
     # a clip whose motion cache is broken makes the rewrite fail half-way
     (tmp_path / "stages" / "camera" / "clip1.npz").touch()  # new mtime → rewrite needed
-    import mimicam.datasets.write as wmod
-
-    real = wmod.clip_frames
-
-    def boom(build_root, clip, default_styles=None):
-        if clip.clip_id == "clip1":
-            raise RuntimeError("disk full")
-        return real(build_root, clip, default_styles)
-
-    monkeypatch.setattr(wmod, "clip_frames", boom)
+    fail_writing("clip1", RuntimeError("disk full"))
     with pytest.raises(RuntimeError, match="disk full"):
         w.run(tmp_path, clips, {})
     after = json.loads((tmp_path / "lerobot" / "meta" / "info.json").read_text())
