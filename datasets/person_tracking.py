@@ -8,8 +8,10 @@ that the person is about `crop_person_px` tall in a `crop_imgsz` input.
 
 Tracker (`SubjectTracker`), one per clip, frames in order:
 - no track (start, or lost): a search over the whole frame in overlapping tiles (centre tile first; it
-  stops there when the centre tile holds a confident person). The filmed person is the one the camera
-  keeps near the centre: candidates are scored by confidence × a Gaussian centre prior.
+  stops there when the centre tile holds a confident person). A start from a hint (a box known to hold
+  the subject, e.g. the clip's first annotated box) runs only the tiles near the hint. The filmed person
+  is the one the camera keeps near the centre: candidates are scored by confidence × a Gaussian centre
+  prior (with a hint: the one nearest it).
 - a track: one crop around the predicted box (constant velocity), then, on a miss, one crop twice as
   large. Candidates must lie within a gate around the prediction and have a similar height; the best
   score is confidence × closeness to the prediction × a colour-histogram match to the subject, so

@@ -12,8 +12,9 @@ Choices where the thesis is silent:
   max|y_s|, max|z_s|) over the training split (the screen part of ``observation.shot`` is already
   divided by half the width / height). ``forward`` takes and returns raw shots (metres for T_s).
 - One LSTM layer each for encoder and decoder.
-- The tanh of Eq. 4.7 bounds the normalised prediction to (-1, 1): a subject outside the frame or a
-  camera farther than the training maxima cannot be predicted (the thesis' choice, kept).
+- The tanh of Eq. 4.7 bounds the normalised output to (-1, 1): with the thesis' absolute output a
+  subject outside the frame or a camera farther than the training maxima cannot be predicted; as a
+  residual (below) it bounds the change per step instead.
 - Departure (issue #15), `residual=True` (default): Eq. 4.7's output is the change from the last
   past shot, s_e = s_t + tanh(W_c [C_t; h_d]), with W_c near zero at the start, so an untrained predictor
   (almost) keeps the current shot (the honest baseline) and training learns the correction; the thesis'
