@@ -186,7 +186,7 @@ def test_write_streams_during_the_build_and_a_rerun_keeps_it(rendered, tmp_path)
         assert [np.asarray(v).tolist() for v in da[col]] == [np.asarray(v).tolist() for v in db[col]], col
     info = tmp_path / "a" / "lerobot" / "meta" / "info.json"
     before = info.stat().st_mtime_ns
-    again = build(clips, [cam], WriteStage(progress=False), tmp_path / "a", {}, workers=2, progress=False)
+    again = build(clips, [cam], WriteStage(progress=False), tmp_path / "a", {}, workers=1, progress=False)
     assert again["write"]["skipped"] is True and info.stat().st_mtime_ns == before
 
 
