@@ -83,6 +83,7 @@ def main() -> None:
         tmp = Path(tmp)
         for name in names:
             clip = discover_clips(resized_copy(REAL / name, tmp / "src", size, args.frames))[0]
+            n_src = len(list((tmp / "src" / name / "frames").glob("*.jpg")))
             IngestStage().run(clip, tmp / "b")
             for backend in args.backends:
                 b = tmp / f"b_{backend}"
@@ -99,7 +100,6 @@ def main() -> None:
                 wall, cpu = time.perf_counter() - t, time.process_time() - c
                 acc = detection_rows(b, [clip])[0]
                 n = acc["annotated"]
-                n_src = len(list((tmp / "src" / name / "frames").glob("*.jpg")))
                 rows.append((name, backend, status, 1e3 * wall / max(out.get("frames", n), 1),
                              1e3 * cpu / max(out.get("frames", n), 1), acc["found_correct"], acc["iou_median"],
                              acc["id_switches"], n, 1e3 * cpu / max(n_src, 1)))

@@ -267,7 +267,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     build_root.mkdir(parents=True, exist_ok=True)
     save_clip_list(build_root, clips)
     t0 = time.perf_counter()
-    streamer = _Streamer(writer, build_root, splits) if hasattr(writer, "open") else None
+    streamer = _Streamer(writer, build_root, splits) if writer is not None else None
     results = run_clips(clips, stages, build_root, workers, progress, on_result=streamer)
     for r in results:
         r["frames"] = _clip_frames(build_root, r["clip_id"]) if r["status"] == "built" else 0
@@ -278,7 +278,7 @@ def build(clips: list[ClipRef], stages: list, writer, build_root: Path, splits: 
     if writer is not None and built:
         t1 = time.perf_counter()
         try:
-            write_info = streamer.finish(built) if streamer is not None else writer.run(build_root, built, splits)
+            write_info = streamer.finish(built)
         except Exception as e:  # noqa: BLE001 - report, keep the caches
             write_info = {"error": _summarise_exception(e)}
         write_info.setdefault("seconds", round(time.perf_counter() - t1, 2))
