@@ -8,6 +8,10 @@ Backends:
   fit (scale + crop), and optionally mimics a detector: Gaussian pixel noise, per-keypoint dropout,
   whole-frame misses, all seeded per clip. Keypoints that are not visible in the render (occluded,
   behind the camera, outside the stored frame) count as not detected when `use_visibility`.
+  `noise_rel` adds keypoint noise in units of the subject's box height (a detector's error grows with
+  the person's size), and `orientation: lifted` takes the upper-body yaw from those noisy 2D keypoints
+  with the yolo backend's own 2D lift (`lifted_orientation`) instead of the exact 3D skeleton, so that
+  rendered and real clips get the feature from the same estimator (issue #16).
 - `mediapipe` (real clips): detector + crop + pose, as the thesis did (YOLOv3 then OpenPose on the
   crop) because pose on a whole aerial frame misses small people: OpenCV's HOG people detector on a
   2x upscaled frame (searched near the previous box first), a square crop around the box with a
@@ -115,10 +119,36 @@ def clip_rng(seed: int, clip_id: str) -> np.random.Generator:
 
 # ------------------------------------------------------------------------------------------ gt backend
 
+#: keypoints (confidence > 0) a 2D lift needs for a pose (yolo backend; the gt backend's `lifted` orientation)
+MIN_POSE_KEYPOINTS = 5
+ORIENTATIONS = ("gt", "lifted")
+
+
+def lifted_orientation(keypoints2d: np.ndarray, confidence: np.ndarray,
+                       min_keypoints: int = MIN_POSE_KEYPOINTS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 2D lift's camera-frame skeletons (T, 13, 3), has_pose (T,) and upper-body yaw (T,) of keypoints
+    (T, 13, 2) with confidences (T, 13): frames with fewer than `min_keypoints` found keypoints take the
+    previous pose (the first pose's before it); no pose at all: zeros and θ = 0."""
+    from mimicam.datasets.person_tracking import lift_keypoints
+
+    T = len(keypoints2d)
+    kp3 = np.zeros((T, NUM_KEYPOINTS, 3))
+    has_pose = (np.asarray(confidence) > 0).sum(1) >= int(min_keypoints)
+    for t in np.nonzero(has_pose)[0]:
+        kp3[t] = lift_keypoints(keypoints2d[t], confidence[t])
+    ori = np.zeros(T)
+    if has_pose.any():
+        idx = ffill_index(has_pose)
+        kp3, ori = kp3[idx], camera_frame_orientation(kp3)[idx]
+    return kp3, has_pose, ori
+
+
 def perceive_gt(clip: ClipRef, ingest: dict[str, np.ndarray], *, noise_px: float = 0.0,
-                dropout: float = 0.0, miss_prob: float = 0.0, use_visibility: bool = True,
-                seed: int = 0) -> dict[str, np.ndarray]:
+                noise_rel: float = 0.0, dropout: float = 0.0, miss_prob: float = 0.0,
+                use_visibility: bool = True, orientation: str = "gt", seed: int = 0) -> dict[str, np.ndarray]:
     """Raw (unfilled) perception of a synthetic clip from its ground truth."""
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"perception gt orientation: {orientation!r}; expected one of {ORIENTATIONS}")
     if not clip.gt_path or not Path(clip.gt_path).is_file():
         raise ClipRejected(clip.clip_id, "perception", f"gt backend needs gt.npz, not found: {clip.gt_path}")
     gt = load_npz(Path(clip.gt_path))
@@ -152,9 +182,11 @@ def perceive_gt(clip: ClipRef, ingest: dict[str, np.ndarray], *, noise_px: float
     if use_visibility:
         inside = (kp2[..., 0] >= 0) & (kp2[..., 0] < W) & (kp2[..., 1] >= 0) & (kp2[..., 1] < H)
         present = gt["visible"][gi].astype(bool) & inside
-    kp2 = kp2 + noise_px * noise
+    kp2 = kp2 + (noise_px + noise_rel * box[:, 3])[:, None, None] * noise
     present &= ~drop
     detected = ~miss & present.any(axis=1) & (box[:, 2] > 0) & (box[:, 3] > 0)
+    if orientation == "lifted":
+        ori = lifted_orientation(kp2, present.astype(np.float64))[2]
     return {
         "detected": detected,
         "keypoints2d": kp2.astype(np.float32),
@@ -446,7 +478,8 @@ def source_to_ingest_detection(ingest: dict[str, np.ndarray], box: np.ndarray, k
 
 
 def perceive_yolo(clip: ClipRef, ingest: dict[str, np.ndarray], progress: bool = False,
-                  pose3d: str = "lift", hint_from_annotation: bool = True, min_pose_keypoints: int = 5,
+                  pose3d: str = "lift", hint_from_annotation: bool = True,
+                  min_pose_keypoints: int = MIN_POSE_KEYPOINTS,
                   detector: dict[str, Any] | None = None, tracker: dict[str, Any] | None = None,
                   mediapipe: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
     """Raw (unfilled) perception of a real clip: YOLO11n-pose on crops of the source frames, the filmed
@@ -663,14 +696,17 @@ class PerceptionStage(Stage):
     name = "perception"
 
     def __init__(self, backend: str = "gt", min_detect_ratio: float = 0.8, seed: int = 0,
-                 noise_px: float = 0.0, dropout: float = 0.0, miss_prob: float = 0.0,
-                 use_visibility: bool = True, mediapipe: dict[str, Any] | None = None,
+                 noise_px: float = 0.0, noise_rel: float = 0.0, dropout: float = 0.0, miss_prob: float = 0.0,
+                 use_visibility: bool = True, orientation: str = "gt", mediapipe: dict[str, Any] | None = None,
                  yolo: dict[str, Any] | None = None, progress: bool = False):
         if backend not in BACKENDS:
             raise ValueError(f"PerceptionStage: unknown backend {backend!r}; expected one of {BACKENDS}")
+        if orientation not in ORIENTATIONS:
+            raise ValueError(f"PerceptionStage: unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
         self.backend, self.min_detect_ratio, self.seed = backend, float(min_detect_ratio), int(seed)
-        self.gt_options = {"noise_px": float(noise_px), "dropout": float(dropout), "miss_prob": float(miss_prob),
-                               "use_visibility": bool(use_visibility)}
+        self.gt_options = {"noise_px": float(noise_px), "noise_rel": float(noise_rel), "dropout": float(dropout),
+                           "miss_prob": float(miss_prob), "use_visibility": bool(use_visibility),
+                           "orientation": str(orientation)}
         self.mediapipe_options = dict(mediapipe or {})
         self.yolo_options = dict(yolo or {})
         self.progress = progress

@@ -171,3 +171,25 @@ def test_perception_configs_instantiate():
     assert isinstance(gt, PerceptionStage) and gt.backend == "gt" and gt.seed == 7
     assert mp.backend == "mediapipe" and mp.min_detect_ratio == 0.8
     assert mp.mediapipe_options["crop_margin"] == 1.2 and mp.mediapipe_options["hog_upscale"] == 2.0
+
+
+def test_gt_lifted_orientation_is_the_2d_lift_of_the_noisy_keypoints(ingested):
+    """`orientation: lifted` gives rendered clips the real clips' estimator (issue #16): the yolo backend's
+    2D lift of the (noisy) keypoints; `noise_rel` is keypoint noise in units of the box height."""
+    from mimicam.datasets.perception import lifted_orientation
+
+    clip, build = ingested
+    clean = _run(clip, build, backend="gt")
+    lifted = _run(clip, build, backend="gt", orientation="lifted")
+    np.testing.assert_array_equal(lifted["keypoints2d"], clean["keypoints2d"])  # only the yaw changes
+    np.testing.assert_allclose(lifted["orientation"], lifted_orientation(clean["keypoints2d"], clean["confidence"])[2],
+                               atol=1e-6)
+    err = np.abs(np.angle(np.exp(1j * (lifted["orientation"] - clean["orientation"]))))
+    assert np.median(err) < 0.35  # exact keypoints: the lift recovers the yaw roughly (front / back right)
+    noisy = _run(clip, build, backend="gt", noise_rel=0.05, seed=2, orientation="lifted")
+    d = (noisy["keypoints2d"] - clean["keypoints2d"]) / clean["bbox_xywh"][:, 3][:, None, None]
+    assert abs(d.std() - 0.05) < 0.008
+    jitter = lambda z: np.abs(np.diff(np.cos(z["orientation"]))).mean() + np.abs(np.diff(np.sin(z["orientation"]))).mean()  # noqa: E731
+    assert jitter(noisy) > 2 * jitter(lifted)  # the frame-to-frame jitter real clips show
+    with pytest.raises(ValueError, match="orientation"):
+        PerceptionStage(backend="gt", orientation="mediapipe")
