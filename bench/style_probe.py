@@ -28,7 +28,7 @@ FG, BG = "observation.fg", "observation.bg_motion"
 
 
 def clip_statistics(fg: np.ndarray, bg: np.ndarray, orientation: bool = True) -> np.ndarray:
-    """(45,) statistics of one clip: fg (T, 6), bg (T, 2, 8, 8); orientation False zeroes cos θ, sin θ."""
+    """(43,) statistics of one clip: fg (T, 6), bg (T, 2, 8, 8); orientation False zeroes cos θ, sin θ."""
     fg = np.asarray(fg, float).copy()
     if not orientation:
         fg[:, 4:] = 0.0
