@@ -24,6 +24,11 @@ Choices where the thesis is silent:
 - Variants (Table 4.7) by ``use_fg`` / ``use_bg`` / ``use_attention``; single-branch configs double the
   hidden sizes (snippet and video LSTMs) so the style feature stays 160-dim. A disabled branch yields an
   empty (B, S, 0) embedding and a zero-width feature.
+- ``pooling="last"`` (not the thesis; default ``"attention"``): the branch feature is the feature LSTM's
+  output at the last real snippet instead of the β-weighted mean of c_t (β is still computed and
+  penalised, but does not weigh anything). A unidirectional c_t only knows snippets up to t, so the mean
+  weighs early snippets most; the style a fly-through shows only at its pass, late in the clip, is then
+  outvoted (README: held-out accuracy on rendered clips up, real clips down).
 - Normalisation: buffers ``fg_mean``/``fg_std`` (6,) and ``bg_scale`` (2,) (RMS of u and v motion,
   zero mean so a horizontal flip stays a sign change), from the training split.
 
@@ -43,6 +48,7 @@ from torch import Tensor, nn
 from mimicam.models.layers import Moments, masked_mean, set_buffers
 
 FG_DIM, BG_DIM, N_STYLES = 6, 128, 5
+POOLINGS = ("attention", "last")
 SNIPPET_LENGTH, SNIPPET_STRIDE = 8, 4
 
 
@@ -68,11 +74,12 @@ class SnippetAutoencoder(nn.Module):
 class AttentionBranch(nn.Module):
     """Video-level feature LSTM + temporal attention LSTM of one branch (FG or BG)."""
 
-    __constants__ = ["use_attention"]  # the attention branch is compiled out when off
+    __constants__ = ["use_attention", "last"]  # the attention branch is compiled out when off
 
-    def __init__(self, in_dim: int, hidden: int, use_attention: bool):
+    def __init__(self, in_dim: int, hidden: int, use_attention: bool, last: bool = False):
         super().__init__()
         self.use_attention = use_attention
+        self.last = last  # the feature at the last real snippet instead of the β-weighted mean
         self.feature = nn.LSTM(in_dim, hidden, batch_first=True)
         if use_attention:
             self.attention = nn.LSTM(in_dim, hidden, batch_first=True)
@@ -87,6 +94,9 @@ class AttentionBranch(nn.Module):
         else:
             beta = mask
         n = mask.sum(dim=1, keepdim=True).clamp(min=1.0)  # (B, 1)
+        if self.last:  # real snippets come first: the last one is at n - 1
+            idx = (n.long() - 1).view(-1, 1, 1).expand(-1, 1, c.shape[2])  # (B, 1, H)
+            return c.gather(1, idx).squeeze(1), beta
         v = (beta.unsqueeze(-1) * c).sum(dim=1) / n  # (B, H)
         return v, beta
 
@@ -104,10 +114,12 @@ class StyleExtractor(nn.Module):
     def __init__(self, use_fg: bool = True, use_bg: bool = True, use_attention: bool = True,
                  fg_hidden: int = 64, bg_hidden: int = 128, video_hidden: int = 80,
                  n_styles: int = N_STYLES, lambda_fg: float = 0.01, lambda_bg: float = 0.01,
-                 recon_weight: float = 1.0):
+                 recon_weight: float = 1.0, pooling: str = "attention"):
         super().__init__()
         if not (use_fg or use_bg):
             raise ValueError("StyleExtractor needs at least one of use_fg / use_bg")
+        if pooling not in POOLINGS:
+            raise ValueError(f"StyleExtractor: pooling {pooling!r}; expected one of {POOLINGS}")
         self.use_fg, self.use_bg, self.use_attention = use_fg, use_bg, use_attention
         self.fg_hidden = fg_hidden if use_fg else 0
         self.bg_hidden = bg_hidden if use_bg else 0
@@ -115,10 +127,10 @@ class StyleExtractor(nn.Module):
         self.lambda_fg, self.lambda_bg, self.recon_weight = lambda_fg, lambda_bg, recon_weight
         if use_fg:
             self.fg_snippet = SnippetAutoencoder(FG_DIM, fg_hidden)
-            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention)
+            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention, pooling == "last")
         if use_bg:
             self.bg_snippet = SnippetAutoencoder(BG_DIM, bg_hidden)
-            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention)
+            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling == "last")
         self.classifier = nn.Linear(self.style_dim, n_styles)
         self.register_buffer("fg_mean", torch.zeros(FG_DIM))
         self.register_buffer("fg_std", torch.ones(FG_DIM))

@@ -16,6 +16,7 @@ VARIANTS = {
     "fg_bg": {"use_attention": False},
     "fg_only": {"use_bg": False, "use_attention": False, "video_hidden": 160},
     "bg_only": {"use_fg": False, "use_attention": False, "video_hidden": 160},
+    "fg_bg_att_last": {"pooling": "last"},
 }
 
 
@@ -63,8 +64,9 @@ def test_shapes(name):
     assert (beta_fg[~b["snippet_mask"]] == 0).all() and (beta_bg[~b["snippet_mask"]] == 0).all()
 
 
-def test_padding_does_not_change_the_feature():
-    m = StyleExtractor().eval()
+@pytest.mark.parametrize("pooling", ["attention", "last"])
+def test_padding_does_not_change_the_feature(pooling):
+    m = StyleExtractor(pooling=pooling).eval()
     b = make_batch()
     v = m.style_feature(*inputs(b))
     b2 = {k: t.clone() for k, t in b.items()}
@@ -74,6 +76,24 @@ def test_padding_does_not_change_the_feature():
     # and a video alone (no padding) gives the same feature as inside the padded batch
     alone = m.style_feature(b["fg_snippets"][1:2, :4], b["bg_snippets"][1:2, :4], b["snippet_mask"][1:2, :4])
     assert torch.allclose(alone, v[1:2], atol=1e-5)
+
+
+def test_last_pooling_is_the_feature_lstm_at_the_last_real_snippet():
+    m = StyleExtractor(pooling="last").eval()
+    b = make_batch()
+    fg_e, bg_e = m.embed_snippets(b["fg_snippets"], b["bg_snippets"])
+    v = m.style_feature(*inputs(b))
+    n = b["snippet_mask"].sum(1)  # 6, 4, 6, 2, 6 real snippets
+    for i in range(5):
+        c_fg, _ = m.fg_video.feature(fg_e[i:i + 1, :n[i]])
+        c_bg, _ = m.bg_video.feature(bg_e[i:i + 1, :n[i]])
+        assert torch.allclose(v[i], torch.cat([c_fg[0, -1], c_bg[0, -1]]), atol=1e-6)
+    # the β gate still runs (and is penalised in the loss) but no longer weighs the feature
+    mean = StyleExtractor(pooling="attention")
+    mean.load_state_dict(m.state_dict())
+    assert not torch.allclose(mean.eval().style_feature(*inputs(b)), v)
+    with pytest.raises(ValueError, match="pooling"):
+        StyleExtractor(pooling="max")
 
 
 def test_no_attention_is_uniform_average():
