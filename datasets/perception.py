@@ -77,6 +77,15 @@ def ffill_index(mask: np.ndarray) -> np.ndarray:
     return idx
 
 
+def ffill_poses(keypoints3d: np.ndarray, has_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame skeletons (T, 13, 3) and their upper-body yaw (T,) with every frame without a pose
+    taking the previous pose's (the first pose's before it); no pose at all: unchanged and θ = 0."""
+    if not has_pose.any():
+        return keypoints3d, np.zeros(len(keypoints3d))
+    idx = ffill_index(has_pose)
+    return keypoints3d[idx], camera_frame_orientation(keypoints3d)[idx]
+
+
 def fill_from_previous(detected: np.ndarray, keypoints2d: np.ndarray, confidence: np.ndarray,
                        bbox_xywh: np.ndarray, keypoints3d: np.ndarray, orientation: np.ndarray):
     """Fill missed frames and missing keypoints from the previous frame (see module doc).
@@ -136,10 +145,7 @@ def lifted_orientation(keypoints2d: np.ndarray, confidence: np.ndarray,
     has_pose = (np.asarray(confidence) > 0).sum(1) >= int(min_keypoints)
     for t in np.nonzero(has_pose)[0]:
         kp3[t] = lift_keypoints(keypoints2d[t], confidence[t])
-    ori = np.zeros(T)
-    if has_pose.any():
-        idx = ffill_index(has_pose)
-        kp3, ori = kp3[idx], camera_frame_orientation(kp3)[idx]
+    kp3, ori = ffill_poses(kp3, has_pose)
     return kp3, has_pose, ori
 
 
@@ -454,10 +460,7 @@ def perceive_mediapipe(clip: ClipRef, ingest: dict[str, np.ndarray], frames: lis
         det.close()
     # orientation from the 3D shoulder line; frames with a box but no pose take the previous pose's 3D
     # (the first pose's before it); a clip without any pose gets θ = 0
-    ori = np.zeros(T)
-    if has_pose.any():
-        ori = camera_frame_orientation(kp3)
-        kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
+    kp3, ori = ffill_poses(kp3, has_pose)
     # keypoints without a pose sit at the box centre (confidence 0) unless a previous one fills them
     no_pose = detected & ~has_pose
     kp2[no_pose] = (box[no_pose, :2] + box[no_pose, 2:] / 2)[:, None, :]
@@ -525,10 +528,7 @@ def perceive_yolo(clip: ClipRef, ingest: dict[str, np.ndarray], progress: bool =
             mp_det.close()
     box_source = box.copy()
     box, kp2 = source_to_ingest_detection(ingest, box, kp2)
-    ori = np.zeros(T)
-    if has_pose.any():
-        ori = camera_frame_orientation(kp3)
-        kp3, ori = kp3[ffill_index(has_pose)], ori[ffill_index(has_pose)]
+    kp3, ori = ffill_poses(kp3, has_pose)
     no_pose = detected & ~(conf > 0).any(1)
     kp2[no_pose] = (box[no_pose, :2] + box[no_pose, 2:] / 2)[:, None, :]
     return {"detected": detected, "keypoints2d": kp2.astype(np.float32), "confidence": conf.astype(np.float32),
