@@ -331,12 +331,15 @@ class PlannerData(WindowSet):
 
     def normalization_batches(self):
         """Each training frame once, per episode (B=1): {"image" (1, T, 3, H, W) in [0, 1], "flow"
-        (1, T, 2, h, w)}. Windows repeat every frame M + N times and the mirrored copies change neither
+        (1, T, 2, h, w), "frame_valid" (1, T) where the clip has it}. Windows repeat every frame M + N times and the mirrored copies change neither
         the RGB means nor the flow RMS, so these frames give the statistics at a fraction of the cost."""
         for ep in self.episodes[:self.n_source]:
             img = torch.from_numpy(ep.data[self.KEYS["image"]])
-            yield {"image": (img.float() / 255.0 if img.dtype == torch.uint8 else img.float())[None],
-                   "flow": torch.from_numpy(ep.data[self.KEYS["flow"]]).float()[None]}
+            b = {"image": (img.float() / 255.0 if img.dtype == torch.uint8 else img.float())[None],
+                 "flow": torch.from_numpy(ep.data[self.KEYS["flow"]]).float()[None]}
+            if "frame_valid" in ep.data:  # the planner cuts its own windows for its flow kernel
+                b["frame_valid"] = torch.from_numpy(np.asarray(ep.data["frame_valid"], bool))[None]
+            yield b
 
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         cols: dict[str, list[np.ndarray]] = {}

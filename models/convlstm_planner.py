@@ -22,6 +22,13 @@ Choices where the thesis is silent or inconsistent:
   keypoint and (normalised) flow maps plus the decoder's output, whose last layer starts at zero, so an
   untrained planner is exactly the copy-last-frame baseline and training has to beat it; the thesis'
   absolute output is ``residual=False`` (measured: 0.94 EPE against copy-last's 0.47 in `make demo`).
+- ``flow_base="fitted"`` (default; a departure, issue #15): the flow the residual starts from is not the
+  last frame's but a linear filter of the M observed flow frames, one 3x3 kernel per (step, frame), the
+  same for u and v, fitted by least squares on the training windows (and their mirror images) with the
+  normalisation statistics and stored in the buffer ``flow_kernel`` (N, M, 3, 3). Observed flow is noisy
+  from frame to frame, so a weighted average over time and neighbouring cells predicts the next frames
+  better than the last frame alone (on the demo's test windows 4-6 % lower EPE at every step); the
+  network then learns what is left. ``"copy_last"`` keeps the kernel at the copy-last filter.
 - Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
   ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
   symmetric). Flow is divided by ``flow_scale`` on input and the predicted flow is multiplied back,
@@ -43,6 +50,7 @@ from torch import Tensor, nn
 from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
 
 N_KEYPOINTS, N_BACKGROUND, N_FLOW = 13, 3, 2
+FLOW_BASES = ("fitted", "copy_last")
 
 
 class BackgroundEncoder(nn.Module):
@@ -66,9 +74,12 @@ class ConvLSTMPlanner(nn.Module):
 
     def __init__(self, n_input: int = 5, n_output: int = 5, hidden_channels: int = 4,
                  background_channels: Sequence[int] = (32, 64), alpha: float = 1.0, beta: float = 0.3,
-                 residual: bool = True):
+                 residual: bool = True, flow_base: str = "fitted"):
         super().__init__()
+        if flow_base not in FLOW_BASES:
+            raise ValueError(f"flow_base must be one of {FLOW_BASES}, got {flow_base!r}")
         self.residual = bool(residual)
+        self.flow_base = flow_base
         self.n_input = n_input
         self.n_output = n_output
         self.alpha = alpha
@@ -92,6 +103,9 @@ class ConvLSTMPlanner(nn.Module):
         self.register_buffer("image_mean", torch.zeros(3))
         self.register_buffer("image_std", torch.ones(3))
         self.register_buffer("flow_scale", torch.ones(N_FLOW))
+        kernel = torch.zeros(n_output, n_input, 3, 3)
+        kernel[:, -1, 1, 1] = 1.0  # copy-last until fitted
+        self.register_buffer("flow_kernel", kernel)
 
     @property
     def temporal_context(self) -> dict[str, list[int]]:
@@ -109,18 +123,36 @@ class ConvLSTMPlanner(nn.Module):
     # -- normalisation ---------------------------------------------------------------------------
     @staticmethod
     def normalization_keys() -> list[str]:
-        return ["image_mean", "image_std", "flow_scale"]
+        return ["image_mean", "image_std", "flow_scale", "flow_kernel"]
 
-    @staticmethod
-    def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
-        """Per-channel RGB mean/std and flow RMS (u, v) over the training batches."""
+    def compute_normalization(self, batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
+        """Per-channel RGB mean/std and flow RMS (u, v) over the training batches, and with
+        `flow_base="fitted"` (and `residual`) the least-squares flow kernel (N, M, 3, 3). A batch is
+        either windows ("flow" (B, M, ...) with "future_flow" (B, N, ...)) or whole episodes ("flow"
+        (B, T, ...), optional "frame_valid" (B, T)), whose windows are cut here."""
         img, flow = Moments(3), Moments(N_FLOW)
+        fit = self.residual and self.flow_base == "fitted"
+        m, n = self.n_input, self.n_output
+        xtx = torch.zeros(9 * m, 9 * m, dtype=torch.float64)
+        xty = torch.zeros(9 * m, n, dtype=torch.float64)
         for b in batches:
             img.update(b["image"], dim=-3)  # (..., 3, H, W)
             flow.update(b["flow"], dim=-3)  # (..., 2, h, w)
             if "future_flow" in b:
                 flow.update(b["future_flow"], dim=-3)
-        return {"image_mean": img.mean(), "image_std": img.std(), "flow_scale": flow.rms()}
+            if fit:
+                for past, future in _flow_windows(b, m, n):
+                    for x, y in ((past, future), (past.flip(-1), future.flip(-1))):  # and the mirror image
+                        X = _taps(x).double()  # (cells, 9 M)
+                        Y = y.permute(0, 2, 3, 4, 1).reshape(-1, n).double()  # (cells, N), rows as X's
+                        xtx += X.T @ X
+                        xty += X.T @ Y
+        stats = {"image_mean": img.mean(), "image_std": img.std(), "flow_scale": flow.rms()}
+        if fit and xtx.diagonal().sum() > 0:
+            ridge = 1e-6 * xtx.diagonal().mean() * torch.eye(9 * m, dtype=torch.float64)
+            w = torch.linalg.solve(xtx + ridge, xty)  # (9 M, N)
+            stats["flow_kernel"] = w.T.reshape(n, m, 3, 3).float()
+        return stats
 
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())
@@ -156,7 +188,12 @@ class ConvLSTMPlanner(nn.Module):
             if t > 0:
                 z = self._encode(maps[:, t])
             state = self.cell(z, state)
-        last = torch.cat([maps[:, -1, :self.n_keypoints], maps[:, -1, self.n_keypoints + self.n_background:]], dim=1)
+        # the residual's start: the last keypoint maps and the flow base (the copy-last or fitted filter)
+        fn = maps[:, :, self.n_keypoints + self.n_background:]  # (B, M, 2, h, w), normalised
+        h, w = fn.shape[-2], fn.shape[-1]
+        stack = F.pad(fn.transpose(1, 2).reshape(B * self.n_flow, M, h, w), (1, 1, 1, 1), mode="replicate")
+        base = F.conv2d(stack, self.flow_kernel).view(B, self.n_flow, self.n_output, h, w).transpose(1, 2)
+        last_kp = maps[:, -1, :self.n_keypoints]
         outs: list[Tensor] = []
         for k in range(self.n_output):
             if k > 0:
@@ -164,7 +201,7 @@ class ConvLSTMPlanner(nn.Module):
                 z = self._encode(torch.cat([prev[:, :self.n_keypoints], bg[:, -1], prev[:, self.n_keypoints:]], dim=1))
             state = self.cell(z, state)
             out = self._decode(state[0])
-            outs.append(last + out if self.residual else out)
+            outs.append(torch.cat([last_kp, base[:, k]], dim=1) + out if self.residual else out)
         y = torch.stack(outs, dim=1)  # (B, N, 15, 20, 40)
         return y[:, :, :self.n_keypoints], y[:, :, self.n_keypoints:] * fscale
 
@@ -188,3 +225,30 @@ class ConvLSTMPlanner(nn.Module):
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         kp, fl = self(*self.forward_inputs(batch))
         return {"future_keypoint_maps": kp, "future_flow": fl}
+
+
+def _flow_windows(b: dict[str, Tensor], m: int, n: int):
+    """(past (W, M, 2, h, w), future (W, N, 2, h, w)) of a normalisation batch: its windows, or those
+    cut from its episodes where every frame is valid."""
+    if "future_flow" in b:
+        yield b["flow"][:, -m:].float(), b["future_flow"][:, :n].float()
+        return
+    fl = b["flow"].float()  # (B, T, 2, h, w)
+    valid = b.get("frame_valid")
+    for i in range(fl.shape[0]):
+        T = fl.shape[1]
+        starts = [t for t in range(T - m - n + 1) if valid is None or bool(valid[i, t:t + m + n].all())]
+        if starts:
+            idx = torch.tensor(starts)[:, None] + torch.arange(m + n)[None]
+            win = fl[i][idx]  # (W, M + N, 2, h, w)
+            yield win[:, :m], win[:, m:]
+
+
+def _taps(x: Tensor) -> Tensor:
+    """(W, M, 2, h, w) -> (W * 2 * h * w, 9 M): every cell's 3x3 neighbourhood (replicate padding) in each
+    of the M frames, u and v as separate rows (the kernel is shared by them); the order of the kernel's
+    (frame, row, column) flattening."""
+    W, M, C, h, w = x.shape
+    p = F.pad(x.transpose(1, 2).reshape(W * C, M, h, w), (1, 1, 1, 1), mode="replicate")
+    cols = F.unfold(p, 3)  # (W C, M 9, h w)
+    return cols.transpose(1, 2).reshape(-1, M * 9)

@@ -3,11 +3,12 @@
 Also the small normalisation protocol every model follows (see docs/interface.md §4):
 
 - ``Model.normalization_keys()`` names the buffers that hold training-split statistics;
-- ``Model.compute_normalization(batches)`` (static) reduces an iterable of training batches (dicts of
-  the §4 keys) to ``{buffer name: tensor}``;
+- ``Model.compute_normalization(batches)`` (static, except where the statistics depend on the model's
+  sizes: the planner's flow kernel) reduces an iterable of training batches (dicts of the §4 keys) to
+  ``{buffer name: tensor}``;
 - ``model.set_normalization(stats)`` copies them into the buffers (saved in the state dict).
 
-The training loop only needs ``model.set_normalization(type(model).compute_normalization(batches))``.
+The training loop only needs ``model.set_normalization(model.compute_normalization(batches))``.
 """
 
 from __future__ import annotations

@@ -214,7 +214,7 @@ def test_planner_normalization_sees_each_frame_once():
     img = torch.cat([b["image"][0] for b in batches])
     assert img.shape[1] == 3 and img.min() >= 0.0 and img.max() <= 1.0
     flow = torch.cat([b["flow"][0] for b in batches])
-    stats = ConvLSTMPlanner.compute_normalization(batches)
+    stats = ConvLSTMPlanner(n_input=3, n_output=2).compute_normalization(batches)
     assert torch.allclose(stats["flow_scale"], flow.movedim(1, -1).reshape(-1, 2).pow(2).mean(0).sqrt(), atol=1e-5)
 
 

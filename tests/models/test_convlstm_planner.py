@@ -45,7 +45,7 @@ def test_overfit_one_batch(overfit):
     # absolute output: with residual=True the target would be the blob minus the random last input frame,
     # which no 5x10 bottleneck reproduces
     m = ConvLSTMPlanner(n_input=2, n_output=2, hidden_channels=8, background_channels=[4, 8], residual=False)
-    m.set_normalization(ConvLSTMPlanner.compute_normalization([b]))
+    m.set_normalization(m.compute_normalization([b]))
     # a structured target (a blob per keypoint, smooth flow) a small conv net can fit
     yy, xx = torch.meshgrid(torch.arange(20.0), torch.arange(40.0), indexing="ij")
     blob = torch.exp(-((yy - 10) ** 2 + (xx - 20) ** 2) / 8.0)
@@ -66,13 +66,13 @@ def test_gradients(check_grads):
 def test_script_matches_eager(check_script, tmp_path):
     b = make_batch(B=1)
     m = ConvLSTMPlanner(n_input=2, n_output=2)
-    m.set_normalization(ConvLSTMPlanner.compute_normalization([b]))
+    m.set_normalization(m.compute_normalization([b]))
     check_script(m, inputs(b), tmp_path)
 
 
 def test_normalization():
     b = make_batch(B=2)
-    stats = ConvLSTMPlanner.compute_normalization([b])
+    stats = ConvLSTMPlanner(n_input=2, n_output=2).compute_normalization([b])
     img = b["image"].movedim(2, -1).reshape(-1, 3)
     assert torch.allclose(stats["image_mean"], img.mean(0), atol=1e-4)
     assert torch.allclose(stats["image_std"], img.std(0, unbiased=False), atol=1e-4)
@@ -111,3 +111,31 @@ def test_untrained_residual_planner_is_copy_last():
     with torch.no_grad():
         ak, _ = absolute(img, kp, fl)
     assert not torch.allclose(ak, kp[:, -1:].expand_as(ak))
+
+
+def test_fitted_flow_base_known_answer():
+    """Targets that are a known linear filter of the observed flow: the fitted kernel is that filter and
+    the untrained residual planner predicts them exactly (step 1: the mean of the last two frames; step 2:
+    the last frame one row down, a filter a mirror image keeps)."""
+    torch.manual_seed(0)
+    b = make_batch(B=6, M=3, N=2)
+    f = b["flow"]
+    b["future_flow"] = torch.stack([0.5 * f[:, -1] + 0.5 * f[:, -2],
+                                    torch.cat([f[:, -1, :, :1], f[:, -1, :, :-1]], dim=2)], dim=1)
+    m = ConvLSTMPlanner(n_input=3, n_output=2).eval()
+    stats = m.compute_normalization([b])
+    k = stats["flow_kernel"]
+    expect = torch.zeros(2, 3, 3, 3)
+    expect[0, 1, 1, 1] = expect[0, 2, 1, 1] = 0.5
+    expect[1, 2, 0, 1] = 1.0  # tap (row - 1, column): the value from the row above
+    assert torch.allclose(k, expect, atol=1e-4), k
+    m.set_normalization(stats)
+    with torch.no_grad():
+        _, pf = m(*inputs(b))
+    assert torch.allclose(pf, b["future_flow"], atol=1e-4)
+    # copy_last keeps the identity filter: the untrained planner is the copy-last baseline
+    c = ConvLSTMPlanner(n_input=3, n_output=2, flow_base="copy_last").eval()
+    c.set_normalization(c.compute_normalization([b]))
+    with torch.no_grad():
+        _, cf = c(*inputs(b))
+    assert torch.allclose(cf, f[:, -1:].expand_as(cf), atol=1e-6)
