@@ -137,10 +137,12 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     ds = [f"dataset.root={lerobot}"]
     no_n = [o for o in size if not o.startswith("size.n_clips=")]
     pose = f"dataset.stages.camera.pose_source={d.pose_source}"
+    # the builder samples every clip at the dataset rate: frames in between would be rendered for nothing
+    fps = [f"dataset.fps={float(d.synth_fps):g}"] if d.get("synth_fps") else []
     steps: list[tuple[str, list[str]]] = [
-        ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + size + seed + hyd("synth")),
+        ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + fps + size + seed + hyd("synth")),
         ("synth_random", [_bin("mimicam-synth"), "dataset=synthetic_random", f"out_dir={synth_rand}",
-                          f"size.n_clips={int(d.random_clips)}"] + no_n + seed + hyd("synth_random")),
+                          f"size.n_clips={int(d.random_clips)}"] + fps + no_n + seed + hyd("synth_random")),
         ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}", pose]
          + list(d.build_overrides) + size + seed + hyd("build")),
         ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}", pose]
@@ -150,7 +152,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         # Structure from motion on clips of every style: the label-accuracy report (SfM vs GT labels)
         sfm_size = [f"size.n_clips={int(d.sfm_check.clips)}", f"size.clip_seconds={float(d.sfm_check.seconds)}"]
         steps += [
-            ("synth_sfm", [_bin("mimicam-synth"), f"out_dir={synth_sfm}", "dataset.mixed_fraction=0"]
+            ("synth_sfm", [_bin("mimicam-synth"), f"out_dir={synth_sfm}", "dataset.mixed_fraction=0"] + fps
              + [o for o in no_n if not o.startswith("size.clip_seconds=")] + sfm_size + seed + hyd("synth_sfm")),
             ("build_sfm", [_bin("mimicam-build"), f"paths.synthetic={synth_sfm}", f"build_root={built_sfm}",
                            "dataset.stages.camera.pose_source=sfm"]
@@ -170,12 +172,14 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
                                         None)))
     taken = {spec.ckpt_dir for spec in main.values()}
     threads = ecfg.get("torch_threads")
+    extras = []  # after the DAgger chain in plan order: side by side, the chain's steps start first
     for spec in needed:
         if spec.ckpt_dir in taken:
             continue
         name = "train_" + spec.ckpt_dir.replace("/", "_")
         extra = list(d.train_extra.get(spec.recipe) or [])
-        steps.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + extra + hyd(name), threads)))
+        extras.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + extra + hyd(name), threads)))
+    jobs = int(d.get("jobs", 1) or 1)
     for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
                       + hyd(f"export_{name}")))
@@ -200,6 +204,8 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
                              else [])
                           + [o for o in d.eval_overrides if o.startswith(("tasks.flight.", "torch_threads"))]
                           + [o for o in common if not o.startswith("seed=")] + [f"seed={int(cfg.seed) + r}"]
+                          # side by side with the trainings (run_steps): one process, one slot
+                          + (["tasks.rollouts.workers=1"] if jobs > 1 else [])
                           + hyd(f"rollouts{tag}")))
             root = ckpts if last else data / f"dagger_round_{r}"  # a round's run outside the flight's root
             name = "train_motion_dagger" if last else f"train_motion_dagger_{r}"
@@ -210,7 +216,9 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         steps.append(("export_motion_dagger", [_bin("mimicam-export"), f"ckpt={ckpts / dagger.ckpt_dir}"]
                       + hyd("export_motion_dagger")))
         pols = [p for p in ecfg.tasks.flight.policies if p != "dagger"] + ["dagger"]
+        eval_over = [o for o in eval_over if not o.startswith("tasks.flight.policies=")]
         eval_over += [f"dagger_ckpt={ckpts / dagger.ckpt_dir}", f"tasks.flight.policies=[{','.join(pols)}]"]
+    steps += extras
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))
     return steps
@@ -267,7 +275,7 @@ def _load(path: Path) -> dict[str, Any] | None:
 #: argument keys whose value is what a step writes (a later step naming a path under it depends on it)
 OUTPUT_KEYS = ("ckpt_dir", "out_dir", "build_root", "tasks.rollouts.out_root")
 #: steps that may run side by side (one thread each); every other step runs alone
-PARALLEL_PREFIXES = ("train_", "export_")
+PARALLEL_PREFIXES = ("train_", "export_", "rollouts")
 
 
 def _paths(argv: list[str], outputs: bool) -> list[tuple[str, ...]]:

@@ -42,20 +42,35 @@ def window_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> d
     """Error of every window and horizon step (windows, N) of the model (None: skipped) and of the
     copy-last-frame baseline; keypoint peak error NaN where no keypoint is present."""
     acc: dict[str, dict[str, list[np.ndarray]]] = {"model": {}, "copy_last": {}}
+    bg = None
     if model is not None:
         model.eval()
+        if hasattr(model, "background_maps"):  # each frame encoded once, not once per window it is in
+            bg = [model.background_maps(_frames(ep)) for ep in data.episodes]
     for s in range(0, len(data), batch_size):
-        b = data.batch(torch.arange(s, min(s + batch_size, len(data))))
+        idx = torch.arange(s, min(s + batch_size, len(data)))
+        b = data.batch(idx)
         last_kp = b["keypoint_maps"][:, -1:].numpy()                               # (B, 1, 13, 20, 40)
         last_flow = b["flow"][:, -1:].numpy()                                       # (B, 1, 2, 20, 40)
         outs = {"copy_last": (np.repeat(last_kp, n, 1), np.repeat(last_flow, n, 1))}
         if model is not None:
-            kp, flow = model(b["image"], b["keypoint_maps"], b["flow"])
+            if bg is not None:
+                past = torch.tensor(data.past)
+                maps = torch.stack([bg[e][t + past] for e, t in (data.index[i] for i in idx.tolist())])
+                kp, flow = model.forward_maps(maps, b["keypoint_maps"], b["flow"])
+            else:
+                kp, flow = model(b["image"], b["keypoint_maps"], b["flow"])
             outs["model"] = (kp.numpy(), flow.numpy())
         for name, (kp, flow) in outs.items():
             for k, v in _step_errors(kp, flow, b).items():
                 acc[name].setdefault(k, []).append(v)
     return {name: {k: np.concatenate(v) for k, v in d.items()} for name, d in acc.items() if d}
+
+
+def _frames(ep: W.Episode) -> torch.Tensor:
+    """The clip's RGB frames (T, 3, H, W) in [0, 1], as PlannerData.batch gives them."""
+    img = torch.from_numpy(ep.data[W.PlannerData.KEYS["image"]])
+    return img.float() / 255.0 if img.dtype == torch.uint8 else img.float()
 
 
 def horizon_errors(model, data: W.PlannerData, n: int, batch_size: int = 16,

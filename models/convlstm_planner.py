@@ -175,11 +175,20 @@ class ConvLSTMPlanner(nn.Module):
     def forward(self, image: Tensor, keypoint_maps: Tensor, flow: Tensor) -> tuple[Tensor, Tensor]:
         """image (B, M, 3, 160, 320), keypoint_maps (B, M, 13, 20, 40), flow (B, M, 2, 20, 40) ->
         future keypoint maps (B, N, 13, 20, 40), future flow (B, N, 2, 20, 40) in cells per interval."""
-        B, M = image.shape[0], image.shape[1]
+        return self.forward_maps(self.background_maps(image), keypoint_maps, flow)
+
+    def background_maps(self, image: Tensor) -> Tensor:
+        """RGB frames (..., 3, 160, 320) in [0, 1] -> the learned background maps (..., 3, 20, 40); per
+        frame, so an evaluation can encode each frame once for all the windows it is in."""
         mean = self.image_mean.view(1, 3, 1, 1)
         std = self.image_std.view(1, 3, 1, 1)
-        bg = self.background((image.flatten(0, 1) - mean) / std)  # (B*M, 3, 20, 40)
-        bg = bg.view(B, M, self.n_background, bg.shape[-2], bg.shape[-1])
+        bg = self.background((image.reshape(-1, 3, image.shape[-2], image.shape[-1]) - mean) / std)
+        lead: list[int] = list(image.shape[:-3])
+        return bg.view(lead + [self.n_background, bg.shape[-2], bg.shape[-1]])
+
+    def forward_maps(self, bg: Tensor, keypoint_maps: Tensor, flow: Tensor) -> tuple[Tensor, Tensor]:
+        """`forward` from the frames' background maps (B, M, 3, 20, 40) (`background_maps`)."""
+        B, M = bg.shape[0], bg.shape[1]
         fscale = self.flow_scale.view(1, 1, self.n_flow, 1, 1)
         maps = torch.cat([keypoint_maps, bg, flow / fscale], dim=2)  # (B, M, 18, 20, 40)
         z = self._encode(maps[:, 0])

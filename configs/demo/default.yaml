@@ -15,6 +15,9 @@ size:
 demo:
   data_dir: data/demo
   ckpt_dir: checkpoints/demo
+  # clips rendered at the dataset rate (the builder samples them at it; null: size.render_fps, 2.2x the
+  # synth time for the same built dataset)
+  synth_fps: ${size.dataset_fps}
   random_clips: 12
   # Training labels from GT poses keeps the demo short; the SfM path runs on `sfm_check` clips (one
   # per style) and its label-accuracy report lands in <data_dir>/built_sfm/label_accuracy.md.
@@ -33,14 +36,14 @@ demo:
   # Duan et al., viewpoint on professional clips, planner at the model's M/N; seed = `seed`): exported,
   # flown, and evaluated where the evaluation needs them
   train:
-    style: [train.epochs=60]
+    style: []                 # size.epochs (30); 60 before: -0.02 [-0.05, 0.00] on 95 unseen clips, 2.3 min more
     motion: [train.epochs=20]
     viewpoint: [train.epochs=1000, "train.max_steps=${demo.viewpoint_steps}", recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=40, train.batch_size=8]
   # ... of every other run the evaluation needs (ablations, seeds, held-out styles, M/N choices, random
   # camera): one mimicam-train per run of `mimicam-eval task=plan`, at `size.*` plus these
   train_extra:
-    style: [train.epochs=60]   # the ablations and held-out runs at the FG+BG+Att run's budget (issue 15)
+    style: []                  # the ablations and held-out runs at the FG+BG+Att run's budget (issue 15)
     motion: [train.epochs=20]
     viewpoint: [train.epochs=1000, "train.max_steps=${demo.viewpoint_steps}", recipe.data.max_tuples_per_clip=100]
     planner: [train.max_steps=25, train.batch_size=8]
@@ -60,4 +63,7 @@ demo:
     - tasks.flight.repeats=4          # issue #17's scale: 4 demos per style (20) and 2 mixed combinations (8)
     - "tasks.flight.mixed=[[follow,orbiting],[super-dolly,orbiting]]"
     - tasks.flight.workers=2
+    # expert-labels (the chain flying the scripted camera's labels, a yardstick of the chain, not a policy)
+    # flies in demo=full: 28 flights less here
+    - "tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert]"
     - torch_threads=1

@@ -13,6 +13,9 @@ size:
 demo:
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
+  # clips rendered at the dataset rate (the builder samples them at it; null: size.render_fps, 2.2x the
+  # synth time for the same built dataset)
+  synth_fps: ${size.dataset_fps}
   random_clips: 50
   pose_source: sfm          # SfM labels for every clip
   sfm_check:
