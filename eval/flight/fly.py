@@ -139,8 +139,12 @@ def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, d
 
 
 def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = None, keep_frames: bool = True,
-        progress: bool = False, desc: str = "") -> FlightRecord:
-    """Fly `policy` in `scene` (None: replay the scripted expert trajectory) and record the flight."""
+        progress: bool = False, desc: str = "", features: bool = True) -> FlightRecord:
+    """Fly `policy` in `scene` (None: replay the scripted expert trajectory) and record the flight.
+    `features` False (the expert only, no frames kept): the poses, boxes and decision frames alone, no
+    image rendered (what motion labels need: DAgger's expert flights, expert-labels)."""
+    if not features and (policy is not None or keep_frames):
+        raise FlightError("fly(features=False) replays the expert without frames: policy=None, keep_frames=False")
     W, H = scene.size
     N = scene.n_frames
     dt_frame = 1.0 / scene.fps
@@ -166,7 +170,7 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
             p, R = drone.p.copy(), drone.R_c2w
         # between decisions only the subject's box is read (the gimbal's): no image unless it is kept
         img, gt = render_frame(scene.world, scene.motion.body[k], scene.K, R, p, scene.look, (W, H),
-                               gt_only=not keep_frames and k % stride != 0)
+                               gt_only=not keep_frames and (k % stride != 0 or not features))
         c = skeleton_centre(kp3[k])  # (3,)
         uv, depth = project(c[None], scene.K, R, p)
         rec.screen_xy.append(uv[0] if depth[0] > 1e-3 else np.full(2, np.nan))
@@ -177,7 +181,9 @@ def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = No
         rec.subject_centre.append(c)
         if keep_frames:
             rec.frames.append(img)
-        if k % stride == 0:
+        if k % stride == 0 and not features:
+            rec.sampled.append(k)
+        elif k % stride == 0:
             o = per(gt.keypoints2d, gt.visible, gt.bbox_xywh, kp3[k], R)
             f = feats(img, o["bbox_xywh"], float(o["orientation"]))
             rec.flow.append(f["flow"])

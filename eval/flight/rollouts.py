@@ -118,7 +118,7 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
     to keep both flights' poses and box heights in (relabelling without flying again)."""
     dt = stride / scene.fps
     demo_rec = fly(demo_scene, None, stride, perception, keep_frames=False)
-    expert_rec = fly(scene, None, stride, perception, keep_frames=False)
+    expert_rec = fly(scene, None, stride, perception, keep_frames=False, features=False)  # labels only
     pol = make_policy(policy, scene, demo_rec, models, dt, demo_segments_gt(demo_scene, stride), {}, {}, onboard)
     rec = fly(scene, pol, stride, perception, keep_frames=False)
     arrays = relabel(rec, expert_rec, stride, scene.fps, scene.size[1], horizon)

@@ -200,7 +200,8 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
             continue
         expert_rec = None
         if pol_name == "expert-labels":
-            expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False)
+            expert_rec = flights.get("expert") or fly(scene, None, stride, perception, keep_frames=False,
+                                                      features=False)
         pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, follow, best_view, onboard,
                           expert_rec)
         rec = fly(scene, pol, stride, perception, keep_frames=video and rep == 0, desc=f"{name} {pol_name}")

@@ -396,3 +396,16 @@ def test_workers_fly_the_same_demos_in_processes(tmp_path):
             a, b = one["demos"][demo][pol], two["demos"][demo][pol]
             assert a["style_success"] == b["style_success"]
             assert a["position_error_px"] == pytest.approx(b["position_error_px"], abs=1e-9)
+
+
+def test_expert_flight_without_features_keeps_poses_boxes_and_decisions():
+    """fly(features=False), the labels-only expert flight of DAgger and expert-labels: the same poses, box
+    heights and decision frames as the full flight, no features; a policy or kept frames are refused."""
+    scene = _scene("orbiting", 3)
+    full = fly(scene, None, 3, keep_frames=False)
+    bare = fly(scene, None, 3, keep_frames=False, features=False)
+    assert np.array_equal(np.asarray(full.positions), np.asarray(bare.positions))
+    assert full.box_h == bare.box_h and full.sampled == bare.sampled and len(bare.sampled) > 0
+    assert bare.fg == [] and bare.bg_motion == []
+    with pytest.raises(FlightError, match="features=False"):
+        fly(scene, None, 3, keep_frames=True, features=False)
