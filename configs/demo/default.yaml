@@ -30,8 +30,9 @@ demo:
                             # is done (eval/demo.py run_steps); 1 = one step at a time with torch's threads
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs
   # both viewpoint runs (professional and random camera, compared in the evaluation) train this many steps:
-  # equal budgets (issue 15); 3 epochs of the professional clips' tuples
-  viewpoint_steps: 621
+  # equal budgets (issue 15); 2 epochs of the professional clips' tuples (621, 3 epochs, gave the same
+  # 4.6 px / 1.21 m vs 5.0 / 1.30 on the a567141 demo's data)
+  viewpoint_steps: 414
   # mimicam-train overrides per recipe of the pipeline's own models (style FG+BG+Att, motion proposed and
   # Duan et al., viewpoint on professional clips, planner at the model's M/N; seed = `seed`): exported,
   # flown, and evaluated where the evaluation needs them
@@ -39,7 +40,7 @@ demo:
     style: []                 # size.epochs (30); 60 before: -0.02 [-0.05, 0.00] on 95 unseen clips, 2.3 min more
     motion: [train.epochs=20]
     viewpoint: [train.epochs=1000, "train.max_steps=${demo.viewpoint_steps}", recipe.data.max_tuples_per_clip=100]
-    planner: [train.max_steps=40, train.batch_size=8]
+    planner: [train.max_steps=25, train.batch_size=8]   # the M3/N3 run's budget (equal budgets, issue 15)
   # ... of every other run the evaluation needs (ablations, seeds, held-out styles, M/N choices, random
   # camera): one mimicam-train per run of `mimicam-eval task=plan`, at `size.*` plus these
   train_extra:
