@@ -7,7 +7,8 @@
 ```
 `variant` is the model config's `variant:` key (configs/model/*.yaml), `heldout_styles` the style ids the
 run never saw (`recipe.data.exclude_styles`), `style_ckpt` the frozen style extractor of a motion run
-(null otherwise). Evaluation matches runs on these fields only; nothing is inferred from model
+(null otherwise) and `style_checkpoint` the checkpoint folder it resolved to when the run trained (what
+the predictor's inputs came from: the onboard chain must embed with the same one). Evaluation matches runs on these fields only; nothing is inferred from model
 arguments. The dataset hash is sha256 over the relative path and bytes of every file under
 `<root>/meta` and `<root>/data`, in sorted order.
 """
@@ -64,7 +65,18 @@ def make_run(recipe: str, variant: str, seed: int, dataset_root: str | Path | No
         dataset = {"root": None, "repo_id": None, "hash": None}
     return {"recipe": str(recipe), "variant": str(variant),
             "heldout_styles": sorted({int(s) for s in heldout_styles}), "seed": int(seed), "dataset": dataset,
-            "style_ckpt": str(Path(style_ckpt).resolve()) if style_ckpt else None}
+            "style_ckpt": str(Path(style_ckpt).resolve()) if style_ckpt else None,
+            "style_checkpoint": _resolved(style_ckpt)}
+
+
+def _resolved(ckpt: str | Path | None) -> str | None:
+    """The checkpoint folder a root resolves to now (its `last`), None when there is none."""
+    if not ckpt:
+        return None
+    try:
+        return str(resolve_checkpoint(ckpt).resolve())
+    except CheckpointError:
+        return None
 
 
 def run_of(meta: dict[str, Any], where: str | Path) -> dict[str, Any]:

@@ -24,9 +24,9 @@ STYLE_VARIANT = "fg_bg_att"
 MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "literal": "literal"}
 
 
-def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
-    """An exported `.pt` as is; a checkpoint (or training root: its `best`, else `last`) exported with the
-    parity check into out_dir."""
+def export_if_needed(path: str | None, out_dir: Path, name: str, which: str | None = None) -> str | None:
+    """An exported `.pt` as is; a checkpoint (or training root: `which`, None: its `best`, else `last`)
+    exported with the parity check into out_dir."""
     if path is None:
         return None
     p = Path(path)
@@ -37,7 +37,8 @@ def export_if_needed(path: str | None, out_dir: Path, name: str) -> str | None:
     from mimicam.export.main import export_checkpoint
     from mimicam.export.torchscript import TorchScriptExporter
 
-    which = "best" if (p / "best").is_file() else "last"  # a training root: its best-validation checkpoint
+    if which is None:  # a training root: its best-validation checkpoint
+        which = "best" if (p / "best").is_file() else "last"
     return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name, which=which))
 
 
@@ -117,6 +118,34 @@ def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str, dataset:
             f"{first}{_command(spec, ckpt_root, dataset, style_ckpt, extra)}, or pass {arg}=...")
 
 
+def trained_with(motion_ckpt: str, style_ckpt: str) -> str:
+    """The style extractor checkpoint folder the motion predictor (a root: its `best`, else `last`, as
+    flown) was trained on: its run's `style_checkpoint`; for runs from before that field, `style_ckpt`'s
+    `last`, what the training's load_model resolved. The predictor's context inputs are that extractor's
+    embeddings, so the onboard chain must use the same one (the best-validation style checkpoint of an
+    early epoch is another network)."""
+    import json
+
+    from mimicam.core import checkpoint as ck
+
+    p = Path(motion_ckpt)
+    which = "best" if (p / "best").is_file() else "last"
+    try:
+        run = json.loads((ck.resolve_checkpoint(p, which) / "config.json").read_text()).get("run") or {}
+    except (ck.CheckpointError, OSError, ValueError):
+        run = {}
+    folder = run.get("style_checkpoint")
+    if folder and Path(folder).is_dir():
+        if not same_checkpoint(folder, style_ckpt) and Path(folder).resolve().parent != Path(style_ckpt).resolve():
+            print(f"[flight] {motion_ckpt} was trained on the style extractor {folder}, not {style_ckpt}: "
+                  "flying it with the one it was trained on", file=sys.stderr)
+        return str(folder)
+    try:
+        return str(ck.resolve_checkpoint(style_ckpt, ck.LAST))
+    except ck.CheckpointError:  # nothing to resolve: the exporter says what is wrong with it
+        return style_ckpt
+
+
 def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: str | None, *,
                    ckpt_root: str | None, export_dir: Path, dataset: dict | None = None,
                    dagger_ckpt: str | None = None, literal_ckpt: str | None = None,
@@ -132,7 +161,7 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
     style_ckpt = str(style_ckpt)
     exported_style = Path(style_ckpt).suffix == ".pt"
     out: dict[str, Any] = {}
-    style_pt = None
+    style_pts: dict[str, str] = {}  # style checkpoint folder -> its export
     given_by = {"proposed": motion_ckpt, "duan": duan_ckpt, "dagger": dagger_ckpt, "literal": literal_ckpt}
     for method in (m for m in LEARNED if m in policies):
         given = given_by[method]
@@ -146,7 +175,14 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
             if given is None:
                 out[method] = missing_motion(method, ckpt_root, style_ckpt, dataset)
                 continue
-        style_pt = style_pt or export_if_needed(style_ckpt, export_dir, "style_extractor")
-        out[method] = (style_pt, export_if_needed(str(given), export_dir, f"motion_{method}"))
+        if exported_style:
+            pt = style_ckpt
+        else:
+            folder = trained_with(str(given), style_ckpt)
+            if folder not in style_pts:
+                style_pts[folder] = export_if_needed(folder, export_dir, "style_extractor" if not style_pts
+                                                     else f"style_extractor_{len(style_pts)}", which="last")
+            pt = style_pts[folder]
+        out[method] = (pt, export_if_needed(str(given), export_dir, f"motion_{method}"))
     out["_style_ckpt"] = style_ckpt
     return out

@@ -327,7 +327,7 @@ def fake_root(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(R, "find_runs", lambda root, recipe=None: [
         x for x in listed if str(root) == str(r) and (recipe is None or x["run"]["recipe"] == recipe)])
-    monkeypatch.setattr(M, "export_if_needed", lambda p, out, name: calls.append(p) or f"{p}.pt")
+    monkeypatch.setattr(M, "export_if_needed", lambda p, out, name, which=None: calls.append(p) or f"{p}.pt")
     return r, listed, calls
 
 
@@ -409,3 +409,35 @@ def test_expert_flight_without_features_keeps_poses_boxes_and_decisions():
     assert bare.fg == [] and bare.bg_motion == []
     with pytest.raises(FlightError, match="features=False"):
         fly(scene, None, 3, keep_frames=True, features=False)
+
+
+def _ckpt(root, step, run=None, best=None):
+    folder = root / f"step_{step:06d}"
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"run": run or {}}))
+    (root / "last").write_text(folder.name)
+    if best is not None:
+        (root / "best").write_text(best)
+    return folder
+
+
+def test_learned_policies_embed_with_the_style_checkpoint_their_predictor_trained_on(tmp_path, capsys):
+    """The style extractor flown is the folder recorded in the motion run (`style_checkpoint`), not the style
+    run's best-validation checkpoint; runs without the field get the style root's `last` (what training
+    loaded)."""
+    style = tmp_path / "style"
+    early = _ckpt(style, 32)
+    late = _ckpt(style, 240)
+    (style / "best").write_text(early.name)  # an early epoch validated best
+    motion = tmp_path / "motion"
+    _ckpt(motion, 860, {"style_checkpoint": str(late)}, best="step_000860")
+    assert M.trained_with(str(motion), str(style)) == str(late)
+    old = tmp_path / "motion_old"
+    _ckpt(old, 10, {"style_ckpt": str(style)})
+    assert M.trained_with(str(old), str(style)) == str(late)  # the root's last
+    other = tmp_path / "other_style"
+    elsewhere = _ckpt(other, 5)
+    moved = tmp_path / "motion_moved"
+    _ckpt(moved, 3, {"style_checkpoint": str(elsewhere)})
+    assert M.trained_with(str(moved), str(style)) == str(elsewhere)
+    assert "trained on the style extractor" in capsys.readouterr().err
