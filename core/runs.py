@@ -8,8 +8,8 @@
 `variant` is the model config's `variant:` key (configs/model/*.yaml), `heldout_styles` the style ids the
 run never saw (`recipe.data.exclude_styles`), `style_ckpt` the frozen style extractor of a motion run
 (null otherwise) and `style_checkpoint` the checkpoint folder it resolved to when the run trained (what
-the predictor's inputs came from: the onboard chain must embed with the same one). Evaluation matches runs on these fields only; nothing is inferred from model
-arguments. The dataset hash is sha256 over the relative path and bytes of every file under
+the predictor's inputs came from: the onboard chain must embed with the same one). Evaluation matches
+runs on the RUN_FIELDS only; nothing is inferred from model arguments. The dataset hash is sha256 over the relative path and bytes of every file under
 `<root>/meta` and `<root>/data`, in sorted order.
 """
 

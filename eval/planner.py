@@ -42,7 +42,7 @@ def window_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> d
     """Error of every window and horizon step (windows, N) of the model (None: skipped) and of the
     copy-last-frame baseline; keypoint peak error NaN where no keypoint is present."""
     acc: dict[str, dict[str, list[np.ndarray]]] = {"model": {}, "copy_last": {}}
-    bg = None
+    bg, past = None, torch.tensor(data.past)
     if model is not None:
         model.eval()
         if hasattr(model, "background_maps"):  # each frame encoded once, not once per window it is in
@@ -55,7 +55,6 @@ def window_errors(model, data: W.PlannerData, n: int, batch_size: int = 16) -> d
         outs = {"copy_last": (np.repeat(last_kp, n, 1), np.repeat(last_flow, n, 1))}
         if model is not None:
             if bg is not None:
-                past = torch.tensor(data.past)
                 maps = torch.stack([bg[e][t + past] for e, t in (data.index[i] for i in idx.tolist())])
                 kp, flow = model.forward_maps(maps, b["keypoint_maps"], b["flow"])
             else:

@@ -20,14 +20,16 @@ Choices where the thesis is silent or inconsistent:
   text we have.
 - ``residual=True`` (default; a departure, issue #15): each predicted step is the last observed frame's
   keypoint and (normalised) flow maps plus the decoder's output, whose last layer starts at zero, so an
-  untrained planner is exactly the copy-last-frame baseline and training has to beat it; the thesis'
+  untrained planner is exactly its flow base (below; with ``flow_base="copy_last"`` the copy-last-frame
+  baseline) and training has to beat it; the thesis'
   absolute output is ``residual=False`` (measured: 0.94 EPE against copy-last's 0.47 in `make demo`).
 - ``flow_base="fitted"`` (default; a departure, issue #15): the flow the residual starts from is not the
   last frame's but a linear filter of the M observed flow frames, one 3x3 kernel per (step, frame), the
   same for u and v, fitted by least squares on the training windows (and their mirror images) with the
   normalisation statistics and stored in the buffer ``flow_kernel`` (N, M, 3, 3). Observed flow is noisy
   from frame to frame, so a weighted average over time and neighbouring cells predicts the next frames
-  better than the last frame alone (on the demo's test windows 4-6 % lower EPE at every step); the
+  better than the last frame alone (the fitted filter alone: 4-6 % lower EPE than copy-last at every step
+  on the 8a15a1b demo's test windows; the trained planner on the 4 fps renders of b90641d: 1-3 %); the
   network then learns what is left. ``"copy_last"`` keeps the kernel at the copy-last filter.
 - Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
   ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
