@@ -59,7 +59,8 @@ def test_train_resume_export_load(pipeline):
     run = json.loads((ck / "step_000006" / "config.json").read_text())["run"]
     assert run == {"recipe": "style", "variant": "fg_bg_att", "heldout_styles": [], "seed": 0,
                    "dataset": {"root": str(pipeline["lerobot"].resolve()), "repo_id": "mimicam/synthetic",
-                               "hash": dataset_hash(pipeline["lerobot"])}, "style_ckpt": None}
+                               "hash": dataset_hash(pipeline["lerobot"])}, "style_ckpt": None,
+                               "style_checkpoint": None}
 
     out = _run(["mimicam-export", f"ckpt={ck}"], tmp, "export")
     pt = Path(out.stdout.strip().splitlines()[-1])

@@ -133,6 +133,10 @@ def test_run_block_is_written_and_read_back(tmp_path):
     ck.save_checkpoint(tmp_path / "c", 1, model, {"_target_": TARGET, "hidden": 5}, recipe="motion", run=run)
     assert read_run(tmp_path / "c") == run
     assert json.loads((tmp_path / "c" / "step_000001" / "config.json").read_text())["run"] == run
+    assert run["style_checkpoint"] is None  # "st" is no checkpoint
+    # a motion run on a trained style root records the folder its `last` pointed at while it trained
+    styled = make_run("motion", "proposed", 0, ds, "mimicam/x", style_ckpt=tmp_path / "c")
+    assert styled["style_checkpoint"] == str((tmp_path / "c" / "step_000001").resolve())
 
 
 def test_missing_run_block_names_the_field_and_file(tmp_path):
