@@ -122,6 +122,11 @@ def eval_runs(eval_overrides: list[str]) -> tuple[list[Any], DictConfig]:
     return required_runs(tasks, [t for t in ORDER if t in tasks]), ecfg
 
 
+def demo_jobs(d: DictConfig) -> int:
+    """`demo.jobs`: steps side by side (at least 1)."""
+    return int(d.get("jobs", 1) or 1)
+
+
 def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     """The demo's steps as (name, argv) pairs."""
     from mimicam.eval.runs import RunSpec
@@ -179,7 +184,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         name = "train_" + spec.ckpt_dir.replace("/", "_")
         extra = list(d.train_extra.get(spec.recipe) or [])
         extras.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + extra + hyd(name), threads)))
-    jobs = int(d.get("jobs", 1) or 1)
+    jobs = demo_jobs(d)
     for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
                       + hyd(f"export_{name}")))
@@ -307,7 +312,7 @@ def step_dependencies(steps: list[tuple[str, list[str]]]) -> dict[str, set[str]]
 
 def run_steps(steps: list[tuple[str, list[str]]], log_dir: Path, env: dict[str, str], jobs: int = 1
               ) -> dict[str, float]:
-    """Run the steps in order; with `jobs` > 1, training and export steps run up to `jobs` at a time
+    """Run the steps in order; with `jobs` > 1, training, export and rollout steps run up to `jobs` at a time
     (each with OMP_NUM_THREADS=1, as soon as the steps they read from are done); any other step
     waits for all before it and runs alone. The first failure stops new steps and is raised."""
     times: dict[str, float] = {}
@@ -375,7 +380,7 @@ def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     only = set(cfg.demo.only or [])
     steps = [(n, a) for n, a in plan(cfg, run_dir) if not only or n in only]
     t0 = time.time()
-    times = run_steps(steps, run_dir / "logs", env, int(cfg.demo.get("jobs", 1) or 1))
+    times = run_steps(steps, run_dir / "logs", env, demo_jobs(cfg.demo))
     report_dir = run_dir / "report"
     summary = {"run_dir": str(run_dir), "report": str(report_dir / "report.md"), "seconds": times,
                "total_seconds": time.time() - t0,

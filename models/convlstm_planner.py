@@ -144,13 +144,17 @@ class ConvLSTMPlanner(nn.Module):
                 flow.update(b["future_flow"], dim=-3)
             if fit:
                 for past, future in _flow_windows(b, m, n):
-                    for x, y in ((past, future), (past.flip(-1), future.flip(-1))):  # and the mirror image
-                        X = _taps(x).double()  # (cells, 9 M)
-                        Y = y.permute(0, 2, 3, 4, 1).reshape(-1, n).double()  # (cells, N), rows as X's
-                        xtx += X.T @ X
-                        xty += X.T @ Y
+                    X = _taps(past).double()  # (cells, 9 M)
+                    Y = future.permute(0, 2, 3, 4, 1).reshape(-1, n).double()  # (cells, N), rows as X's
+                    xtx += X.T @ X
+                    xty += X.T @ Y
         stats = {"image_mean": img.mean(), "image_std": img.std(), "flow_scale": flow.rms()}
         if fit and xtx.diagonal().sum() > 0:
+            # and the mirror images: flipping every frame left-right (replicate padding is symmetric)
+            # mirrors each 3x3 neighbourhood, i.e. permutes the columns of X (u's sign cancels in X^T X, X^T Y)
+            mirror = torch.arange(9 * m).view(m, 3, 3).flip(-1).reshape(-1)
+            xtx = xtx + xtx[mirror][:, mirror]
+            xty = xty + xty[mirror]
             ridge = 1e-6 * xtx.diagonal().mean() * torch.eye(9 * m, dtype=torch.float64)
             w = torch.linalg.solve(xtx + ridge, xty)  # (9 M, N)
             stats["flow_kernel"] = w.T.reshape(n, m, 3, 3).float()
@@ -199,12 +203,14 @@ class ConvLSTMPlanner(nn.Module):
             if t > 0:
                 z = self._encode(maps[:, t])
             state = self.cell(z, state)
-        # the residual's start: the last keypoint maps and the flow base (the copy-last or fitted filter)
-        fn = maps[:, :, self.n_keypoints + self.n_background:]  # (B, M, 2, h, w), normalised
-        h, w = fn.shape[-2], fn.shape[-1]
-        stack = F.pad(fn.transpose(1, 2).reshape(B * self.n_flow, M, h, w), (1, 1, 1, 1), mode="replicate")
-        base = F.conv2d(stack, self.flow_kernel).view(B, self.n_flow, self.n_output, h, w).transpose(1, 2)
-        last_kp = maps[:, -1, :self.n_keypoints]
+        # the residual's start (step k): the last keypoint maps and the flow base (copy-last or fitted filter)
+        starts: list[Tensor] = []
+        if self.residual:
+            fn = maps[:, :, self.n_keypoints + self.n_background:]  # (B, M, 2, h, w), normalised
+            h, w = fn.shape[-2], fn.shape[-1]
+            stack = F.pad(fn.transpose(1, 2).reshape(B * self.n_flow, M, h, w), (1, 1, 1, 1), mode="replicate")
+            base = F.conv2d(stack, self.flow_kernel).view(B, self.n_flow, self.n_output, h, w)
+            starts = [torch.cat([maps[:, -1, :self.n_keypoints], base[:, :, k]], dim=1) for k in range(self.n_output)]
         outs: list[Tensor] = []
         for k in range(self.n_output):
             if k > 0:
@@ -212,7 +218,7 @@ class ConvLSTMPlanner(nn.Module):
                 z = self._encode(torch.cat([prev[:, :self.n_keypoints], bg[:, -1], prev[:, self.n_keypoints:]], dim=1))
             state = self.cell(z, state)
             out = self._decode(state[0])
-            outs.append(torch.cat([last_kp, base[:, k]], dim=1) + out if self.residual else out)
+            outs.append(starts[k] + out if self.residual else out)
         y = torch.stack(outs, dim=1)  # (B, N, 15, 20, 40)
         return y[:, :, :self.n_keypoints], y[:, :, self.n_keypoints:] * fscale
 

@@ -124,19 +124,17 @@ def trained_with(motion_ckpt: str, style_ckpt: str) -> str:
     `last`, what the training's load_model resolved. The predictor's context inputs are that extractor's
     embeddings, so the onboard chain must use the same one (the best-validation style checkpoint of an
     early epoch is another network)."""
-    import json
-
     from mimicam.core import checkpoint as ck
+    from mimicam.core.runs import read_run
 
     p = Path(motion_ckpt)
-    which = "best" if (p / "best").is_file() else "last"
     try:
-        run = json.loads((ck.resolve_checkpoint(p, which) / "config.json").read_text()).get("run") or {}
-    except (ck.CheckpointError, OSError, ValueError):
+        run = read_run(ck.resolve_checkpoint(p, "best" if (p / "best").is_file() else "last"))
+    except ck.CheckpointError:
         run = {}
     folder = run.get("style_checkpoint")
     if folder and Path(folder).is_dir():
-        if not same_checkpoint(folder, style_ckpt) and Path(folder).resolve().parent != Path(style_ckpt).resolve():
+        if Path(folder).resolve().parent != Path(style_ckpt).resolve():  # not one of the root's checkpoints
             print(f"[flight] {motion_ckpt} was trained on the style extractor {folder}, not {style_ckpt}: "
                   "flying it with the one it was trained on", file=sys.stderr)
         return str(folder)

@@ -414,7 +414,9 @@ def test_expert_flight_without_features_keeps_poses_boxes_and_decisions():
 def _ckpt(root, step, run=None, best=None):
     folder = root / f"step_{step:06d}"
     folder.mkdir(parents=True)
-    (folder / "config.json").write_text(json.dumps({"run": run or {}}))
+    block = {"recipe": "motion", "variant": "proposed", "heldout_styles": [], "seed": 0, "dataset": {},
+             "style_ckpt": None}
+    (folder / "config.json").write_text(json.dumps({"run": block | (run or {})}))
     (root / "last").write_text(folder.name)
     if best is not None:
         (root / "best").write_text(best)
