@@ -50,9 +50,14 @@ onboard:               # the learned policy's camera-motion estimation (export/r
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)
-  planner:             # every policy's min-snap limits; null: the demo drone's (synthetic.yaml limits), not 1.5 m/s
+  speed_weight: 1.0    # pull of λ towards the current speed's step (0: none, the thesis). expert-labels 0.79 -> 0.85
+                       # on 24 demos with the planner's carry below: far away the size barely changes in a step
+  planner:             # every policy's min-snap segments; null limits: the demo drone's (synthetic.yaml), not 1.5 m/s
     v_max: null
     a_max: null
+    segment_accel: carry  # rest: zero acceleration at each 0.25 s segment's ends (an orbit's turn then needs a
+                       # bump per segment and spirals out); carry: constant-acceleration segments
+    dv_share: 0.6      # velocity change per segment <= dv_share a_max dt (rest: 0.4, its bump peaks at ~2x)
 subject_speed_max: 1.4 # m/s, the flight's subject (walk/run) is slower than the planner's 1.5 m/s; null: any
 video: true
 progress: true

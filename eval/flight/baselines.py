@@ -31,6 +31,7 @@ class _SegmentPlanner:
         self.dt = float(dt)
         self.planner = planner or MinSnapPlanner()
         self._yaw_rate = 0.0
+        self._acc: np.ndarray | None = None
 
 
 class _TrackingBaseline:

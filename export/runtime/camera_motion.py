@@ -73,7 +73,8 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
                   subject_next: np.ndarray, K: np.ndarray, image_h: float, dt: float = 0.25,
                   subject_height: float = 1.8, v_max: float = 1.5, max_step: float | None = None,
                   size_tol: float = 0.03, screen_now: np.ndarray | None = None, framing_weight: float = 0.0,
-                  coast_step: float | None = None, radial_gain: float = 0.0) -> Waypoint:
+                  coast_step: float | None = None, radial_gain: float = 0.0,
+                  speed_now: float | None = None, speed_weight: float = 0.0) -> Waypoint:
     """Thesis Fig. 4.15: orientation R_t exp(ω Δt); position on the ray p_t + λ R_t v, λ in [0, v_max Δt],
     chosen so that the subject (at its Kalman-predicted position) appears with on-screen height s.
     `max_step` (m) lowers the bound v_max Δt, e.g. to what the drone can reach from its current speed.
@@ -96,7 +97,10 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
     subject out of the demo's frame, s = 0), move this far along v instead of holding (a fly-through
     that has passed its subject keeps going). ``radial_gain`` (> 0, with framing; an addition): the point is
     then moved along the line of sight by that share of the distance error of size s (at most half a
-    full step), which holds an orbit's radius and a follow's distance.
+    full step), which holds an orbit's radius and a follow's distance. ``speed_weight`` (> 0, with framing
+    and ``speed_now``, m/s; an addition): λ is also pulled towards the current speed's step by
+    that weight times ((λ - speed_now Δt) / λ_max)²: far from the subject a step changes its size by
+    less than a pixel, and the size search alone brakes a fly-through on every rounded size.
     """
     p_t = np.asarray(p_t, float)
     R_t = np.asarray(R_t, float)
@@ -125,10 +129,11 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
         lam = min(float(coast_step), lam_max)
         dist = float(np.linalg.norm(p_t + lam * d - p_s))
         return Waypoint(p_t + lam * d, R_next, yaw, pitch, lam, float(screen_height(dist, fy, image_h, subject_height)),
-                        "coast", goal_step=lam)
+                        "coast", goal_step=float("inf"))  # keeps going: no braking towards it
     if framing_weight > 0 and screen_now is not None and np.all(np.isfinite(screen_now)):
+        lam_now = None if speed_now is None or speed_weight <= 0 else float(speed_now) * dt
         lam, dist = _framed_step(p_t, d, R_next, p_s, K, image_h, subject_height, s, lam_max,
-                                 np.asarray(screen_now, float), framing_weight)
+                                 np.asarray(screen_now, float), framing_weight, lam_now, speed_weight)
         pos = p_t + lam * d
         if radial_gain > 0 and dist > 1e-6:
             # along the line of sight (the subject keeps its place on screen) towards the distance of size s:
@@ -152,7 +157,8 @@ def next_waypoint(p_t: np.ndarray, R_t: np.ndarray, omega: np.ndarray, v_dir: np
 
 def _framed_step(p_t: np.ndarray, d: np.ndarray, R_next: np.ndarray, p_s: np.ndarray, K: np.ndarray,
                  image_h: float, subject_height: float, s: float, lam_max: float, screen_now: np.ndarray,
-                 weight: float, n: int = 49) -> tuple[float, float]:
+                 weight: float, lam_now: float | None = None, speed_weight: float = 0.0,
+                 n: int = 49) -> tuple[float, float]:
     """λ in [0, lam_max] (grid of n) minimising size and framing errors (next_waypoint); (λ, distance)."""
     lams = np.linspace(0.0, lam_max, n)
     pos = p_t[None] + lams[:, None] * d[None]  # (n, 3)
@@ -164,6 +170,8 @@ def _framed_step(p_t: np.ndarray, d: np.ndarray, R_next: np.ndarray, p_s: np.nda
     shift = np.linalg.norm(uv - screen_now[None], axis=1) / image_h
     shift = np.where(xc[:, 2] > 1e-3, shift, 10.0)  # behind the camera: framing lost
     cost = size_err**2 + weight * shift**2
+    if lam_now is not None and lam_max > 0:  # keep the current speed where size and framing barely decide
+        cost = cost + speed_weight * ((lams - min(lam_now, lam_max)) / lam_max) ** 2
     best = int(np.argmin(cost))
     return float(lams[best]), float(dist[best])
 

@@ -25,6 +25,7 @@ ORDER = 7  # polynomial order: 8 coefficients per segment and axis
 N_COEF = ORDER + 1
 SNAP = 4  # k: the derivative whose squared integral is minimised
 N_AXES = 4  # x, y, z, yaw
+SEGMENT_ACCEL = ("rest", "carry")  # MinSnapPlanner.segment_accel
 
 
 def _deriv_row(t: float, d: int) -> np.ndarray:
@@ -184,16 +185,29 @@ class MinSnapPlanner:
     min_height: float = 0.3  # m above the ground (thesis ch. 3): lower target waypoints are raised to it
     samples_per_segment: int = 20
     tolerance: float = 1e-6
+    # the receding-horizon segments of the policies (OneShotPolicy.plan_segment): "rest" = each segment
+    # starts and ends with zero acceleration (a steady turn is then one bump per segment, peaking at about
+    # twice its mean), "carry" = it starts at the previous segment's end acceleration and ends at its own
+    # mean, so a steady turn or speed change is one constant acceleration (an addition to the thesis)
+    segment_accel: str = "rest"
+    dv_share: float = 0.4  # the velocity change per segment is at most dv_share * a_max * its duration
+
+    def __post_init__(self):
+        if self.segment_accel not in SEGMENT_ACCEL:
+            raise ValueError(f"MinSnapPlanner: segment_accel must be one of {SEGMENT_ACCEL}, got {self.segment_accel!r}")
+        if not 0.0 < self.dv_share <= 1.0:
+            raise ValueError(f"MinSnapPlanner: dv_share must be in (0, 1], got {self.dv_share}")
 
     def plan(self, waypoints: np.ndarray, durations: np.ndarray | None = None,
              start_vel: np.ndarray | None = None, start_acc: np.ndarray | None = None,
              end_vel: np.ndarray | None = None, subject: np.ndarray | None = None,
-             end_free: bool = False, min_duration: float = 0.0, start_jerk: np.ndarray | None = None
-             ) -> Trajectory:
+             end_free: bool = False, min_duration: float = 0.0, start_jerk: np.ndarray | None = None,
+             end_acc: np.ndarray | None = None, max_iters: int | None = None) -> Trajectory:
         """Trajectory from waypoints (M+1, 4) = current pose first, then targets (x, y, z, yaw).
 
         `durations` (M,) default to a trapezoidal allocation (at least `min_duration` in all);
-        `subject` (3,) enables the safety sphere; `end_free` leaves the final derivatives to the optimiser.
+        `subject` (3,) enables the safety sphere; `end_free` leaves the final derivatives to the optimiser;
+        `max_iters` (None: the planner's) feasibility checks, 1: no time extension.
         """
         wp = np.array(waypoints, float)
         if wp.ndim != 2 or wp.shape[1] != N_AXES or len(wp) < 2:
@@ -201,7 +215,7 @@ class MinSnapPlanner:
         current = wp[0]
         if not np.all(np.isfinite(current)):
             return hover(current, "nan")
-        vectors = [v for v in (start_vel, start_acc, start_jerk, end_vel, subject, durations) if v is not None]
+        vectors = [v for v in (start_vel, start_acc, start_jerk, end_vel, end_acc, subject, durations) if v is not None]
         if not np.all(np.isfinite(wp)) or not all(np.all(np.isfinite(v)) for v in vectors):
             return hover(current, "nan")
 
@@ -228,8 +242,10 @@ class MinSnapPlanner:
         if np.any(T <= 0):
             raise ValueError(f"segment durations must be positive, got {T}")
 
-        for it in range(1, self.max_iters + 1):
-            coeffs = solve_minsnap(wp, T, start_vel, start_acc, end_vel, end_free=end_free, start_jerk=start_jerk)
+        iters = self.max_iters if max_iters is None else int(max_iters)
+        for it in range(1, iters + 1):
+            coeffs = solve_minsnap(wp, T, start_vel, start_acc, end_vel, end_acc, end_free=end_free,
+                                   start_jerk=start_jerk)
             if not np.all(np.isfinite(coeffs)):
                 return hover(current, "nan")
             traj = Trajectory(coeffs, T.copy(), status="ok" if it == 1 else "extended", iterations=it,
@@ -242,7 +258,7 @@ class MinSnapPlanner:
                 return traj
             T = T * self.extend
         out = hover(current, "infeasible")
-        out.iterations = self.max_iters
+        out.iterations = iters
         return out
 
     @staticmethod

@@ -116,7 +116,8 @@ class OneShotPolicy:
                  dt: float = 0.25, subject_height: float = 1.8, planner: MinSnapPlanner | None = None,
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
                  num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
-                 motion_feedback: str = "flown", radial_gain: float = 0.0):
+                 motion_feedback: str = "flown", radial_gain: float = 0.0,
+                 speed_weight: float = 0.0):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -136,6 +137,7 @@ class OneShotPolicy:
         self.framing_weight = float(framing_weight)  # camera_motion.next_waypoint: 0 = size only (thesis)
         self.coast = bool(coast)  # s = 0 (subject out of the demo's frame): keep the current speed
         self.radial_gain = float(radial_gain)  # camera_motion.next_waypoint: 0 = no line-of-sight correction
+        self.speed_weight = float(speed_weight)  # camera_motion.next_waypoint: 0 = no pull to the current speed
         if motion_feedback not in MOTION_FEEDBACK:
             raise ValueError(f"OneShotPolicy: motion_feedback must be one of {MOTION_FEEDBACK}, got {motion_feedback!r}")
         self.motion_feedback = motion_feedback
@@ -144,6 +146,7 @@ class OneShotPolicy:
         self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
         self._gimbal_ready = False
         self._yaw_rate = 0.0  # rad/s at the end of the previous plan
+        self._acc: np.ndarray | None = None  # (4,) acceleration at the end of the previous plan (segment_accel carry)
         self._desired_uv: np.ndarray | None = None  # where the last predicted orientation puts the subject
 
     # -- once per demo -------------------------------------------------------------------------
@@ -212,6 +215,8 @@ class OneShotPolicy:
         wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
                            screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
+                           speed_now=float(np.linalg.norm(v0)),
+                           speed_weight=self.speed_weight,
                            coast_step=float(np.linalg.norm(v0)) * self.dt if self.coast else None)
         # PD gimbal: the error is between where the subject is now and where the previous step's
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
@@ -242,12 +247,16 @@ class OneShotPolicy:
         """Min-snap segment over Δt towards the waypoint, re-planned every step (receding horizon).
 
         The waypoint sets the desired velocity (its step / Δt, at most v_max, and slow enough to stop at
-        the goal distance with 0.25 a_max); the segment ends at the
-        velocity the drone can reach from v0 with a bounded change (0.4 a_max Δt: a smooth 7th-order
-        velocity change peaks at about 2 Δv / T) and at the matching point, with zero acceleration and
-        jerk at both ends, so consecutive plans join smoothly. Infeasible → ×1.2 time, then hover.
+        the goal distance with 0.25 a_max); the segment ends at the velocity the drone can reach from v0
+        with a bounded change (`planner.dv_share` a_max Δt) and at the matching point, so consecutive
+        plans join smoothly. `planner.segment_accel` "rest": zero acceleration and jerk at both ends (a
+        smooth 7th-order velocity change then peaks at about 2 Δv / T; infeasible → ×1.2 time, then
+        hover); "carry": the previous segment's end acceleration at the start and the segment's mean
+        (Δv / Δt) at the end, and an infeasible plan is retried with a smaller velocity change (the
+        drone keeps most of its speed) before it hovers.
         """
-        lim = 0.4 * self.planner.a_max * self.dt
+        carry = self.planner.segment_accel == "carry"
+        lim = self.planner.dv_share * self.planner.a_max * self.dt
         v_des = (wp.position - pose[:3]) / self.dt  # (3,)
         speed = float(np.linalg.norm(v_des))
         # slow enough to stop at the goal with a deceleration (0.25 a_max) below the per-step change limit
@@ -258,18 +267,29 @@ class OneShotPolicy:
             v_des = v_des * (brake / speed)
         dv = v_des - v0
         n = float(np.linalg.norm(dv))
-        v_end = v0 + (dv if n <= lim else dv * (lim / n))
-        end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
-        lifted = lift_over_sphere(end, subject, SPHERE_MARGIN * self.planner.safety_radius)
-        if lifted is not None:  # slide over the safety sphere instead of stopping at it (a fly-through passes)
-            end = lifted
-            v_end = 2.0 * (end - pose[:3]) / self.dt - v0
+        if n > lim:
+            dv = dv * (lim / n)
         yaw_end = pose[3] + np.angle(np.exp(1j * (wp.yaw + yaw_correction - pose[3])))
         yaw_rate_end = (yaw_end - pose[3]) / self.dt
-        traj = self.planner.plan(np.stack([pose, np.array([*end, yaw_end])]), durations=np.array([self.dt]),
-                                 start_vel=np.array([*v0, self._yaw_rate]),
-                                 end_vel=np.array([*v_end, yaw_rate_end]), subject=subject)
+        a0 = self._acc if carry else None
+        traj = None
+        for shrink in ((1.0, 0.5, 0.0) if carry else (1.0,)):
+            v_end = v0 + shrink * dv
+            end = pose[:3] + 0.5 * (v0 + v_end) * self.dt
+            lifted = lift_over_sphere(end, subject, SPHERE_MARGIN * self.planner.safety_radius)
+            if lifted is not None:  # slide over the safety sphere instead of stopping at it (a fly-through passes)
+                end = lifted
+                v_end = 2.0 * (end - pose[:3]) / self.dt - v0
+            a1 = np.array([*((v_end - v0) / self.dt), 0.0]) if carry else None
+            traj = self.planner.plan(np.stack([pose, np.array([*end, yaw_end])]), durations=np.array([self.dt]),
+                                     start_vel=np.array([*v0, self._yaw_rate]), start_acc=a0,
+                                     end_vel=np.array([*v_end, yaw_rate_end]), subject=subject, end_acc=a1,
+                                     max_iters=1 if carry else None)
+            if not traj.is_hover:
+                break
         self._yaw_rate = 0.0 if traj.is_hover else yaw_rate_end
+        if carry:
+            self._acc = None if traj.is_hover else traj.evaluate(traj.duration, 2)[0] * np.array([1.0, 1.0, 1.0, 0.0])
         return traj
 
     def _project(self, X: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:

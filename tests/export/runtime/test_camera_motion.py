@@ -135,3 +135,29 @@ def test_coast_keeps_going_when_the_size_is_unknown():
     wp = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), 0.0, subject, K, 480, v_max=8.0, coast_step=0.7)
     assert wp.status == "coast" and wp.step == pytest.approx(0.7)
     assert np.allclose(wp.position - p, 0.7 * R[:, 2])
+
+
+def test_speed_weight_keeps_a_far_approach_going():
+    """Far away a 1 m step changes the subject's size by ~7 %, less than a rounded box height: asked for
+    the size it has now, the size search stops; the pull to the current speed keeps the step."""
+    p, R, subject = _setup(15.0)
+    uv_now, _ = project(subject[None], K, R, p)
+    s = screen_height(15.0, K[1, 1], 480)
+    kw = dict(dt=0.25, v_max=8.0, screen_now=uv_now[0], framing_weight=4.0, speed_now=4.0)
+    fwd = np.array([0, 0, 1.0])
+    assert next_waypoint(p, R, np.zeros(3), fwd, s, subject, K, 480, **kw).step == pytest.approx(0.0, abs=1e-9)
+    kept = next_waypoint(p, R, np.zeros(3), fwd, s, subject, K, 480, speed_weight=1.0, **kw)
+    assert 0.7 < kept.step <= 1.0  # 4 m/s x 0.25 s = 1 m, less the size error's share
+    # near the subject the size weighs more: the same pull keeps only about half the step
+    p2, R2, subject2 = _setup(3.0)
+    s2 = screen_height(3.0, K[1, 1], 480)
+    uv2, _ = project(subject2[None], K, R2, p2)
+    kw2 = kw | {"screen_now": uv2[0]}
+    near = next_waypoint(p2, R2, np.zeros(3), fwd, s2, subject2, K, 480, speed_weight=1.0, **kw2)
+    assert near.step < 0.6
+
+
+def test_coast_does_not_brake():
+    p, R, subject = _setup(5.0)
+    wp = next_waypoint(p, R, np.zeros(3), np.array([0, 0, 1.0]), 0.0, subject, K, 480, v_max=8.0, coast_step=0.7)
+    assert wp.goal_step == np.inf  # a fly-through that has passed its subject keeps its speed

@@ -115,3 +115,29 @@ def test_time_allocation_trapezoid():
 def test_low_waypoints_are_raised_to_min_height():
     traj = MinSnapPlanner(min_height=0.3).plan(np.array([[0, 0, 1.0, 0], [1.0, 0, -0.5, 0]]))
     assert traj.evaluate(traj.duration)[0, 2] == pytest.approx(0.3)
+
+
+def test_matching_end_accelerations_give_the_constant_acceleration_parabola():
+    """start_acc = end_acc = a with the end state of constant acceleration: the min-snap segment is that
+    parabola exactly (its snap is zero), so its peak acceleration is a, not the rest-to-rest bump."""
+    T = 0.25
+    v0, a = np.array([3.0, 0.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0, 0.0])
+    start = np.array([0.0, 0.0, 1.0, 0.0])  # above the minimum height
+    wp = np.stack([start, start + v0 * T + 0.5 * a * T**2])
+    traj = MinSnapPlanner(v_max=8.0, a_max=4.0).plan(wp, np.array([T]), start_vel=v0, start_acc=a,
+                                                      end_vel=v0 + a * T, end_acc=a)
+    t = np.linspace(0, T, 11)
+    np.testing.assert_allclose(traj.evaluate(t), start + v0 * t[:, None] + 0.5 * a * t[:, None] ** 2, atol=1e-9)
+    np.testing.assert_allclose(traj.evaluate(t, 2), np.repeat(a[None], 11, 0), atol=1e-7)
+    rest = MinSnapPlanner(v_max=8.0, a_max=4.0).plan(wp, np.array([T]), start_vel=v0, end_vel=v0 + a * T)
+    assert np.abs(rest.evaluate(t, 2)[:, 1]).max() > 1.8 * a[1]  # the same change with zero end accelerations
+
+
+def test_segment_options_are_checked():
+    with pytest.raises(ValueError, match="segment_accel"):
+        MinSnapPlanner(segment_accel="smooth")
+    with pytest.raises(ValueError, match="dv_share"):
+        MinSnapPlanner(dv_share=1.5)
+    # one feasibility check: no time extension
+    wp = np.array([[0, 0, 0, 0], [100.0, 0, 0, 0]])
+    assert MinSnapPlanner(v_max=1.0).plan(wp, np.array([1.0]), max_iters=1).iterations == 1

@@ -228,3 +228,33 @@ def test_runtime_folder_ships_alone(tmp_path):
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
                          env={**os.environ, "PYTHONPATH": str(tmp_path), "OMP_NUM_THREADS": "1"}, check=False)
     assert res.returncode == 0 and "ALONE-OK" in res.stdout, res.stderr[-2000:]
+
+
+@pytest.mark.parametrize("mode", ["rest", "carry"])
+def test_carried_accelerations_let_the_segments_turn_at_an_orbit_rate(mode):
+    """An orbit at 3.1 m/s turning 0.64 rad/s (2 m/s² centripetal, half the drone's 4) asks a 0.5 m/s
+    velocity change per 0.25 s segment. Rest-to-rest accelerations allow 0.4 a_max Δt = 0.4 m/s (the
+    bump of each segment peaks at ~2x its mean), so the heading lags and the orbit spirals out;
+    constant-acceleration segments ("carry", dv_share 0.6) follow the turn within the drone's limit."""
+    from mimicam.export.runtime.camera_motion import Waypoint, level_rotation
+    from mimicam.export.runtime.minsnap import MinSnapPlanner
+
+    dt, speed, w = 0.25, 3.12, 0.64
+    planner = MinSnapPlanner(v_max=8.0, a_max=4.0, segment_accel=mode, dv_share=0.6 if mode == "carry" else 0.4)
+    pol = OneShotPolicy(None, None, K, (W, H), dt=dt, planner=planner)
+    p, v, heading = np.array([0.0, 0.0, 2.0]), np.array([speed, 0.0, 0.0]), 0.0
+    peak = 0.0
+    for _ in range(10):
+        heading += w * dt  # the requested velocity turns at w
+        v_des = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
+        wp = Waypoint(p + v_des * dt, level_rotation(heading, 0.0), heading, 0.0, speed * dt, float("nan"),
+                      goal_step=float("inf"))
+        traj = pol.plan_segment(np.array([*p, heading]), v, wp, None)
+        assert not traj.is_hover
+        peak = max(peak, float(np.abs(traj.sample(20, 2)[1][:, :3]).max()))
+        p, v = traj.evaluate(dt)[0, :3], traj.evaluate(dt, 1)[0, :3]
+    lag = np.degrees(abs(np.angle(np.exp(1j * (heading - np.arctan2(v[1], v[0]))))))
+    if mode == "carry":
+        assert lag < 5.0 and peak <= 4.0 + 1e-6
+    else:
+        assert lag > 10.0
