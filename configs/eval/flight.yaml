@@ -50,8 +50,9 @@ onboard:               # the learned policy's camera-motion estimation (export/r
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)
-  speed_weight: 1.0    # pull of λ towards the current speed's step (0: none, the thesis). expert-labels 0.79 -> 0.85
-                       # on 24 demos with the planner's carry below: far away the size barely changes in a step
+  speed_weight: 1.0    # pull of λ towards the current speed's step (0: none): far away a step barely changes the size.
+                       # README: with the carry below expert-labels 0.75 -> 0.92 on 48 demos; proposed 0.30 -> 0.54
+                       # in the demo's 28 (lost - demo's own +0.10)
   planner:             # every policy's min-snap segments; null limits: the demo drone's (synthetic.yaml), not 1.5 m/s
     v_max: null
     a_max: null

@@ -205,6 +205,7 @@ class OneShotPolicy:
         try:
             motion = self.predict_motion(obs.fg_window, obs.bg_window, motion_in, motion_prev)
         except RuntimeError as e:  # a model failing onboard must not crash the flight
+            self._yaw_rate, self._acc = 0.0, None  # the drone hovers: the next plan starts at rest
             return Command(hover(pose, "model-error", self.dt), None, None, np.full(7, np.nan), subject_next,
                            f"hover:model-error: {e}", {"total": 1e3 * (time.perf_counter() - t0)})
         t2 = time.perf_counter()
@@ -231,6 +232,7 @@ class OneShotPolicy:
         if wp.status == "hold:nan":
             traj = hover(pose, "nan", self.dt)
             self._yaw_rate = 0.0
+            self._acc = None
             self._desired_uv = None
         else:
             self.last_motion = motion
