@@ -212,13 +212,13 @@ class OneShotPolicy:
 
         # camera-motion estimation → waypoint
         v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
+        speed = float(np.linalg.norm(v0))
         current = self._current_uv(obs, p, R)
         wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
                            screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
-                           speed_now=float(np.linalg.norm(v0)),
-                           speed_weight=self.speed_weight,
-                           coast_step=float(np.linalg.norm(v0)) * self.dt if self.coast else None)
+                           speed_now=speed, speed_weight=self.speed_weight,
+                           coast_step=speed * self.dt if self.coast else None)
         # PD gimbal: the error is between where the subject is now and where the previous step's
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
         # and to the pitch of the predicted orientation (gimbal pitch, within its limits)
