@@ -8,6 +8,9 @@ export HF_HUB_OFFLINE := 1
 export HF_DATASETS_OFFLINE := 1
 export TOKENIZERS_PARALLELISM := false
 export MPLBACKEND := Agg
+# CI machines have run out of disk during the install (a CUDA build of torch is several GB); pip's
+# wheel cache would hold a second copy of every wheel.
+export PIP_NO_CACHE_DIR := 1
 
 .PHONY: setup demo test test-slow bench lint clean
 
