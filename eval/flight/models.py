@@ -24,9 +24,17 @@ STYLE_VARIANT = "fg_bg_att"
 MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "literal": "literal"}
 
 
+#: the checkpoint of a training root that the policies fly: where training ended, as `mimicam-export`
+#: ships it (configs/export.yaml `which`). Not the best-validation one: validation is the one-step error
+#: with the true motion history, which a predictor that copies its input wins. A motion run's `best` is
+#: an early epoch (the 0abefc0-era demo's DAgger: step 79 of 1580; history dropout: step 94 of 940), and
+#: flown at its last step the demo's DAgger passes 3 of 4 orbits instead of none (README, issue 17).
+FLOWN = "last"
+
+
 def export_if_needed(path: str | None, out_dir: Path, name: str, which: str | None = None) -> str | None:
-    """An exported `.pt` as is; a checkpoint (or training root: `which`, None: its `best`, else `last`)
-    exported with the parity check into out_dir."""
+    """An exported `.pt` as is; a checkpoint (or training root: `which`, None: FLOWN) exported with the
+    parity check into out_dir."""
     if path is None:
         return None
     p = Path(path)
@@ -37,8 +45,7 @@ def export_if_needed(path: str | None, out_dir: Path, name: str, which: str | No
     from mimicam.export.main import export_checkpoint
     from mimicam.export.torchscript import TorchScriptExporter
 
-    if which is None:  # a training root: its best-validation checkpoint
-        which = "best" if (p / "best").is_file() else "last"
+    which = FLOWN if which is None else which
     return str(export_checkpoint(p, TorchScriptExporter(), out=out_dir, name=name, which=which))
 
 
@@ -119,8 +126,8 @@ def missing_motion(policy: str, ckpt_root: str | None, style_ckpt: str, dataset:
 
 
 def trained_with(motion_ckpt: str, style_ckpt: str) -> str:
-    """The style extractor checkpoint folder the motion predictor (a root: its `best`, else `last`, as
-    flown) was trained on: its run's `style_checkpoint`; for runs from before that field, `style_ckpt`'s
+    """The style extractor checkpoint folder the motion predictor (a root: its FLOWN checkpoint) was
+    trained on: its run's `style_checkpoint`; for runs from before that field, `style_ckpt`'s
     `last`, what the training's load_model resolved. The predictor's context inputs are that extractor's
     embeddings, so the onboard chain must use the same one (the best-validation style checkpoint of an
     early epoch is another network)."""
@@ -129,7 +136,7 @@ def trained_with(motion_ckpt: str, style_ckpt: str) -> str:
 
     p = Path(motion_ckpt)
     try:
-        run = read_run(ck.resolve_checkpoint(p, "best" if (p / "best").is_file() else "last"))
+        run = read_run(ck.resolve_checkpoint(p, FLOWN))
     except ck.CheckpointError:
         run = {}
     folder = run.get("style_checkpoint")

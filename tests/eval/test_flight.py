@@ -4,6 +4,7 @@ OneShotPolicy."""
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -443,3 +444,24 @@ def test_learned_policies_embed_with_the_style_checkpoint_their_predictor_traine
     _ckpt(moved, 3, {"style_checkpoint": str(elsewhere)})
     assert M.trained_with(str(moved), str(style)) == str(elsewhere)
     assert "trained on the style extractor" in capsys.readouterr().err
+
+
+def test_policies_fly_the_last_checkpoint_of_a_motion_run_not_its_best_validated(tmp_path, monkeypatch):
+    """One-step validation favours a predictor that copies its input, so a motion run's `best` is an early
+    epoch; the flight and the rollouts fly where training ended (as mimicam-export ships it)."""
+    import mimicam.export.main as export_main
+
+    style = tmp_path / "style"
+    s_early, s_late = _ckpt(style, 10), _ckpt(style, 20)
+    motion = tmp_path / "motion"
+    _ckpt(motion, 94, {"style_checkpoint": str(s_early)})
+    _ckpt(motion, 940, {"style_checkpoint": str(s_late)}, best="step_000094")
+    assert M.trained_with(str(motion), str(style)) == str(s_late)
+    seen = []
+    monkeypatch.setattr(export_main, "export_checkpoint",
+                        lambda p, exporter, out, name, which: seen.append((Path(p).name, which)) or f"{name}.pt")
+    got = M.resolve_models(str(style), str(motion), None, ckpt_root=None, export_dir=tmp_path / "x",
+                           policies=("proposed",))
+    assert got["proposed"] == ("style_extractor.pt", "motion_proposed.pt")
+    assert seen == [("step_000020", "last"), ("motion", "last")]
+    assert M.export_if_needed(str(motion), tmp_path, "m", which="best") == "m.pt" and seen[-1] == ("motion", "best")
