@@ -26,9 +26,9 @@ MOTION_RUNS = {"proposed": "proposed", "duan": "duan", "dagger": "dagger", "lite
 
 #: the checkpoint of a training root that the policies fly: where training ended, as `mimicam-export`
 #: ships it (configs/export.yaml `which`). Not the best-validation one: validation is the one-step error
-#: with the true motion history, which a predictor that copies its input wins. A motion run's `best` is
-#: an early epoch (the 0abefc0-era demo's DAgger: step 79 of 1580; history dropout: step 94 of 940), and
-#: flown at its last step the demo's DAgger passes 3 of 4 orbits instead of none (README, issue 17).
+#: with the true motion history, which a predictor that copies its input wins, so a motion run's `best` is
+#: often an early epoch (the 600b346 demo's DAgger: step 79 of 1580; history dropout: step 94 of 940).
+#: README (issue 17): that DAgger at its last step 0.43 -> 0.52 (not separable), lost - demo's 0.06 -> 0.00.
 FLOWN = "last"
 
 
