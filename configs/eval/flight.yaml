@@ -44,9 +44,12 @@ best_view:             # thesis chapter 3 heuristic
 onboard:               # the learned policy's camera-motion estimation (export/runtime/camera_motion.next_waypoint)
   framing_weight: 4.0  # λ from size AND framing (0: size only, the thesis; it keeps a sideways camera still)
   coast: true          # target size 0 (subject out of the demo's frame): keep the current speed, do not hold
-  radial_gain: 0.0     # share of the distance error to size s corrected along the line of sight per step (0: the
-                       # thesis' point on the ray). README: 0.5 lifts expert-labels 0.60 -> 0.71 on 24 demos, but the
-                       # learned policies then follow their own size errors (45 safety violations, DAgger 0.50 -> 0.38)
+  radial_gain: 0.5     # share of the distance error to size s corrected along the line of sight per step (0: the
+                       # thesis' point on the ray): holds an orbit's radius. README: with the predicted gimbal target
+                       # it hurt the learned policies (proposed 0.50 -> 0.38); with the demo's framing it helps
+  gimbal_target: demo  # where the PD gimbal keeps the subject: the demo's framing at the same progress (demo) or where
+                       # the predicted orientation puts it (predicted, the thesis). README: with radial_gain 0.5, on the
+                       # 600b346 demo's 28 scenes, proposed lost - demo's own 0.10 -> 0.03, style 0.50 -> 0.55 (n.s.)
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)

@@ -88,6 +88,7 @@ class LearnedPolicy:
     def set_progress(self, u: float) -> None:
         D = len(self.fg)
         i = min(int(u * D), D - 1)
+        self.policy.set_framing(self.fg[i, :4])
         k = next((j for j, (a, b) in enumerate(self.segments) if a <= i < b), len(self.segments) - 1)
         if k != self._current:
             import torch

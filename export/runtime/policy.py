@@ -8,7 +8,9 @@ from mimicam's training code), computes the demo's style feature once, then each
   camera-motion estimation → waypoint (lifted over the safety sphere) → min-snap trajectory (limits,
   safety sphere, hover fallback)
   PD gimbal: the subject's screen position now vs where the previous predicted orientation was to put
-  it; the correction goes to the yaw target and to the gimbal pitch (Command.gimbal.pitch).
+  it; the correction goes to the yaw target and to the gimbal pitch (Command.gimbal.pitch). With
+  gimbal_target="demo" the target is where the demo has the subject at the same progress (`set_framing`,
+  from the demo's observation.fg, which the drone holds anyway), and the yaw turn to it is folded into ω.
 
 Forward signatures assumed (docs/interface.md §4, models/style_extractor.py, models/motion_predictor.py):
   extractor.embed_snippets(fg (B, S, 8, 6), bg (B, S, 8, 128)) -> (fg_embed (B, S, 64), bg_embed (B, S, 128))
@@ -109,6 +111,12 @@ def lift_over_sphere(end: np.ndarray, subject: np.ndarray | None, radius: float)
 MOTION_FEEDBACK = ("flown", "predicted")
 
 
+#: where the PD gimbal keeps the subject: where the previous step's predicted orientation was to put it
+#: ("predicted", the thesis' loop: it corrects only the chain's errors) or where the demo has it at the
+#: same progress ("demo", `set_framing`; framing feedback: a predictor that under-turns is pulled round)
+GIMBAL_TARGETS = ("predicted", "demo")
+
+
 class OneShotPolicy:
     """The onboard decision step of the one-shot imitation policy (perception excluded)."""
 
@@ -117,7 +125,7 @@ class OneShotPolicy:
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
                  num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
                  motion_feedback: str = "flown", radial_gain: float = 0.0,
-                 speed_weight: float = 0.0):
+                 speed_weight: float = 0.0, gimbal_target: str = "predicted"):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -141,6 +149,10 @@ class OneShotPolicy:
         if motion_feedback not in MOTION_FEEDBACK:
             raise ValueError(f"OneShotPolicy: motion_feedback must be one of {MOTION_FEEDBACK}, got {motion_feedback!r}")
         self.motion_feedback = motion_feedback
+        if gimbal_target not in GIMBAL_TARGETS:
+            raise ValueError(f"OneShotPolicy: gimbal_target must be one of {GIMBAL_TARGETS}, got {gimbal_target!r}")
+        self.gimbal_target = gimbal_target
+        self.framing_uv: np.ndarray | None = None  # (2,) px: where the demo has the subject now (set_framing)
         self.style: torch.Tensor | None = None  # (1, 160)
         self.last_motion: np.ndarray | None = None
         self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
@@ -160,6 +172,13 @@ class OneShotPolicy:
         with torch.no_grad():
             self.style = self.extractor.style_feature(fg, bg, mask)  # (1, 160)
         return self.style[0].numpy().copy()
+
+    def set_framing(self, box_xywh_norm: np.ndarray | None) -> None:
+        """The demo's subject box (cx/W, cy/H, w/W, h/H) at the current progress (None or off-screen: none);
+        the gimbal's target when gimbal_target="demo"."""
+        b = None if box_xywh_norm is None else np.asarray(box_xywh_norm, float)
+        ok = b is not None and np.all(np.isfinite(b)) and 0.0 < b[0] < 1.0 and 0.0 < b[1] < 1.0 and b[3] > 0
+        self.framing_uv = np.array([b[0] * self.image_size[0], b[1] * self.image_size[1]]) if ok else None
 
     # -- every step ----------------------------------------------------------------------------
     def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray,
@@ -214,7 +233,15 @@ class OneShotPolicy:
         v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
         speed = float(np.linalg.norm(v0))
         current = self._current_uv(obs, p, R)
-        wp = next_waypoint(p, R, motion[:3], motion[3:6], float(motion[6]), subject_next, self.K,
+        omega, folded = motion[:3], False
+        if self.gimbal_target == "demo" and self.framing_uv is not None and np.all(np.isfinite(current)):
+            # the turn towards the demo's framing goes into the step's orientation, so the framed step may
+            # move sideways as far as that turn keeps the subject framed (an under-turning predictor's
+            # orbit otherwise stops: any sideways step shifts the subject under its own small ω)
+            yaw_err = float(PDGimbal.angle_error(current, self.framing_uv, self.K)[0])
+            omega = omega + R.T @ np.array([0.0, 0.0, self.gimbal.kp * yaw_err])
+            folded = True
+        wp = next_waypoint(p, R, omega, motion[3:6], float(motion[6]), subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
                            screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
                            speed_now=speed, speed_weight=self.speed_weight,
@@ -223,6 +250,8 @@ class OneShotPolicy:
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
         # and to the pitch of the predicted orientation (gimbal pitch, within its limits)
         desired = current if self._desired_uv is None else self._desired_uv
+        if self.gimbal_target == "demo" and self.framing_uv is not None:
+            desired = self.framing_uv
         self.gimbal.pitch = float(np.clip(wp.pitch, self.gimbal.pitch_min, self.gimbal.pitch_max)) \
             if np.isfinite(wp.pitch) else self.gimbal.pitch
         gimbal = self.gimbal.step(current, desired, self.K, self.dt)
@@ -236,7 +265,8 @@ class OneShotPolicy:
             self._desired_uv = None
         else:
             self.last_motion = motion
-            traj = self.plan_segment(pose, v0, wp, subject_next, yaw_correction=gimbal.yaw_rate * self.dt)
+            traj = self.plan_segment(pose, v0, wp, subject_next,
+                                     yaw_correction=0.0 if folded else gimbal.yaw_rate * self.dt)
             self._desired_uv = self._project(subject_next, wp.position, wp.R_c2w)
         t4 = time.perf_counter()
         status = traj.status if traj.is_hover else (wp.status if wp.status != "ok" else traj.status)

@@ -258,3 +258,27 @@ def test_carried_accelerations_let_the_segments_turn_at_an_orbit_rate(mode):
         assert lag < 5.0 and peak <= 4.0 + 1e-6
     else:
         assert lag > 10.0
+
+
+@pytest.mark.parametrize("target", ["predicted", "demo"])
+def test_gimbal_target_demo_turns_towards_the_demos_framing(tmp_path, target):
+    """gimbal_target="demo": the subject is kept where the demo has it (set_framing); the P turn to it is
+    the step's own orientation (no PD yaw correction on top). "predicted" ignores the demo's framing."""
+    from mimicam.export.runtime.camera_motion import level_rotation
+
+    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, screen_height(6.0, K[1, 1], H)])  # hold still, no turn
+    pol = OneShotPolicy(ex, mp, K, (W, H), dt=0.25, gimbal_target=target)
+    rng = np.random.default_rng(0)
+    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    subject, p = np.array([6.0, 0.0, 1.5]), np.array([0.0, 0.0, 1.5])
+    obs = _observe(p, level_rotation(0.0, 0.0), subject, rng)
+    x, y, w, h = obs.bbox_xywh
+    u_demo = K[0, 2] + K[0, 0] * np.tan(0.1)  # the demo has the subject 0.1 rad right of the centre
+    pol.set_framing(np.array([u_demo / W, (y + h / 2) / H, w / W, h / H]))
+    yaw_next = pol.step(obs).trajectory.evaluate(0.25)[0, 3]
+    # the subject is left of where the demo has it: turn left (yaw up) by kp * 0.1 rad/s over the step
+    assert yaw_next == pytest.approx(pol.gimbal.kp * 0.1 * 0.25 if target == "demo" else 0.0, abs=2e-3)
+    pol.set_framing(np.array([1.2, 0.5, 0.1, 0.2]))  # off-screen in the demo: no target
+    assert pol.framing_uv is None
+    with pytest.raises(ValueError, match="gimbal_target"):
+        OneShotPolicy(ex, mp, K, (W, H), gimbal_target="centre")
