@@ -73,7 +73,9 @@ def demo_snippets(fg: np.ndarray, bg: np.ndarray, length: int = SNIPPET_LENGTH, 
 
 class LearnedPolicy:
     """OneShotPolicy with the demo's style feature; for mixed demos the feature of the demo segment
-    at the same relative progress (segments from `segments` = [(start, end)] in demo sampled frames)."""
+    at the same relative progress (segments from `segments` = [(start, end)] in demo sampled frames).
+    Each step also hands the policy the demo's subject box at that progress (`set_framing`: the gimbal's
+    target when onboard.gimbal_target="demo")."""
 
     def __init__(self, policy: OneShotPolicy, fg: np.ndarray, bg: np.ndarray,
                  segments: list[tuple[int, int]] | None = None):
