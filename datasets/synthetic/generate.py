@@ -434,8 +434,9 @@ def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool =
         try:
             traj = make_trajectory(rng, ref, clip["styles"], limits, spec.transition_seconds, tries=6,
                                    framing=framing)
-            # 9 frames in 10 show the subject at least min_screen of the frame height
-            if min_screen and framing.distance > 1.0 and np.quantile(
+            # 9 frames in 10 show the subject at least min_screen of the frame height (at the closest framing
+            # too: a subject seen steeply from above at 1 m, or crouching to jump, can fall below it)
+            if min_screen and np.quantile(
                     np.append(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height)), 0.0), 0.1) < min_screen:
                 raise TrajectoryError(f"subject below {min_screen:.0%} of the frame height")
             break
