@@ -14,7 +14,7 @@ framing:
   screen_height: [0.08, 0.45]    # log-uniform target subject height / frame height at the style's median distance
                                  # (the distance follows from the clip's focal length); with the altitude gain and
                                  # the passes' far ends the clips' median lands at ~10 % (dev median ~12 %)
-  min_screen_height: 0.03        # 9 frames in 10 show the subject at >= 3 % (dev minimum; the camera comes closer if not)
+  min_screen_height: 0.03        # 9 frames in 10 show the subject at >= 3 % (dev minimum; the camera comes closer if not, down to 1 m, then the motion is redrawn)
   max_distance: 60.0             # m; issue: up to ~60 m
   altitude_gain: [1.0, 2.5]      # log-uniform; heights beyond the distance scaling: elevation median 28°, up to ~68°
                                  # (synthetic.yaml: 15°, up to 41°; dev: person12, group1 from high above, wakeboard4
