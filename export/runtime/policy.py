@@ -233,12 +233,13 @@ class OneShotPolicy:
         v0 = np.zeros(3) if obs.velocity is None else np.asarray(obs.velocity, float)
         speed = float(np.linalg.norm(v0))
         current = self._current_uv(obs, p, R)
+        demo_uv = self.framing_uv if self.gimbal_target == "demo" else None  # the gimbal's target, if the demo's
         omega, folded = motion[:3], False
-        if self.gimbal_target == "demo" and self.framing_uv is not None and np.all(np.isfinite(current)):
+        if demo_uv is not None and np.all(np.isfinite(current)):
             # the turn towards the demo's framing goes into the step's orientation, so the framed step may
             # move sideways as far as that turn keeps the subject framed (an under-turning predictor's
             # orbit otherwise stops: any sideways step shifts the subject under its own small ω)
-            yaw_err = float(PDGimbal.angle_error(current, self.framing_uv, self.K)[0])
+            yaw_err = float(PDGimbal.angle_error(current, demo_uv, self.K)[0])
             omega = omega + R.T @ np.array([0.0, 0.0, self.gimbal.kp * yaw_err])
             folded = True
         wp = next_waypoint(p, R, omega, motion[3:6], float(motion[6]), subject_next, self.K,
@@ -249,9 +250,7 @@ class OneShotPolicy:
         # PD gimbal: the error is between where the subject is now and where the previous step's
         # predicted orientation was to put it; its correction is added to the yaw target (drone yaw)
         # and to the pitch of the predicted orientation (gimbal pitch, within its limits)
-        desired = current if self._desired_uv is None else self._desired_uv
-        if self.gimbal_target == "demo" and self.framing_uv is not None:
-            desired = self.framing_uv
+        desired = demo_uv if demo_uv is not None else current if self._desired_uv is None else self._desired_uv
         self.gimbal.pitch = float(np.clip(wp.pitch, self.gimbal.pitch_min, self.gimbal.pitch_max)) \
             if np.isfinite(wp.pitch) else self.gimbal.pitch
         gimbal = self.gimbal.step(current, desired, self.K, self.dt)
