@@ -406,6 +406,16 @@ class StyleData(WindowSet):
         return cls(episodes, snippet_length=length, snippet_stride=stride, **kw)
 
 
+def _style_runs(ep: Episode, n_snippets: int, length: int, stride: int) -> list[tuple[int, np.ndarray]]:
+    """(style id, snippet indices) of each run of snippets whose last frame has one style: one run for a
+    single-style clip, one per segment of a mixed clip."""
+    if ep.single_style is not None:
+        return [(ep.single_style, np.arange(n_snippets))]
+    labels = np.asarray(ep.data["style"])[snippet_last_frame(np.arange(n_snippets), length, stride)]
+    cuts = np.flatnonzero(np.diff(labels)) + 1
+    return [(int(labels[r[0]]), r) for r in np.split(np.arange(n_snippets), cuts) if len(r)]
+
+
 #: a DAgger rollout's corrective label per state (eval/flight/rollouts.py), the target in place of the next motion
 EXPERT_KEY = "action.camera_motion_expert"
 
@@ -427,10 +437,18 @@ class MotionData(WindowSet):
                  pairs_per_clip: int = 2, flip: bool = True, seed: int = 0,
                  motion_key: str = "action.camera_motion", demos: list[Episode] | None = None,
                  snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE,
-                 target_key: str = EXPERT_KEY, rollout_pairs: int | None = None):
+                 target_key: str = EXPERT_KEY, rollout_pairs: int | None = None,
+                 mixed_content: bool = False, content_stride: int | None = None):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
         same episodes; e.g. validation clips as content with training clips as demos). `rollout_pairs`:
-        demos per content clip that has its own targets (a rollout; None: `pairs_per_clip`)."""
+        demos per content clip that has its own targets (a rollout; None: `pairs_per_clip`).
+        `mixed_content`: mixed clips are content too, each run of snippets whose last frame has one style
+        paired with demos of that style (a snippet just after a change still carries the previous style's
+        motion: the states a one-shot policy meets when the demo's style changes, or at a start from rest).
+        `content_stride` (None: the snippet stride): a content state every this many frames, each the
+        8-frame window ending there (the decision rate onboard is every frame); embeddings then need
+        "fg_dense" / "bg_dense" (T - 7 windows, `dense_embeddings`), and the matched style snippet is
+        shifted by the same number of frames."""
         rng = np.random.default_rng(seed)
 
         flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
@@ -446,6 +464,13 @@ class MotionData(WindowSet):
 
         eps = single(episodes)
         demo_eps = eps if demos is None else single(demos)
+        if mixed_content:
+            mixed = [e for e in episodes if e.single_style is None and "style" in e.data
+                     and (np.asarray(e.data["style"]) >= 0).all()]
+            eps = eps + mixed + ([mirror(e) for e in mixed] if flip else [])
+        step = snippet_stride if content_stride is None else int(content_stride)
+        if not 1 <= step <= snippet_stride:
+            raise ValueError(f"MotionData: content_stride must be 1..{snippet_stride} (the snippet stride), got {step}")
         missing = sorted({e.clip_id for e in eps + demo_eps} - set(embeddings))
         if missing:
             raise MissingEmbeddings(f"no style embeddings for clips {missing[:5]}{' ...' if len(missing) > 5 else ''}: "
@@ -460,32 +485,40 @@ class MotionData(WindowSet):
                 cols.setdefault(k, []).append(v)
 
         for content in eps:
-            partners = [e for e in by_style.get(content.single_style, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
-            if not partners:
-                continue
+            ce = embeddings[content.clip_id]
+            if step != snippet_stride and "fg_dense" not in ce:
+                raise MissingEmbeddings(f"clip {content.clip_id}: content_stride {step} needs its dense window "
+                                        "embeddings (mimicam.train.data.style_embeddings(dense=True))")
             # target of the state at t: the next flown motion, or a rollout's own label of that state
             own = target_key in content.data
             n_pairs = pairs_per_clip if not own or rollout_pairs is None else int(rollout_pairs)
-            for j in rng.choice(len(partners), min(n_pairs, len(partners)), replace=False):
-                style = partners[int(j)]
-                ce, se = embeddings[content.clip_id], embeddings[style.clip_id]
-                match = matched_index(match_videos(ce["fg"], ce["bg"], se["fg"], se["bg"]), len(ce["fg"]))
-                mc, ms = content.data[motion_key], style.data[motion_key]
-                target = content.data[target_key] if own else mc[1:]
-                ok = content.data["frame_valid"] if own and "frame_valid" in content.data else np.ones(len(mc), bool)
-                for a, b in enumerate(match.tolist()):
-                    ta = snippet_last_frame(a, snippet_length, snippet_stride)
-                    tb = snippet_last_frame(b, snippet_length, snippet_stride)
-                    if ta >= len(target) or tb + 1 >= len(ms) or not ok[ta]:
-                        continue
-                    if not (np.isfinite(mc[ta - 1:ta + 1]).all() and np.isfinite(target[ta]).all()
-                            and np.isfinite(ms[tb - 1:tb + 2]).all()):
-                        continue
-                    add(style_feature=se["style"], fg_embed=ce["fg"][a], bg_embed=ce["bg"][a],
-                        motion_prev=mc[ta - 1], motion=mc[ta], motion_next=target[ta],
-                        style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
-                        style_motion_prev=ms[tb - 1], style_motion=ms[tb], style_motion_next=ms[tb + 1],
-                        style_id=np.int64(content.single_style))
+            mc = content.data[motion_key]
+            target = content.data[target_key] if own else mc[1:]
+            ok = content.data["frame_valid"] if own and "frame_valid" in content.data else np.ones(len(mc), bool)
+            for sid, snips in _style_runs(content, len(ce["fg"]), snippet_length, snippet_stride):
+                partners = [e for e in by_style.get(sid, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
+                for j in rng.choice(len(partners), min(n_pairs, len(partners)), replace=False) if partners else []:
+                    style = partners[int(j)]
+                    se = embeddings[style.clip_id]
+                    match = matched_index(match_videos(ce["fg"][snips], ce["bg"][snips], se["fg"], se["bg"]), len(snips))
+                    ms = style.data[motion_key]
+                    for a, b in zip(snips.tolist(), match.tolist()):
+                        for shift in range(0, snippet_stride, step):
+                            ta = snippet_last_frame(a, snippet_length, snippet_stride) + shift
+                            tb = snippet_last_frame(int(b), snippet_length, snippet_stride) + shift
+                            if ta >= len(target) or tb + 1 >= len(ms) or not ok[ta]:
+                                continue
+                            if not (np.isfinite(mc[ta - 1:ta + 1]).all() and np.isfinite(target[ta]).all()
+                                    and np.isfinite(ms[tb - 1:tb + 2]).all()):
+                                continue
+                            w = ta - snippet_length + 1  # the window ending at ta
+                            fg_e = ce["fg"][a] if shift == 0 else ce["fg_dense"][w]
+                            bg_e = ce["bg"][a] if shift == 0 else ce["bg_dense"][w]
+                            add(style_feature=se["style"], fg_embed=fg_e, bg_embed=bg_e,
+                                motion_prev=mc[ta - 1], motion=mc[ta], motion_next=target[ta],
+                                style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
+                                style_motion_prev=ms[tb - 1], style_motion=ms[tb], style_motion_next=ms[tb + 1],
+                                style_id=np.int64(sid))
         if not cols:
             raise DatasetError("no motion-predictor pairs: each style needs at least two clips")
         self.tensors = {k: torch.from_numpy(np.stack(v).astype(np.int64 if k == "style_id" else np.float32))
@@ -502,16 +535,20 @@ class MotionData(WindowSet):
 def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],
                      window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
                      root: str | Path = "", extra_content: Sequence[Episode] = (),
-                     rollout_pairs: int | None = None) -> dict[str, MotionData]:
+                     rollout_pairs: int | None = None, mixed_content: bool = False,
+                     content_stride: int | None = None) -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
     and the validation + training clips of its style as demos (a style rarely has two val clips).
     Falls back to validating on the training pairs, with a warning, when there are no val clips.
     `embeddings` must hold the training clips' mirrored copies when `flip`. `extra_content`: clips that are
     training content only, never demos (DAgger rollouts), each paired with `rollout_pairs` demos (None:
-    `pairs_per_clip`)."""
+    `pairs_per_clip`). `mixed_content` / `content_stride`: the training pairs' (`MotionData`); validation
+    keeps the snippet stride and single-style content."""
     extra = list(extra_content)
     train_set = MotionData.from_spec(train + extra, embeddings, window_spec, pairs_per_clip=pairs_per_clip,
-                                     flip=flip, seed=seed, demos=train if extra else None, rollout_pairs=rollout_pairs)
+                                     flip=flip, seed=seed, demos=train if extra or mixed_content else None,
+                                     rollout_pairs=rollout_pairs, mixed_content=mixed_content,
+                                     content_stride=content_stride)
     try:
         val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
                                        seed=seed, demos=val + train)

@@ -13,8 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from mimicam.datasets import windows as W
+from mimicam.models.style_extractor import clip_snippets
 
 
 def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = ()):
@@ -81,20 +83,28 @@ def style_extractor(style_ckpt: str | Path) -> Any:
     return style_model
 
 
-def style_embeddings(style: Any, episodes: Sequence[W.Episode], flip: bool = True
-                     ) -> dict[str, dict[str, np.ndarray]]:
+def style_embeddings(style: Any, episodes: Sequence[W.Episode], flip: bool = True, mixed: bool = False,
+                     dense: bool = False) -> dict[str, dict[str, np.ndarray]]:
     """The motion stage's embedding step: {clip_id: {"fg": (S, 64), "bg": (S, 128), "style": (160,)}}
-    of every single-style clip, and with `flip` of its mirrored copy `clip_id~flip`, from a frozen style
-    extractor (`style`: a loaded StyleExtractor or its checkpoint). What `MotionData` slices."""
+    of every single-style clip (`mixed`: mixed clips too), and with `flip` of its mirrored copy
+    `clip_id~flip`, from a frozen style extractor (`style`: a loaded StyleExtractor or its checkpoint).
+    `dense`: also "fg_dense" (T - 7, 64) / "bg_dense" (T - 7, 128), the 8-frame window ending at every
+    frame (`MotionData(content_stride=...)`). What `MotionData` slices."""
     model = style if hasattr(style, "embed_clip") else style_extractor(style)
     keys = ("observation.fg", "observation.bg_motion")
+    length = model.window_spec["snippet_length"]
     out: dict[str, dict[str, np.ndarray]] = {}
     for ep in episodes:
-        if ep.single_style is None:
+        if ep.single_style is None and not mixed:
             continue
         for e in (ep, W.flip_episode(ep, keys)) if flip else (ep,):
             if e.clip_id not in out:
                 out[e.clip_id] = model.embed_clip(*(e.data[k] for k in keys))
+                if dense:
+                    fg, bg = clip_snippets(*(e.data[k] for k in keys), length, 1)  # (T - 7, 8, ...)
+                    with torch.no_grad():
+                        fg_e, bg_e = model.embed_snippets(torch.from_numpy(fg)[None], torch.from_numpy(bg)[None])
+                    out[e.clip_id] |= {"fg_dense": fg_e[0].numpy(), "bg_dense": bg_e[0].numpy()}
     return out
 
 
@@ -114,10 +124,13 @@ def rollouts(roots: Sequence[str], exclude_styles: Sequence[int] = ()) -> list[W
 
 def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
            flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = (),
-           extra_roots: Sequence[str] = (), rollout_pairs: int | None = None) -> dict[str, Any]:
+           extra_roots: Sequence[str] = (), rollout_pairs: int | None = None, mixed_content: bool = False,
+           content_stride: int | None = None) -> dict[str, Any]:
     """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
     length / stride from the predictor's window_spec (they must be the extractor's). `extra_roots`: DAgger
-    rollout datasets whose states join the training content (their demos stay the dataset's clips)."""
+    rollout datasets whose states join the training content (their demos stay the dataset's clips).
+    `mixed_content` / `content_stride`: training content from mixed clips too / a state every this many
+    frames (`MotionData`; validation keeps the thesis' pairs)."""
     style_model = style_extractor(style_ckpt)
     own = {k: style_model.window_spec[k] for k in ("snippet_length", "snippet_stride")}
     if own != {k: window_spec.get(k) for k in own}:
@@ -126,6 +139,8 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val = _episodes(root, repo_id, keys, exclude_styles)
     extra = rollouts(extra_roots, exclude_styles)
-    embeddings = style_embeddings(style_model, train + extra, flip) | style_embeddings(style_model, val, flip=False)
+    dense = content_stride is not None and int(content_stride) != own["snippet_stride"]
+    embeddings = style_embeddings(style_model, train + extra, flip, mixed=mixed_content, dense=dense) \
+        | style_embeddings(style_model, val, flip=False)
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
-                              rollout_pairs)
+                              rollout_pairs, mixed_content=mixed_content, content_stride=content_stride)

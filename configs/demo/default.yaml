@@ -66,5 +66,5 @@ demo:
     - tasks.flight.workers=2
     # expert-labels (the chain flying the scripted camera's labels, a yardstick of the chain, not a policy)
     # flies in demo=full: 28 flights less here
-    - "tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert]"
+    - "tasks.flight.policies=[proposed,duan,literal,constant,follow,best-view,expert]"
     - torch_threads=1

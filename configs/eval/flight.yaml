@@ -14,8 +14,11 @@ styles: [fly-by, fly-through, follow, orbiting, super-dolly]
 mixed: [[follow, orbiting]]   # more: [[follow, orbiting], [super-dolly, orbiting], ...]
 repeats: 1             # demos per style and per mixed combination, each in new demo and flight scenes
 workers: 1             # demos flown side by side, one process and one torch thread each (same numbers)
-policies: [proposed, duan, literal, follow, best-view, expert, expert-labels]   # expert-labels: the chain with a perfect
-                       # predictor; add `dagger` (proposed retrained on its rollouts) when there is one
+policies: [proposed, duan, literal, constant, follow, best-view, expert, expert-labels]   # expert-labels: the chain
+                       # with a perfect predictor, constant: with the constant-motion one (a_t+1 = a_t, no model);
+                       # add `dagger` (proposed retrained on its rollouts) when there is one
+demo_segments: found   # a mixed demo's style changes for the learned policies: found by the style extractor's
+                       # segmentation (what a user's demo gets), or gt: the demo scene's labels (a yardstick)
 # top-level `+style_ckpt=...` (or `style_ckpt=...` once eval.yaml declares the keys) fills these
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}

@@ -14,6 +14,8 @@ recipe:
     seed: ${seed}
     extra_roots: []   # DAgger rollout datasets (mimicam-eval task=rollouts) as extra training content
     rollout_pairs: null   # demos per rollout content clip (null: pairs_per_clip): the weight of the rollouts' states
+    mixed_content: false  # mixed clips as training content too, each style run paired with demos of its style
+    content_stride: null  # a training state every this many frames (null: the snippet stride, 4; 1: every frame)
 train:
   optimizer:
     lr: 1.0e-3

@@ -8,6 +8,8 @@ builder's motion features, and the policy decides the next min-snap segment and 
   torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
   `dagger` is the proposed predictor retrained on DAgger rollouts (eval/flight/rollouts.py), `literal` the
   network exactly as the thesis writes it (configs/model/motion_predictor_literal.yaml);
+- `constant`: the same onboard chain with the constant-motion predictor (a_{t+1} = a_t, no model: what
+  the chain flies from the drone's start without a learned predictor; the baseline of the learned rows);
 - `follow`: active-track baseline (subject centred, fixed distance and height);
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
 - `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
@@ -43,8 +45,10 @@ from mimicam.export.runtime.policy import Command, Observation, OneShotPolicy
 from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE, cut_snippets
 
 LEARNED = ("proposed", "duan", "dagger", "literal")
+#: the policies that fly the onboard chain with an exported predictor: the learned ones and `constant`
+CHAIN = LEARNED + ("constant",)
 BASELINES = ("follow", "best-view")
-ALL_POLICIES = LEARNED + BASELINES + ("expert", "expert-labels", "demo-labels")
+ALL_POLICIES = CHAIN + BASELINES + ("expert", "expert-labels", "demo-labels")
 
 
 def decision_stride(fps: float, dataset_fps: float) -> int:

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mimicam.eval.flight.fly import LEARNED
+from mimicam.eval.flight.fly import CHAIN, LEARNED
 from mimicam.eval.flight.sim import FlightError
 from mimicam.eval.runs import FLIGHT_MOTION_ARGS as MOTION_ARGS  # policy -> the eval key of its predictor
 
@@ -157,12 +157,13 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
                    policies: tuple[str, ...] = LEARNED
                    ) -> dict[str, tuple[str, str] | str]:
     """{"proposed": (style.pt, motion.pt) | why it is skipped, "duan": ..., "dagger": ..., "_style_ckpt":
-    the style extractor used (or absent)} for the learned `policies`; given paths first, then the runs
-    found under `ckpt_root`."""
+    the style extractor used (or absent)} for the chain `policies` (fly.CHAIN); given paths first, then the
+    runs found under `ckpt_root`. `constant` flies `export_constant`'s predictor with the style extractor
+    of the first learned policy (or `style_ckpt`'s last checkpoint): it only needs one for set_demo."""
     if style_ckpt is None:
         style_ckpt = find_style(ckpt_root)
         if style_ckpt is None:
-            return {m: missing_style(ckpt_root, dataset) for m in LEARNED if m in policies}
+            return {m: missing_style(ckpt_root, dataset) for m in CHAIN if m in policies}
     style_ckpt = str(style_ckpt)
     exported_style = Path(style_ckpt).suffix == ".pt"
     out: dict[str, Any] = {}
@@ -189,5 +190,27 @@ def resolve_models(style_ckpt: str | None, motion_ckpt: str | None, duan_ckpt: s
                                                      else f"style_extractor_{len(style_pts)}", which="last")
             pt = style_pts[folder]
         out[method] = (pt, export_if_needed(str(given), export_dir, f"motion_{method}"))
+    if "constant" in policies:
+        pt = next((v[0] for v in out.values() if isinstance(v, tuple)), None)
+        if pt is None:
+            pt = style_ckpt if exported_style else export_if_needed(style_ckpt, export_dir, "style_extractor",
+                                                                    which="last")
+        out["constant"] = (pt, export_constant(export_dir))
     out["_style_ckpt"] = style_ckpt
     return out
+
+
+def export_constant(out_dir: Path) -> str:
+    """The constant-motion predictor (models/motion_predictor.ConstantMotionBaseline, no parameters)
+    scripted to `out_dir/motion_constant.pt` (written atomically), the `constant` policy's predictor."""
+    import torch
+
+    from mimicam.models.motion_predictor import ConstantMotionBaseline
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "motion_constant.pt"
+    tmp = path.with_suffix(".pt.tmp")
+    torch.jit.script(ConstantMotionBaseline().eval()).save(str(tmp))
+    tmp.replace(path)
+    return str(path)

@@ -177,7 +177,8 @@ def summarise(scored: dict[str, dict[str, dict[str, Any]]], policies: Sequence[s
 
 #: (learned policy, baseline) pairs compared with paired intervals over demos, where both flew
 COMPARED = (("proposed", "follow"), ("proposed", "best-view"), ("dagger", "follow"), ("dagger", "best-view"),
-            ("dagger", "proposed"), ("duan", "proposed"), ("literal", "proposed"))
+            ("dagger", "proposed"), ("duan", "proposed"), ("literal", "proposed"), ("proposed", "constant"),
+            ("dagger", "constant"))
 
 
 def compare_policies(scored: dict[str, dict[str, dict[str, Any]]], pairs=COMPARED,

@@ -34,7 +34,7 @@ from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.datasets.synthetic.style_tests import thresholds_dict
 from mimicam.datasets.synthetic.styles import subject_ref
-from mimicam.eval.flight.fly import ALL_POLICIES, LEARNED, decision_stride, fly, make_policy
+from mimicam.eval.flight.fly import ALL_POLICIES, CHAIN, LEARNED, decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
@@ -79,12 +79,17 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
         subject_speed_max: float | None = 1.4, onboard: dict | None = None, repeats: int = 1, video: bool = True,
-        progress: bool = True, workers: int = 1) -> dict[str, Any]:
+        progress: bool = True, workers: int = 1, demo_segments: str = "found") -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
     configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`. `onboard` None:
     the thesis' size-only camera-motion estimation (the config's `onboard` is what the task flies).
-    `workers` > 1: demos flown in that many processes (one torch thread each), the same numbers."""
+    `workers` > 1: demos flown in that many processes (one torch thread each), the same numbers.
+    `demo_segments`: where a mixed demo's style changes for the learned policies: "found" by the style
+    extractor's segmentation of the demo (what a user's clip gets), "gt" the demo scene's labelled
+    segments (a yardstick: the policy with a perfect segmentation)."""
+    if demo_segments not in DEMO_SEGMENTS:
+        raise FlightError(f"demo_segments must be one of {DEMO_SEGMENTS}, got {demo_segments!r}")
     run_dir = Path(run_dir)
     out_dir = run_dir / "flight"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -96,13 +101,13 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     spec = scene_spec()
     radius = spec.limits.safety_distance
     models = {}
-    if any(p in LEARNED for p in policies):
+    if any(p in CHAIN for p in policies):
         models = resolve_models(style_ckpt, motion_ckpt, duan_ckpt, ckpt_root=ckpt_root,
                                 export_dir=out_dir / "export", dataset=dataset, dagger_ckpt=dagger_ckpt,
                                 literal_ckpt=literal_ckpt,
-                                policies=tuple(p for p in policies if p in LEARNED))
+                                policies=tuple(p for p in policies if p in CHAIN))
         for p in policies:
-            if p in LEARNED and isinstance(models.get(p), str):
+            if p in CHAIN and isinstance(models.get(p), str):
                 print(f"[flight] {p} skipped: {models[p]}", file=sys.stderr)
     judge, judge_info = _judge(models, style_ckpt)
     if judge is not None:  # this process flies with the one already loaded
@@ -116,7 +121,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
            "seed": seed, "spec": spec, "subject_speed_max": subject_speed_max, "stride": stride, "dt": dt,
            "perception": perception, "models": models, "policies": list(policies), "follow": follow or {},
            "best_view": best_view or {}, "onboard": onboard, "judge_path": judge_info.get("extractor") and str(judge_info["extractor"]),
-           "video": video, "out_dir": str(out_dir), "radius": radius}
+           "video": video, "out_dir": str(out_dir), "radius": radius, "demo_segments": demo_segments}
     results: dict[str, dict[str, Any]] = {}
     topview: dict[str, dict[str, Any]] = {}
     jobs = [(i, k, r) for i, (k, r) in enumerate(demos)]
@@ -155,6 +160,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
 
 
 _JUDGES: dict[str, Any] = {}
+#: `run(demo_segments=...)`: the style extractor's segmentation of a mixed demo, or its labelled segments
+DEMO_SEGMENTS = ("found", "gt")
 
 
 def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
@@ -184,10 +191,11 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
     segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
     if len(demo_styles) > 1:
         seg_source = "gt"
-        eager = models.get("_style_ckpt")
-        if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
-            found = segment_demo(eager, demo_rec, demo_styles)
-            segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
+        if ctx.get("demo_segments", "found") == "found":
+            eager = models.get("_style_ckpt")
+            if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
+                found = segment_demo(eager, demo_rec, demo_styles)
+                segs, seg_source = found["segments"], f"eval.style.segment_clip: {'+'.join(found['labels'])}"
     per: dict[str, Any] = {"_scene": {"demo_motion": demo_scene.motion.kind, "flight_motion": scene.motion.kind,
                                       "demo_seed": demo_scene.seed, "flight_seed": scene.seed,
                                       "segments": seg_source,
@@ -195,7 +203,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
                                       "flight_subject_speed": float(subject_ref(scene.motion).speed.mean())}}
     flights = {}
     for pol_name in policies:
-        if pol_name in LEARNED and not isinstance(models.get(pol_name), tuple):
+        if pol_name in CHAIN and not isinstance(models.get(pol_name), tuple):
             per[pol_name] = {"skipped": str(models.get(pol_name, "not requested"))}
             continue
         expert_rec = None
@@ -214,7 +222,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
         if judge is not None:
             per[pol_name] |= judge_scores(judge_clip(judge, rec, judged), per[pol_name]["style_segments"])
     if "expert" in flights:  # the learned predictors without feedback, on the expert's flight
-        for pol_name in (p for p in LEARNED if p in flights):
+        for pol_name in (p for p in CHAIN if p in flights):
             pol = make_policy(pol_name, scene, demo_rec, models, dt, segs, {}, {}, onboard)
             per[pol_name] |= open_loop_errors(pol, flights["expert"], fps, height, stride)
     if judge is not None:
@@ -235,7 +243,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
 def _judge(models: dict, style_ckpt: str | None) -> tuple[Any, dict[str, Any]]:
     """The learned judge: the style extractor the learned policies fly with (exported), else the one
     found or given (`style_ckpt`); (None, why) when there is none or it does not load."""
-    path = next((v[0] for k, v in models.items() if k in LEARNED and isinstance(v, tuple)), None)
+    path = next((v[0] for k, v in models.items() if k in CHAIN and isinstance(v, tuple)), None)
     path = path or models.get("_style_ckpt") or style_ckpt
     if path is None:
         return None, {"extractor": None, "note": "no style extractor given or found: no learned judge"}

@@ -307,6 +307,39 @@ def test_motion_pairs_need_embeddings_of_the_mirrored_copies():
     assert torch.equal(b["style_feature"][:, 0] % 1 == 0.5, demo_mirrored)
 
 
+def test_mixed_content_pairs_each_style_run_with_demos_of_its_style():
+    mixed = _motion_episode(2, 1)
+    mixed.data["style"] = np.array([1] * 12 + [2] * 8)  # snippets end at 7, 11 (style 1), 15, 19 (style 2)
+    eps = [_motion_episode(0, 1), _motion_episode(1, 2), mixed]  # no single style has a partner
+    with pytest.raises(W.DatasetError, match="no motion-predictor pairs"):
+        W.MotionData(eps, _embeddings(eps, False), pairs_per_clip=3, flip=False)
+    b = W.MotionData(eps, _embeddings(eps, False), pairs_per_clip=3, flip=False, mixed_content=True).tensors
+    t = b["motion"][:, 0] % 100
+    assert sorted(t.tolist()) == [7, 11, 15] and torch.all(b["motion"][:, 0] // 100 == 2)  # the mixed clip only
+    by_t = {int(a): (int(f), int(s)) for a, f, s in zip(t, b["style_feature"][:, 0], b["style_id"])}
+    assert by_t == {7: (0, 1), 11: (0, 1), 15: (1, 2)}  # each run's demo: the clip of its style
+
+
+def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
+    eps = [_motion_episode(0, 1), _motion_episode(1, 1)]
+    emb = _embeddings(eps, False)
+    with pytest.raises(W.MissingEmbeddings, match="dense"):
+        W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1)
+    for e in eps:
+        n = e.length - 7
+        emb[e.clip_id] |= {"fg_dense": np.tile(1000 + np.arange(n, dtype=np.float32)[:, None], (1, 2)),
+                           "bg_dense": np.zeros((n, 0), np.float32)}
+    b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1).tensors
+    t = b["motion"][:, 0] % 100
+    assert sorted(t.tolist()) == sorted(list(range(7, 19)) * 2)  # every frame with a next motion
+    assert torch.equal(b["motion_next"][:, 0] % 100, t + 1)
+    at_snippet = (t - 7) % 4 == 0
+    # a snippet's own last frame keeps its snippet embedding; the others take the window ending there
+    assert torch.equal(b["fg_embed"][at_snippet, 0], (t[at_snippet] - 7) / 4)
+    assert torch.equal(b["fg_embed"][~at_snippet, 0], 1000 + t[~at_snippet] - 7)
+    assert torch.equal(b["style_motion"][:, 0] % 100, t)  # the matched style snippet shifted as far
+
+
 def test_style_embeddings_step_gives_what_motion_data_slices(dataset_root):
     """`train.data.style_embeddings`: one entry per single-style clip and its mirror, = embed_clip."""
     from mimicam.models.style_extractor import StyleExtractor
@@ -325,3 +358,7 @@ def test_style_embeddings_step_gives_what_motion_data_slices(dataset_root):
     assert all(np.array_equal(again[k], emb["clip1~flip"][k]) for k in again)
     data = W.MotionData(eps, emb, pairs_per_clip=2, flip=True)
     assert len(data) > 0 and data.tensors["fg_embed"].shape[1] == 8
+    dense = D.style_embeddings(model, eps[:1], flip=False, dense=True)["clip0"]
+    assert dense["fg_dense"].shape == (T - 7, 8) and dense["bg_dense"].shape == (T - 7, 8)
+    # the window ending at frame 7 + 4 s is snippet s
+    assert np.allclose(dense["fg_dense"][::4][:S], emb["clip0"]["fg"], atol=1e-6)

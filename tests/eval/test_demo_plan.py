@@ -31,7 +31,7 @@ def test_dagger_round_after_the_exports_and_before_the_evaluation(tmp_path):
     assert "model=motion_predictor_dagger" in argv["train_motion_dagger"]
     assert any(a.startswith("dagger_ckpt=") and a.endswith("motion/dagger/seed_0") for a in argv["eval"])
     flown = [a for a in argv["eval"] if a.startswith("tasks.flight.policies=")]
-    assert flown == ["tasks.flight.policies=[proposed,duan,literal,follow,best-view,expert,dagger]"]  # once, dagger last
+    assert flown == ["tasks.flight.policies=[proposed,duan,literal,constant,follow,best-view,expert,dagger]"]  # once, dagger last
 
 
 def test_dagger_rounds_fly_the_previous_rounds_predictor_and_aggregate(tmp_path):

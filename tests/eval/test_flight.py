@@ -177,6 +177,25 @@ def test_open_loop_errors_match_an_independent_computation(models):
     assert e["open_loop_omega"] > 0.05  # an orbit turns: the fixed predictor is measurably wrong
 
 
+def test_constant_policy_flies_the_chain_with_its_input_motion(models, tmp_path):
+    """`constant`: the onboard chain with the constant-motion predictor, which returns a_t as a_{t+1}."""
+    got = M.resolve_models(models["style"], None, None, ckpt_root=None, export_dir=tmp_path, policies=("constant",))
+    style_pt, motion_pt = got["constant"]
+    assert style_pt == models["style"] and Path(motion_pt).is_file()
+    scene = _scene()
+    pol = OneShotPolicy(style_pt, motion_pt, scene.K, scene.size, subject_height=scene.motion.height)
+    rng = np.random.default_rng(0)
+    pol.set_demo(rng.normal(size=(2, 8, 6)), rng.normal(size=(2, 8, 128)))
+    a = np.array([0.1, -0.2, 0.05, 0.6, 0.0, 0.8, 0.3])
+    out = pol.predict_motion(rng.normal(size=(8, 6)), rng.normal(size=(8, 128)), a, a * 0.5)
+    assert np.allclose(out, a, atol=1e-6)
+
+
+def test_unknown_demo_segmentation_is_refused(tmp_path):
+    with pytest.raises(FlightError, match="demo_segments"):
+        run(run_dir=tmp_path, policies=["follow"], demo_segments="oracle")
+
+
 def test_safety_sphere_forced_and_counted():
     scene = _scene("follow", seed=5)
     # a follow controller told to come within 0.5 m: the planner must refuse to enter the 2 m sphere
