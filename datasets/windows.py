@@ -375,12 +375,16 @@ class StyleData(WindowSet):
 
     def __init__(self, episodes: list[Episode], flip: bool = True, crops_per_clip: int = 0,
                  min_snippets: int = 4, seed: int = 0, snippet_length: int = SNIPPET_LENGTH,
-                 snippet_stride: int = SNIPPET_STRIDE):
+                 snippet_stride: int = SNIPPET_STRIDE, mixed_segments: bool = False):
+        """`mixed_segments`: each labelled segment of a mixed clip (its frames of one style, >= 2 snippets)
+        is a sample too: short single-style parts, what a mixed demo's segmentation classifies."""
         rng = np.random.default_rng(seed)
         items, labels, clip_ids = [], [], []
         eps = [e for e in episodes if e.single_style is not None]
         if not eps:
             raise DatasetError("no single-style clips for style training")
+        if mixed_segments:
+            eps += [part for e in episodes if e.single_style is None for part in segment_episodes(e, 2 * snippet_length - snippet_stride)]
         eps = eps + ([flip_episode(e) for e in eps] if flip else [])
         for ep in eps:
             fg, bg = fg_bg_snippets(ep, snippet_length, snippet_stride)
@@ -404,6 +408,25 @@ class StyleData(WindowSet):
         """Snippet length / stride from the model's window_spec (StyleExtractor.window_spec)."""
         length, stride = _spec(window_spec, "episode", ("snippet_length", "snippet_stride"), cls.__name__)
         return cls(episodes, snippet_length=length, snippet_stride=stride, **kw)
+
+
+def segment_episodes(ep: Episode, min_frames: int) -> list[Episode]:
+    """The labelled segments of a mixed clip (runs of one style id >= 0 in `style`, at least `min_frames`
+    long) as single-style episodes `<clip_id>#<k>`."""
+    if "style" not in ep.data:
+        return []
+    out = []
+    for k, (a, b, sid) in enumerate(_label_runs(np.asarray(ep.data["style"]))):
+        if sid >= 0 and b - a >= min_frames:
+            out.append(Episode(ep.index, f"{ep.clip_id}#{k}", ep.split, [STYLE_NAMES[sid]],
+                               {key: v[a:b] for key, v in ep.data.items()}))
+    return out
+
+
+def _label_runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
+    cut = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    starts, ends = np.concatenate([[0], cut]), np.concatenate([cut, [len(labels)]])
+    return [(int(a), int(b), int(labels[a])) for a, b in zip(starts, ends)]
 
 
 def _style_runs(ep: Episode, n_snippets: int, length: int, stride: int) -> list[tuple[int, np.ndarray]]:

@@ -39,6 +39,8 @@ from mimicam.models.matching import match_snippets_dtw
 from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 
 KEYS = ["observation.fg", "observation.bg_motion", "style"]
+#: `segment_clip(method=...)`
+SEGMENTATION_METHODS = ("window", "changepoint")
 
 
 # -- classification ------------------------------------------------------------------------------
@@ -100,10 +102,51 @@ def snippet_to_frames(snippet_labels: np.ndarray, n_frames: int) -> np.ndarray:
     return np.asarray(snippet_labels)[idx]
 
 
-def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, min_len: int = 2
-                 ) -> dict[str, Any]:
-    """Sliding-window segmentation of one clip (see the module docstring): per-frame labels (T,),
-    segments [(start, end, style)] in frames, per-snippet probabilities (S, 5)."""
+def _noise_variance(x: np.ndarray) -> float:
+    """σ² of x (S, D) from the mean squared step between neighbours (variance 2σ² each; the few steps at
+    a change inflate it, so the estimate errs towards fewer changes). The window probabilities saturate
+    at 0 / 1 for long runs, so a median of the steps would be ~0 and accept every change."""
+    return max(float((np.diff(x, axis=0) ** 2).mean()) / 2.0, 1e-12)
+
+
+def change_points(x: np.ndarray, max_segments: int = 4, min_len: int = 2, penalty: float = 1.0) -> list[int]:
+    """Segment starts (first 0) of the piecewise-constant fit of x (S, D) with the least squared error
+    plus `penalty` · (D + 1) · log(S) · σ² per change (1: the BIC of a Gaussian mean shift; σ²:
+    `_noise_variance`), each segment >= min_len rows; an exact dynamic programme."""
+    x = np.asarray(x, np.float64).reshape(len(x), -1)
+    S, D = x.shape
+    if S < 2 * min_len or max_segments < 2:
+        return [0]
+    c1 = np.vstack([np.zeros(D), np.cumsum(x, 0)])
+    c2 = np.concatenate([[0.0], np.cumsum((x * x).sum(1))])
+
+    def sse(i: int, j: int) -> float:  # rows i..j-1
+        m = c1[j] - c1[i]
+        return float(c2[j] - c2[i] - (m @ m) / (j - i))
+
+    sigma2 = _noise_variance(x)
+    best = {(1, j): (sse(0, j), [0]) for j in range(min_len, S + 1)}
+    for k in range(2, max_segments + 1):
+        for j in range(k * min_len, S + 1):
+            cands = [(best[(k - 1, i)][0] + sse(i, j), best[(k - 1, i)][1] + [i])
+                     for i in range((k - 1) * min_len, j - min_len + 1) if (k - 1, i) in best]
+            if cands:
+                best[(k, j)] = min(cands, key=lambda c: c[0])
+    per_change = penalty * (D + 1) * np.log(S) * sigma2
+    scored = [(best[(k, S)][0] + per_change * (k - 1), best[(k, S)][1])
+              for k in range(1, max_segments + 1) if (k, S) in best]
+    return min(scored, key=lambda c: c[0])[1]
+
+
+def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, min_len: int = 2,
+                 method: str = "changepoint", max_segments: int = 4, penalty: float = 1.0) -> dict[str, Any]:
+    """Segmentation of one clip (see the module docstring): per-frame labels (T,), segments
+    [(start, end, style)] in frames, per-snippet probabilities (S, 5). `method` "window": the arg-max runs
+    of the smoothed sliding-window probabilities; "changepoint": the change points of those
+    probabilities (`change_points`: max_segments, penalty), each part classified whole and neighbours of
+    one style joined."""
+    if method not in SEGMENTATION_METHODS:
+        raise ValueError(f"segmentation method must be one of {SEGMENTATION_METHODS}, got {method!r}")
     fg, bg = W.fg_bg_snippets(ep)                                          # (S, 8, 6), (S, 8, 128)
     S = len(fg)
     windows = [(fg[max(0, i - half_window):i + half_window + 1], bg[max(0, i - half_window):i + half_window + 1])
@@ -113,14 +156,23 @@ def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, mi
         k = np.ones(smooth) / smooth
         padded = np.pad(prob, ((smooth // 2, smooth - 1 - smooth // 2), (0, 0)), mode="edge")
         prob = np.stack([np.convolve(padded[:, c], k, mode="valid") for c in range(prob.shape[1])], 1)
-    labels = _merge_short_runs(prob.argmax(1), min_len)                    # (S,)
-    runs = M.segments_from_labels(labels)
-    if len(runs) > 1:                                                      # classify each segment whole
-        whole = predict_snippet_sets(model, [(fg[s:e], bg[s:e]) for s, e, _ in runs])["probabilities"]
-        for (s, e, _), p in zip(runs, whole):
-            labels[s:e] = int(p.argmax())
+    if method == "changepoint":
+        starts = change_points(prob, max_segments, min_len, penalty) + [S]
+        labels = np.zeros(S, np.int64)
+        for n, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+            labels[a:b] = -1 - n  # provisional ids, classified below
     else:
-        labels[:] = int(predict_snippet_sets(model, [(fg, bg)])["probabilities"][0].argmax())
+        labels = _merge_short_runs(prob.argmax(1), min_len)                # (S,)
+    for _ in range(2):  # classify each segment whole; a second pass after joining neighbours of one style
+        runs = M.segments_from_labels(labels)
+        if len(runs) > 1:
+            whole = predict_snippet_sets(model, [(fg[s:e], bg[s:e]) for s, e, _ in runs])["probabilities"]
+            for (s, e, _), p in zip(runs, whole):
+                labels[s:e] = int(p.argmax())
+        else:
+            labels[:] = int(predict_snippet_sets(model, [(fg, bg)])["probabilities"][0].argmax())
+        if method == "window":
+            break
     frames = snippet_to_frames(labels, ep.length)
     return {"frame_labels": frames, "segments": M.segments_from_labels(frames), "snippet_probabilities": prob}
 

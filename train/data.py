@@ -58,13 +58,15 @@ def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = T
 
 
 def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
-          min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+          min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = (),
+          mixed_segments: bool = False) -> dict[str, W.WindowSet]:
     """Snippet sequences of single-style clips for the style extractor (thesis §4.4); `exclude_styles`:
-    the held-out styles, never seen."""
+    the held-out styles, never seen; `mixed_segments`: the training split's mixed clips' labelled
+    segments as samples too (`W.StyleData`)."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
     train, val = _episodes(root, repo_id, keys, exclude_styles)
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
-                                           min_snippets=min_snippets, seed=seed),
+                                           min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
             "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,
                                          min_snippets=min_snippets, seed=seed)}
 

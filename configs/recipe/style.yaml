@@ -11,6 +11,7 @@ recipe:
     flip: true
     crops_per_clip: 4
     min_snippets: 4
+    mixed_segments: false   # the mixed training clips' labelled segments (>= 2 snippets) as samples too
     seed: ${seed}
 train:
   optimizer:

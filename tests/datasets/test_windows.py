@@ -111,6 +111,19 @@ def test_style_data_pads_and_masks(dataset_root):
     assert set(b["style"].tolist()) == {0, 1}
 
 
+def test_style_data_takes_the_labelled_segments_of_mixed_clips():
+    mixed = _motion_episode(5, 1, T_=40)
+    mixed.data["style"] = np.array([1] * 14 + [3] * 20 + [2] * 6)  # the last run is under 2 snippets (12 frames)
+    parts = W.segment_episodes(mixed, 12)
+    assert [(p.clip_id, p.single_style, p.length) for p in parts] == [("clip5#0", 1, 14), ("clip5#1", 3, 20)]
+    assert np.array_equal(parts[1].data["action.camera_motion"], mixed.data["action.camera_motion"][14:34])
+    eps = [_motion_episode(0, 0), mixed]
+    assert len(W.StyleData(eps, flip=False)) == 1
+    data = W.StyleData(eps, flip=False, mixed_segments=True)
+    assert data.tensors["style"].tolist() == [0, 1, 3]
+    assert data.tensors["snippet_mask"].sum(1).tolist() == [4, 2, 4]  # 20, 14, 20 frames
+
+
 def test_flip_sign_changes():
     rng = np.random.default_rng(0)
     fg = rng.random((3, 6))

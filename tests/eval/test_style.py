@@ -31,13 +31,28 @@ def test_snippet_to_frames_nearest_centre():
     assert frames.tolist() == [0] * 6 + [1] * 4 + [2] * 6
 
 
-def test_oracle_segmentation_finds_the_boundary(clip_maker):
+@pytest.mark.parametrize("method", S.SEGMENTATION_METHODS)
+def test_oracle_segmentation_finds_the_boundary(clip_maker, method):
     ep = _episode(clip_maker, [3] * 24 + [4] * 24)
-    res = S.segment_clip(OracleStyle(), ep, half_window=2, smooth=3, min_len=2)
+    res = S.segment_clip(OracleStyle(), ep, half_window=2, smooth=3, min_len=2, method=method)
     scores = S.M.segmentation_scores(res["frame_labels"], ep.data["style"])
     assert [seg[2] for seg in res["segments"]] == [3, 4]
     assert scores["boundary_error"] <= 4.0            # one snippet stride
     assert scores["frame_accuracy"] >= 0.9
+
+
+def test_change_points_of_a_piecewise_constant_sequence():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([np.tile([1, 0, 0], (5, 1)), np.tile([0, 1, 0], (4, 1)), np.tile([0, 0, 1], (3, 1))])
+    assert S.change_points(x + rng.normal(0, 0.05, x.shape)) == [0, 5, 9]
+    assert S.change_points(rng.normal(0, 0.05, (12, 3))) == [0]               # noise alone: no change
+    assert S.change_points(x, max_segments=2) == [0, 5]                       # the best single split
+    assert S.change_points(x, min_len=5) == [0, 5]                            # parts of >= 5 rows: 5 + 7
+
+
+def test_unknown_segmentation_method_is_refused(clip_maker):
+    with pytest.raises(ValueError, match="method"):
+        S.segment_clip(OracleStyle(), _episode(clip_maker, [0] * 16), method="hmm")
 
 
 def test_oracle_classifies_single_clips_perfectly(clip_maker):
