@@ -416,14 +416,18 @@ def segment_episodes(ep: Episode, min_frames: int) -> list[Episode]:
     if "style" not in ep.data:
         return []
     out = []
-    for k, (a, b, sid) in enumerate(_label_runs(np.asarray(ep.data["style"]))):
+    for k, (a, b, sid) in enumerate(label_runs(ep.data["style"])):
         if sid >= 0 and b - a >= min_frames:
             out.append(Episode(ep.index, f"{ep.clip_id}#{k}", ep.split, [STYLE_NAMES[sid]],
                                {key: v[a:b] for key, v in ep.data.items()}))
     return out
 
 
-def _label_runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
+def label_runs(labels: Sequence[int]) -> list[tuple[int, int, int]]:
+    """Runs of equal labels as (start, end exclusive, label)."""
+    labels = np.asarray(labels)
+    if len(labels) == 0:
+        return []
     cut = np.flatnonzero(labels[1:] != labels[:-1]) + 1
     starts, ends = np.concatenate([[0], cut]), np.concatenate([cut, [len(labels)]])
     return [(int(a), int(b), int(labels[a])) for a, b in zip(starts, ends)]

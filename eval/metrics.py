@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.windows import label_runs
 
 N_STYLES = len(STYLE_NAMES)
 
@@ -167,14 +168,8 @@ def camera_position_error_m(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 # -- segmentation of mixed clips ------------------------------------------------------------------
 def segments_from_labels(labels: Sequence[int]) -> list[tuple[int, int, int]]:
-    """Runs of equal labels as (start, end exclusive, label)."""
-    labels = np.asarray(labels)
-    if len(labels) == 0:
-        return []
-    cut = np.flatnonzero(labels[1:] != labels[:-1]) + 1
-    starts = np.concatenate([[0], cut])
-    ends = np.concatenate([cut, [len(labels)]])
-    return [(int(s), int(e), int(labels[s])) for s, e in zip(starts, ends)]
+    """Runs of equal labels as (start, end exclusive, label) (`datasets.windows.label_runs`)."""
+    return label_runs(labels)
 
 
 def boundaries(labels: Sequence[int]) -> np.ndarray:
