@@ -1,4 +1,4 @@
-# Top-level config of `mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|real|rollouts|report|all|plan> ckpt=...`.
+# Top-level config of `mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|real|curves|rollouts|report|all|plan> ckpt=...`.
 # Every task config is loaded under tasks.<name> (override e.g. tasks.style.seeds=5); `ckpt` is the folder
 # of the runs mimicam-train made, found by the `run` block of their config.json. Evaluation trains nothing:
 # what is missing is listed with its mimicam-train command (missing_runs.md); `task=plan` prints them all.
@@ -13,6 +13,7 @@ defaults:
   - optional eval@tasks.flight: flight
   - eval@tasks.rollouts: rollouts
   - eval@tasks.real: real
+  - eval@tasks.curves: curves
   - eval@tasks.report: report
   - _self_
   - optional experiment: null

@@ -1,4 +1,4 @@
-"""`mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|real|report|all|plan> ckpt=<root>`.
+"""`mimicam-eval task=<style|motion|heldout|viewpoint|planner|flight|real|curves|report|all|plan> ckpt=<root>`.
 
 Runs the chosen evaluation(s) into the Hydra run folder: `<task>/metrics.json`, `plots/*.png`, the
 rerun recording `eval_<task>.rrd`, `metrics.jsonl`, and `report.md` over everything in the folder.
@@ -24,7 +24,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
-ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real")
+ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real", "curves")
 
 
 def _tasks(cfg: DictConfig) -> dict[str, dict[str, Any]]:

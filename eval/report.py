@@ -21,7 +21,7 @@ from typing import Any
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.eval.metrics import bootstrap_compare, budgets_differ, fmt_mean_std
 
-TASK_ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real")
+TASK_ORDER = ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real", "curves")
 MISSING_RUNS = "missing_runs.md"
 
 # thesis Table 4.8 (§4.4.3): style -> method -> (ω, v, s) as (mean, std)
@@ -525,9 +525,27 @@ def section_real(r: dict[str, Any], run_dir: Path) -> str:
     return "\n\n".join(out)
 
 
+def section_curves(r: dict[str, Any], run_dir: Path) -> str:
+    """Learning curves vs training step (eval/curves.py): where each run's best validation value fell."""
+    out = ["## Learning curves (validation metric and training loss vs step)",
+           "From the history in each run's training state. A best value at the last step: more steps may still "
+           "help (the budget limits it); a best long before it: more steps will not."]
+    rows = []
+    for recipe, curves in r.get("recipes", {}).items():
+        for label, c in curves.items():
+            if "steps" not in c:
+                rows.append([recipe, label, "—", "—", "—", "—", c.get("note", "")])
+                continue
+            rows.append([recipe, label, c["monitor"], f"{c['first']:.4g}", f"{c['best']:.4g} at step {c['best_step']}",
+                         f"{c['last']:.4g} at step {c['last_step']}", ""])
+    out.append(_table(["recipe", "run", "validation metric", "first", "best", "last", "note"], rows))
+    out.append(_images(run_dir, r.get("plots", {})))
+    return "\n\n".join(out)
+
+
 SECTIONS = {"style": section_style, "motion": section_motion, "heldout": section_heldout,
             "viewpoint": section_viewpoint, "planner": section_planner, "flight": section_flight,
-            "real": section_real}
+            "real": section_real, "curves": section_curves}
 
 
 def write_report(run_dir: str | Path, title: str = "Mimicam evaluation") -> Path:

@@ -147,6 +147,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     scheduler = instantiate(tcfg.scheduler, optimizer=optimizer) if tcfg.get("scheduler") else None
     step, epoch, start_batch = 0, 0, 0
     best = math.inf if tcfg.monitor_mode == "min" else -math.inf
+    # the learning curve (eval/curves.py): one entry per validation, kept in the training state
+    history: list[dict[str, float]] = []
     if cfg.resume:
         state = ck.load_training_state(ckpt_root)
         model_resumed = ck.load_model(ckpt_root, expect_target=model_cfg["_target_"])
@@ -156,6 +158,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             scheduler.load_state_dict(state["scheduler"])
         step, epoch, start_batch = int(state["step"]), int(state["epoch"]), int(state["batch_in_epoch"])
         best = float(state["best"])
+        history = list(state.get("history") or [])
         ck.set_rng_state(state["rng"])
 
     wrapped = _LossModule(model)
@@ -180,7 +183,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             return None
         state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict() if scheduler else None,
                  "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch, "best": best,
-                 "rng": ck.rng_state()}
+                 "rng": ck.rng_state(), "history": history}
         return ck.save_checkpoint(ckpt_root, step, model, model_cfg, recipe=recipe, run=run_info, config=resolved_cfg,
                                   training_state=state, metrics=metrics, example_inputs=example,
                                   best=is_best, keep_last=int(tcfg.keep_last))
@@ -192,6 +195,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     batch_in_epoch = start_batch
     done = max_steps is not None and step >= max_steps
     model.train()
+    loss_sum, loss_n = 0.0, 0  # training loss since the last validation
     while epoch < epochs and not done:
         order = _epoch_order(len(train_set), seed, epoch, rank, world, batch_size)
         for batch_in_epoch in range(start_batch, len(order)):
@@ -205,6 +209,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
             optimizer.step()
             step += 1
+            loss_sum, loss_n = loss_sum + _as_float(loss), loss_n + 1
             if is_main and step % int(tcfg.log_every) == 0:
                 log.log_scalar("train/loss", _as_float(loss), step)
                 log.log_scalars({k: _as_float(v) for k, v in metrics.items()}, step, prefix="train/")
@@ -230,6 +235,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         improved = value < best if tcfg.monitor_mode == "min" else value > best
         if improved:
             best = value
+        history.append({"step": step, "epoch": epoch, "train_loss": loss_sum / max(loss_n, 1)}
+                       | {f"val/{k}": float(v) for k, v in val_metrics.items()})
+        loss_sum, loss_n = 0.0, 0
         if is_main:
             log.log_scalars(val_metrics, step, prefix="val/")
             tqdm.write(f"[train] epoch {epoch} step {step}: " +

@@ -96,6 +96,13 @@ def test_resume_matches_uninterrupted(tmp_path):
     a, b = ck.load_model(tmp_path / "a" / "ckpt"), ck.load_model(tmp_path / "b" / "ckpt")
     for (k, va), (_, vb) in zip(a.state_dict().items(), b.state_dict().items()):
         assert torch.allclose(va, vb, atol=1e-6), k
+    # the learning curve: one entry per validation (each epoch's end, and where a run stopped), kept across the resume
+    ha = ck.load_training_state(tmp_path / "a" / "ckpt")["history"]
+    hb = ck.load_training_state(tmp_path / "b" / "ckpt")["history"]
+    assert [h["step"] for h in ha] == [8, 16, 24, 26] and [h["step"] for h in hb] == [8, 13, 16, 24, 26]
+    assert [h["epoch"] for h in ha] == [1, 2, 3, 3]
+    assert [h["val/loss"] for h in ha] == pytest.approx([h["val/loss"] for h in hb if h["step"] != 13], rel=1e-5)
+    assert ha[0]["train_loss"] > ha[-1]["train_loss"] > 0
 
 
 def test_existing_run_needs_resume_or_overwrite(tmp_path):

@@ -1,0 +1,40 @@
+"""Learning curves from the history the training state keeps (eval/curves.py), and their report section."""
+
+import json
+
+import torch
+
+from mimicam.core import checkpoint as ck
+from mimicam.core.run_log import RunLogger
+from mimicam.core.runs import make_run
+from mimicam.eval import curves as C
+from mimicam.eval.report import write_report
+
+MODEL = {"_target_": "mimicam.models.motion_predictor.ConstantMotionBaseline"}
+
+
+def _run(root, variant, seed, history):
+    run = make_run("motion", variant, seed, None, None)
+    state = {"step": 1, "history": history} if history is not None else {"step": 1}
+    config = {"train": {"monitor": "val/loss", "monitor_mode": "min"}}
+    ck.save_checkpoint(root / variant / f"seed_{seed}", 30, torch.nn.Module(), MODEL, recipe="motion", run=run,
+                       config=config, training_state=state)
+
+
+def test_curves_read_each_runs_history_and_say_where_its_best_fell(tmp_path):
+    ckpts = tmp_path / "ckpts"
+    hist = [{"step": s, "epoch": i + 1, "train_loss": 1.0 / (i + 1), "val/loss": v}
+            for i, (s, v) in enumerate([(10, 0.9), (20, 0.5), (30, 0.7)])]
+    _run(ckpts, "proposed", 0, hist)
+    _run(ckpts, "duan", 0, None)  # trained before histories were kept
+    with RunLogger(tmp_path / "run", name="eval_curves") as log:
+        r = C.run(run_dir=tmp_path / "run", log=log, ckpt_root=str(ckpts))
+    c = r["recipes"]["motion"]["proposed seed 0"]
+    assert c["steps"] == [10, 20, 30] and c["values"] == [0.9, 0.5, 0.7] and c["train_loss"][0] == 1.0
+    assert (c["best"], c["best_step"], c["first"], c["last"], c["last_step"]) == (0.5, 20, 0.9, 0.7, 30)
+    assert "no history" in r["recipes"]["motion"]["duan seed 0"]["note"]
+    assert (tmp_path / "run" / r["plots"]["motion"]).is_file()
+    saved = json.loads((tmp_path / "run" / "curves" / "metrics.json").read_text())
+    assert saved["recipes"]["motion"]["proposed seed 0"]["best_step"] == 20
+    report = write_report(tmp_path / "run").read_text()
+    assert "## Learning curves" in report and "0.5 at step 20" in report and "no history" in report
