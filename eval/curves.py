@@ -17,11 +17,14 @@ from mimicam.core.jsonio import json_default
 from mimicam.eval import runs
 
 
-def run_label(r: dict[str, Any]) -> str:
-    """`<variant> seed <s>` (+ `held out <styles>`) of a found run (eval.runs.find_runs)."""
-    run = r["run"]
-    held = run.get("heldout_styles") or []
-    return f"{run.get('variant')} seed {run.get('seed')}" + (f" held out {held}" if held else "")
+def run_label(r: dict[str, Any], root: str | Path) -> str:
+    """A found run (eval.runs.find_runs) by its checkpoint root relative to `root`: unique, where the
+    identity is not (the viewpoint's professional and random runs, the planner's M / N)."""
+    p = Path(r["path"])
+    try:
+        return str(p.resolve().relative_to(Path(root).resolve()))
+    except ValueError:
+        return str(p)
 
 
 def run_curve(r: dict[str, Any]) -> dict[str, Any]:
@@ -54,7 +57,10 @@ def _plot(recipe: str, curves: dict[str, dict[str, Any]]):
         line, = ax.plot(c["steps"], c["values"], marker=".", label=label)
         bx.plot(c["steps"], c["train_loss"], color=line.get_color(), label=label)
     monitor = next(iter(curves.values()))["monitor"]
-    ax.set(xlabel="training step", ylabel=monitor, title=f"{recipe}: validation")
+    v = np.array([x for c in curves.values() for x in c["values"]], float)
+    v = v[np.isfinite(v)]
+    wide = len(v) and v.min() > 0 and v.max() > 5 * v.min()  # one run far above the others (the literal network)
+    ax.set(xlabel="training step", ylabel=monitor, title=f"{recipe}: validation", yscale="log" if wide else "linear")
     bx.set(xlabel="training step", ylabel="training loss (mean since the last validation)", title=f"{recipe}: training",
            yscale="log")
     ax.legend(fontsize=7)
@@ -75,7 +81,7 @@ def run(*, run_dir: str | Path, log, dataset: dict | None = None, size=None, ckp
         raise runs.EvalError(f"no training runs under ckpt={ckpt_root}: nothing to draw learning curves of")
     result: dict[str, Any] = {"recipes": {}, "plots": {}}
     for r in found:
-        result["recipes"].setdefault(r["recipe"], {})[run_label(r)] = run_curve(r) | {"path": r["path"]}
+        result["recipes"].setdefault(r["recipe"], {})[run_label(r, ckpt_root)] = run_curve(r) | {"path": r["path"]}
     for recipe, curves in result["recipes"].items():
         drawn = {k: c for k, c in curves.items() if "steps" in c}
         if drawn:

@@ -27,14 +27,16 @@ def test_curves_read_each_runs_history_and_say_where_its_best_fell(tmp_path):
             for i, (s, v) in enumerate([(10, 0.9), (20, 0.5), (30, 0.7)])]
     _run(ckpts, "proposed", 0, hist)
     _run(ckpts, "duan", 0, None)  # trained before histories were kept
+    _run(ckpts / "random", "proposed", 0, hist[:1])  # the same identity elsewhere (as the viewpoint's two sources)
     with RunLogger(tmp_path / "run", name="eval_curves") as log:
         r = C.run(run_dir=tmp_path / "run", log=log, ckpt_root=str(ckpts))
-    c = r["recipes"]["motion"]["proposed seed 0"]
+    c = r["recipes"]["motion"]["proposed/seed_0"]
     assert c["steps"] == [10, 20, 30] and c["values"] == [0.9, 0.5, 0.7] and c["train_loss"][0] == 1.0
     assert (c["best"], c["best_step"], c["first"], c["last"], c["last_step"]) == (0.5, 20, 0.9, 0.7, 30)
-    assert "no history" in r["recipes"]["motion"]["duan seed 0"]["note"]
+    assert "no history" in r["recipes"]["motion"]["duan/seed_0"]["note"]
+    assert r["recipes"]["motion"]["random/proposed/seed_0"]["steps"] == [10]
     assert (tmp_path / "run" / r["plots"]["motion"]).is_file()
     saved = json.loads((tmp_path / "run" / "curves" / "metrics.json").read_text())
-    assert saved["recipes"]["motion"]["proposed seed 0"]["best_step"] == 20
+    assert saved["recipes"]["motion"]["proposed/seed_0"]["best_step"] == 20
     report = write_report(tmp_path / "run").read_text()
     assert "## Learning curves" in report and "0.5 at step 20" in report and "no history" in report
