@@ -383,8 +383,9 @@ class StyleData(WindowSet):
         eps = [e for e in episodes if e.single_style is not None]
         if not eps:
             raise DatasetError("no single-style clips for style training")
-        if mixed_segments:
-            eps += [part for e in episodes if e.single_style is None for part in segment_episodes(e, 2 * snippet_length - snippet_stride)]
+        if mixed_segments:  # parts of at least two snippets
+            two = snippet_last_frame(1, snippet_length, snippet_stride) + 1
+            eps += [part for e in episodes if e.single_style is None for part in segment_episodes(e, two)]
         eps = eps + ([flip_episode(e) for e in eps] if flip else [])
         for ep in eps:
             fg, bg = fg_bg_snippets(ep, snippet_length, snippet_stride)
@@ -439,8 +440,7 @@ def _style_runs(ep: Episode, n_snippets: int, length: int, stride: int) -> list[
     if ep.single_style is not None:
         return [(ep.single_style, np.arange(n_snippets))]
     labels = np.asarray(ep.data["style"])[snippet_last_frame(np.arange(n_snippets), length, stride)]
-    cuts = np.flatnonzero(np.diff(labels)) + 1
-    return [(int(labels[r[0]]), r) for r in np.split(np.arange(n_snippets), cuts) if len(r)]
+    return [(sid, np.arange(a, b)) for a, b, sid in label_runs(labels)]
 
 
 #: a DAgger rollout's corrective label per state (eval/flight/rollouts.py), the target in place of the next motion
@@ -474,7 +474,7 @@ class MotionData(WindowSet):
         motion: the states a one-shot policy meets when the demo's style changes, or at a start from rest).
         `content_stride` (None: the snippet stride): a content state every this many frames, each the
         8-frame window ending there (the decision rate onboard is every frame); embeddings then need
-        "fg_dense" / "bg_dense" (T - 7 windows, `dense_embeddings`), and the matched style snippet is
+        "fg_dense" / "bg_dense" (T - 7 windows, `train.data.style_embeddings(dense=True)`), and the matched style snippet is
         shifted by the same number of frames."""
         rng = np.random.default_rng(seed)
 

@@ -7,12 +7,13 @@ mean ± std over seeds. Baseline: the majority class (the most frequent style of
 `majority_baseline`). Per clip and seed, `per_clip` records the labels and whether each was right, and
 `budget` the run's training budget, for the bootstrap intervals and budget checks of report.md.
 
-Segmentation (the thesis decomposes a mixed demo "by motion coherency" and gives no algorithm): a
-sliding-window classifier. Each snippet i is classified from the window of snippets i-h..i+h; the
-class probabilities are smoothed over `smooth` snippets, the arg-max runs shorter than `min_len`
-snippets are merged into their longer neighbour, every remaining segment is classified again as a
-whole, and the labels are spread to frames (a frame takes the label of the snippet whose centre is
-nearest). Scored against the per-frame labels (frame accuracy, boundary error in frames); each true
+Segmentation (the thesis decomposes a mixed demo "by motion coherency" and gives no algorithm): each
+snippet i is classified from the window of snippets i-h..i+h and the class probabilities are smoothed
+over `smooth` snippets. `changepoint` (default): their piecewise-constant fit (`change_points`, an exact
+dynamic programme with a BIC penalty per change) cuts the clip, each part is classified whole and
+neighbours of one style are joined; `window`: the arg-max runs, those shorter than `min_len` snippets
+merged into their longer neighbour, each classified again whole. The labels are spread to frames (a
+frame takes the label of the snippet whose centre is nearest). Scored against the per-frame labels (frame accuracy, boundary error in frames); each true
 segment is then classified by the majority of its predicted frame labels.
 """
 
