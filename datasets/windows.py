@@ -573,7 +573,7 @@ def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[
     keeps the snippet stride and single-style content."""
     extra = list(extra_content)
     train_set = MotionData.from_spec(train + extra, embeddings, window_spec, pairs_per_clip=pairs_per_clip,
-                                     flip=flip, seed=seed, demos=train if extra or mixed_content else None,
+                                     flip=flip, seed=seed, demos=train if extra else None,
                                      rollout_pairs=rollout_pairs, mixed_content=mixed_content,
                                      content_stride=content_stride)
     try:

@@ -139,6 +139,15 @@ def change_points(x: np.ndarray, max_segments: int = 4, min_len: int = 2, penalt
     return min(scored, key=lambda c: c[0])[1]
 
 
+def _classify_parts(model, fg: np.ndarray, bg: np.ndarray, parts: list[tuple[int, int]]) -> np.ndarray:
+    """Snippet labels (S,): each part [(start, end)] of the snippets classified as a whole."""
+    prob = predict_snippet_sets(model, [(fg[a:b], bg[a:b]) for a, b in parts])["probabilities"]
+    labels = np.zeros(len(fg), np.int64)
+    for (a, b), p in zip(parts, prob):
+        labels[a:b] = int(p.argmax())
+    return labels
+
+
 def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, min_len: int = 2,
                  method: str = "changepoint", max_segments: int = 4, penalty: float = 1.0) -> dict[str, Any]:
     """Segmentation of one clip (see the module docstring): per-frame labels (T,), segments
@@ -158,22 +167,13 @@ def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, mi
         padded = np.pad(prob, ((smooth // 2, smooth - 1 - smooth // 2), (0, 0)), mode="edge")
         prob = np.stack([np.convolve(padded[:, c], k, mode="valid") for c in range(prob.shape[1])], 1)
     if method == "changepoint":
-        starts = change_points(prob, max_segments, min_len, penalty) + [S]
-        labels = np.zeros(S, np.int64)
-        for n, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
-            labels[a:b] = -1 - n  # provisional ids, classified below
+        starts = change_points(prob, max_segments, min_len, penalty)
+        parts = _classify_parts(model, fg, bg, list(zip(starts, starts[1:] + [S])))
+        joined = M.segments_from_labels(parts)  # neighbours of one style joined
+        labels = parts if len(joined) == len(starts) else _classify_parts(model, fg, bg, [(a, b) for a, b, _ in joined])
     else:
-        labels = _merge_short_runs(prob.argmax(1), min_len)                # (S,)
-    for _ in range(2):  # classify each segment whole; a second pass after joining neighbours of one style
-        runs = M.segments_from_labels(labels)
-        if len(runs) > 1:
-            whole = predict_snippet_sets(model, [(fg[s:e], bg[s:e]) for s, e, _ in runs])["probabilities"]
-            for (s, e, _), p in zip(runs, whole):
-                labels[s:e] = int(p.argmax())
-        else:
-            labels[:] = int(predict_snippet_sets(model, [(fg, bg)])["probabilities"][0].argmax())
-        if method == "window":
-            break
+        runs = M.segments_from_labels(_merge_short_runs(prob.argmax(1), min_len))
+        labels = _classify_parts(model, fg, bg, [(a, b) for a, b, _ in runs])
     frames = snippet_to_frames(labels, ep.length)
     return {"frame_labels": frames, "segments": M.segments_from_labels(frames), "snippet_probabilities": prob}
 

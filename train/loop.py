@@ -209,13 +209,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
             optimizer.step()
             step += 1
-            loss_sum, loss_n = loss_sum + _as_float(loss), loss_n + 1
+            loss_value = _as_float(loss)  # one device sync per step, for the curve, the log and the bar
+            loss_sum, loss_n = loss_sum + loss_value, loss_n + 1
             if is_main and step % int(tcfg.log_every) == 0:
-                log.log_scalar("train/loss", _as_float(loss), step)
+                log.log_scalar("train/loss", loss_value, step)
                 log.log_scalars({k: _as_float(v) for k, v in metrics.items()}, step, prefix="train/")
                 log.log_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
             bar.update(1)
-            bar.set_postfix(loss=f"{_as_float(loss):.4f}")
+            bar.set_postfix(loss=f"{loss_value:.4f}")
             if max_steps is not None and step >= max_steps:
                 done = True
                 batch_in_epoch += 1

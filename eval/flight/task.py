@@ -191,7 +191,7 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
     segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
     if len(demo_styles) > 1:
         seg_source = "gt"
-        if ctx.get("demo_segments", "found") == "found":
+        if ctx["demo_segments"] == "found":
             eager = models.get("_style_ckpt")
             if eager and Path(eager).suffix != ".pt":  # the eval's segmentation needs the eager extractor
                 found = segment_demo(eager, demo_rec, demo_styles)
