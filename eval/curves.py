@@ -2,6 +2,11 @@
 loss against the training step, read from the history its training state keeps (train/loop.py); nothing
 is trained. One panel per recipe, a line per run; the table says where each run's best validation value
 fell (a best at the last step: the budget, not the method, may be what limits it).
+
+Against the number of training clips: runs of one recipe and variant (same held-out styles) trained on
+different numbers of clips (`recipe.data.max_train_clips`, recorded as `train_clips` in the run block)
+give one line of best validation value vs clips, a point per run (seeds side by side). A line still
+falling at the most clips: more data would help; flat: the method or the budget limits it.
 """
 
 from __future__ import annotations
@@ -68,6 +73,47 @@ def _plot(recipe: str, curves: dict[str, dict[str, Any]]):
     return fig
 
 
+def data_curves(found: list[dict[str, Any]], curves: dict[str, dict[str, Any]], root) -> dict[str, Any]:
+    """{recipe: {variant (+ held-out styles): {"clips", "best", "steps", "runs", "monitor"}}} over the runs
+    that record `train_clips`, where one recipe and variant has at least two clip counts."""
+    groups: dict[tuple, list[tuple[int, dict[str, Any], str]]] = {}
+    for r in found:
+        n = r["run"].get("train_clips")
+        c = curves.get(run_label(r, root), {})
+        if n is None or "steps" not in c:
+            continue
+        held = r["run"].get("heldout_styles") or []
+        name = str(r["run"].get("variant")) + (f" (held out {held})" if held else "")
+        groups.setdefault((r["recipe"], name, c["monitor"]), []).append((int(n), c, run_label(r, root)))
+    out: dict[str, Any] = {}
+    for (recipe, name, monitor), pts in sorted(groups.items()):
+        if len({n for n, _, _ in pts}) < 2:
+            continue
+        pts.sort(key=lambda x: (x[0], x[2]))
+        out.setdefault(recipe, {})[name] = {"monitor": monitor, "clips": [n for n, _, _ in pts],
+                                            "best": [c["best"] for _, c, _ in pts],
+                                            "steps": [c["last_step"] for _, c, _ in pts],
+                                            "runs": [lab for _, _, lab in pts]}
+    return out
+
+
+def _plot_data(recipe: str, lines: dict[str, dict[str, Any]]):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for name, d in lines.items():
+        x, y = np.array(d["clips"], float), np.array(d["best"], float)
+        xs = np.unique(x)
+        line, = ax.plot(xs, [np.mean(y[x == v]) for v in xs], marker="o", label=name)
+        ax.scatter(x, y, color=line.get_color(), s=12, alpha=0.6)
+    monitor = next(iter(lines.values()))["monitor"]
+    ax.set(xscale="log", xlabel="training clips", ylabel=f"best {monitor}",
+           title=f"{recipe}: best validation vs training clips (dots: runs, line: their mean)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def run(*, run_dir: str | Path, log, dataset: dict | None = None, size=None, ckpt_root: str | None = None
         ) -> dict[str, Any]:
     """Task `curves`: `<run>/curves/metrics.json` ({"recipes": {recipe: {run label: curve}}, "plots"}) and
@@ -89,5 +135,12 @@ def run(*, run_dir: str | Path, log, dataset: dict | None = None, size=None, ckp
             path = log.log_plot(f"curves/{recipe}", fig)
             P.close(fig)
             result["plots"][recipe] = str(Path(path).relative_to(log.run_dir))
+    flat = {run_label(r, ckpt_root): result["recipes"][r["recipe"]][run_label(r, ckpt_root)] for r in found}
+    result["data"] = data_curves(found, flat, ckpt_root)
+    for recipe, lines in result["data"].items():
+        fig = _plot_data(recipe, lines)
+        path = log.log_plot(f"curves/{recipe}_clips", fig)
+        P.close(fig)
+        result["plots"][f"{recipe} vs clips"] = str(Path(path).relative_to(log.run_dir))
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=1, default=json_default))
     return result

@@ -539,6 +539,13 @@ def section_curves(r: dict[str, Any], run_dir: Path) -> str:
             rows.append([recipe, label, c["monitor"], f"{c['first']:.4g}", f"{c['best']:.4g} at step {c['best_step']}",
                          f"{c['last']:.4g} at step {c['last_step']}", ""])
     out.append(_table(["recipe", "run", "validation metric", "first", "best", "last", "note"], rows))
+    data_rows = [[recipe, name, d["monitor"], ", ".join(f"{n}: {b:.4g}" for n, b in zip(d["clips"], d["best"])),
+                  ", ".join(str(s) for s in d["steps"])]
+                 for recipe, lines in r.get("data", {}).items() for name, d in lines.items()]
+    if data_rows:
+        out.append("Against the number of training clips (`recipe.data.max_train_clips`; each run's best "
+                   "validation value; the steps say each run's budget):")
+        out.append(_table(["recipe", "variant", "validation metric", "clips: best", "steps"], data_rows))
     out.append(_images(run_dir, r.get("plots", {})))
     return "\n\n".join(out)
 

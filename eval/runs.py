@@ -264,10 +264,12 @@ def find_runs(root: str | Path | None, recipe: str | None = None) -> list[dict[s
 
 
 def plain_runs(root: str | Path | None, recipe: str, variant: str) -> list[dict[str, Any]]:
-    """The runs of `variant` under `root` trained on every style (no held-out styles), lowest seed first:
+    """The runs of `variant` under `root` trained on every style (no held-out styles) and every training
+    clip (no `max_train_clips` subset), lowest seed first:
     what the flight and real-clip tasks use when no checkpoint is given."""
     found = [r for r in find_runs(root, recipe)
-             if r["run"].get("variant") == variant and not r["run"].get("heldout_styles")]
+             if r["run"].get("variant") == variant and not r["run"].get("heldout_styles")
+             and not r["run"].get("clip_subset")]
     return sorted(found, key=lambda r: (int(r["run"].get("seed") or 0), str(r["path"])))
 
 

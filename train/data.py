@@ -16,17 +16,43 @@ import numpy as np
 import torch
 
 from mimicam.datasets import windows as W
+from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.models.style_extractor import clip_snippets
 
 
-def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = ()):
+def clip_subset(episodes: Sequence[W.Episode], n: int | None, seed: int = 0) -> list[W.Episode]:
+    """`n` of the clips, the same share of each style (single-style clips by their style, mixed clips as
+    one more group), drawn with `seed`; None: all of them. The learning curve against the number of
+    training clips (eval/curves.py) trains on these."""
+    eps = list(episodes)
+    if n is None or n >= len(eps):
+        return eps
+    if int(n) < 1:
+        raise W.DatasetError(f"max_train_clips must be >= 1 (or null: every clip), got {n}")
+    rng = np.random.default_rng(seed)
+    groups: dict[int, list[W.Episode]] = {}
+    for e in eps:
+        s = e.single_style
+        groups.setdefault(len(STYLE_NAMES) if s is None else int(s), []).append(e)  # mixed: the last group
+    queues = [[g[i] for i in rng.permutation(len(g))] for _, g in sorted(groups.items())]
+    picked: list[W.Episode] = []
+    while len(picked) < n:  # round robin over the styles: each keeps its share as n shrinks
+        for q in queues:
+            if q and len(picked) < n:
+                picked.append(q.pop(0))
+    return sorted(picked, key=lambda e: e.index)
+
+
+def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = (),
+              max_train_clips: int | None = None, seed: int = 0):
     """Training and validation clips; `exclude_styles`: drop every clip with a frame of those styles
-    (held-out-style runs: the style is never seen, mixed clips included)."""
+    (held-out-style runs: the style is never seen, mixed clips included); `max_train_clips`: train on
+    that many of the training clips (`clip_subset`; validation keeps all of its clips)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
     ex = sorted({int(s) for s in exclude_styles})
     if ex:
         eps = [e for e in eps if not np.isin(e.data["style"], ex).any()]
-    train = [e for e in eps if e.split == "train"]
+    train = clip_subset([e for e in eps if e.split == "train"], max_train_clips, seed)
     val = [e for e in eps if e.split == "val"]
     if not train:
         raise W.DatasetError(f"dataset {root} has no training clips"
@@ -37,38 +63,49 @@ def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: S
     return train, val
 
 
+def _clips(train: Sequence[W.Episode], val: Sequence[W.Episode], capped: bool) -> dict[str, Any]:
+    """What a builder trained on, for the checkpoint's `run` block (train/loop.py): clip counts and
+    whether `max_train_clips` left some training clips out."""
+    return {"train": len(train), "val": len(val), "subset": bool(capped)}
+
+
 def viewpoint(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
               max_tuples_per_clip: int | None = None, seed: int = 0,
-              exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+              exclude_styles: Sequence[int] = (), max_train_clips: int | None = None) -> dict[str, Any]:
     """Shot tuples (s_≤t, s_d → s_e) of thesis §4.2; K and min_window from the model's window_spec."""
-    train, val = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"], exclude_styles)
+    train, val = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"], exclude_styles,
+                           max_train_clips, seed)
     kw = {"max_tuples_per_clip": max_tuples_per_clip, "seed": seed}
     return {"train": W.ViewpointData.from_spec(train, window_spec, flip=flip, **kw),
-            "val": W.ViewpointData.from_spec(val, window_spec, flip=False, **kw)}
+            "val": W.ViewpointData.from_spec(val, window_spec, flip=False, **kw),
+            "clips": _clips(train, val, max_train_clips is not None)}
 
 
 def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
-            exclude_styles: Sequence[int] = ()) -> dict[str, W.WindowSet]:
+            exclude_styles: Sequence[int] = (), max_train_clips: int | None = None,
+            seed: int = 0) -> dict[str, Any]:
     """M observed + N future frames of maps for the ConvLSTM planner (thesis §4.3); M, N from the
     model's window_spec."""
     keys = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     return {"train": W.PlannerData.from_spec(train, window_spec, flip=flip),
-            "val": W.PlannerData.from_spec(val, window_spec, flip=False)}
+            "val": W.PlannerData.from_spec(val, window_spec, flip=False),
+            "clips": _clips(train, val, max_train_clips is not None)}
 
 
 def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
           min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = (),
-          mixed_segments: bool = False) -> dict[str, W.WindowSet]:
+          mixed_segments: bool = False, max_train_clips: int | None = None) -> dict[str, Any]:
     """Snippet sequences of single-style clips for the style extractor (thesis §4.4); `exclude_styles`:
     the held-out styles, never seen; `mixed_segments`: the training split's mixed clips' labelled
     segments as samples too (`W.StyleData`)."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
                                            min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
             "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,
-                                         min_snippets=min_snippets, seed=seed)}
+                                         min_snippets=min_snippets, seed=seed),
+            "clips": _clips(train, val, max_train_clips is not None)}
 
 
 def style_extractor(style_ckpt: str | Path) -> Any:
@@ -127,7 +164,7 @@ def rollouts(roots: Sequence[str], exclude_styles: Sequence[int] = ()) -> list[W
 def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
            flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = (),
            extra_roots: Sequence[str] = (), rollout_pairs: int | None = None, mixed_content: bool = False,
-           content_stride: int | None = None) -> dict[str, Any]:
+           content_stride: int | None = None, max_train_clips: int | None = None) -> dict[str, Any]:
     """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
     length / stride from the predictor's window_spec (they must be the extractor's). `extra_roots`: DAgger
     rollout datasets whose states join the training content (their demos stay the dataset's clips).
@@ -139,10 +176,11 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
         raise W.DatasetError(f"the motion model's snippets {dict(window_spec)} are not the style extractor's "
                              f"{own} ({style_ckpt})")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles)
+    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     extra = rollouts(extra_roots, exclude_styles)
     dense = content_stride is not None and int(content_stride) != own["snippet_stride"]
     embeddings = style_embeddings(style_model, train + extra, flip, mixed=mixed_content, dense=dense) \
         | style_embeddings(style_model, val, flip=False)
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
-                              rollout_pairs, mixed_content=mixed_content, content_stride=content_stride)
+                              rollout_pairs, mixed_content=mixed_content, content_stride=content_stride) \
+        | {"clips": _clips(train, val, max_train_clips is not None)}

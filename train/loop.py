@@ -97,6 +97,11 @@ def _run_identity(cfg: DictConfig, recipe: str, variant: str, seed: int) -> dict
                     data.get("style_ckpt") if recipe == "motion" else None)
 
 
+def _clips_note(data: dict[str, Any]) -> str:
+    c = data.get("clips")
+    return f" (from {c['train']} / {c['val']} clips{', a subset' if c['subset'] else ''})" if c else ""
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Train one recipe as configured; returns a summary (best/last checkpoints, metrics)."""
     from hydra.utils import instantiate
@@ -134,6 +139,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                        **({"window_spec": window_spec} if window_spec is not None else {}))
     train_set, val_set = data["train"], data["val"]
     run_info = _run_identity(cfg, recipe, variant, seed)
+    if data.get("clips"):  # eval/curves.py draws the metric against it; a subset run is no default run
+        run_info |= {"train_clips": int(data["clips"]["train"]), "clip_subset": bool(data["clips"]["subset"])}
     model = ck.build_model(model_cfg)
     batch_size = int(cfg.size.batch_size if tcfg.batch_size is None else tcfg.batch_size)
 
@@ -174,7 +181,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if is_main:
         log.log_text("config", "```yaml\n" + OmegaConf.to_yaml(cfg, resolve=True) + "\n```")
         print(f"[train] recipe={recipe} model={model_cfg['_target_']} train={len(train_set)} val={len(val_set)} "
-              f"samples, {steps_per_epoch} steps/epoch, {total} steps, data ready in {time.time() - t0:.1f}s")
+              f"samples{_clips_note(data)}, {steps_per_epoch} steps/epoch, {total} steps, data ready in {time.time() - t0:.1f}s")
     example = tuple(t[:2] for t in model.forward_inputs(val_set.batch(torch.arange(min(2, len(val_set))))))
     resolved_cfg = OmegaConf.to_container(cfg, resolve=True)
 

@@ -12,6 +12,8 @@ recipe:
     pairs_per_clip: 3
     flip: true
     seed: ${seed}
+    max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
+                            # learning curve against the number of clips, mimicam-eval task=curves)
     extra_roots: []   # DAgger rollout datasets (mimicam-eval task=rollouts) as extra training content
     rollout_pairs: null   # demos per rollout content clip (null: pairs_per_clip): the weight of the rollouts' states
     mixed_content: false  # mixed clips as training content too, each style run paired with demos of its style

@@ -10,6 +10,9 @@ recipe:
     root: ${dataset.root}
     repo_id: ${dataset.repo_id}
     flip: true
+    seed: ${seed}
+    max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
+                            # learning curve against the number of clips, mimicam-eval task=curves)
 train:
   optimizer:
     lr: 1.0e-3

@@ -13,6 +13,8 @@ recipe:
     min_snippets: 4
     mixed_segments: false   # the mixed training clips' labelled segments (>= 2 snippets) as samples too
     seed: ${seed}
+    max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
+                            # learning curve against the number of clips, mimicam-eval task=curves)
 train:
   optimizer:
     lr: 1.0e-3

@@ -12,6 +12,8 @@ recipe:
     flip: true
     max_tuples_per_clip: 400
     seed: ${seed}
+    max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
+                            # learning curve against the number of clips, mimicam-eval task=curves)
 train:
   optimizer:
     lr: 1.0e-4

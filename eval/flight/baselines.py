@@ -169,11 +169,18 @@ class ExpertLabelPolicy(OneShotPolicy):
     name = "expert-labels"
 
     def __init__(self, labels: np.ndarray, K: np.ndarray, image_size: tuple[int, int], dt: float = 0.25,
-                 subject_height: float = 1.8, **kw):
+                 subject_height: float = 1.8, framing: np.ndarray | None = None, **kw):
         super().__init__(None, None, K, image_size, dt, subject_height, **kw)
         self.labels = np.asarray(labels, float)
+        # (N, 4) where the labelled flight has the subject (cx/W, cy/H, -, h/H) by progress: with
+        # gimbal_target="demo" the gimbal keeps it there, as a learned policy keeps the demo's framing
+        self.framing = None if framing is None else np.asarray(framing, float)
         self.style = np.zeros(0)  # no demo feature: set_demo is not used
         self._i = 0
+
+    def set_progress(self, u: float) -> None:
+        if self.framing is not None:
+            self.set_framing(self.framing[min(int(u * len(self.framing)), len(self.framing) - 1), :4])
 
     def step(self, obs: Observation, extras: dict | None = None) -> Command:
         return super().step(obs)

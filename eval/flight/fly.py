@@ -14,8 +14,11 @@ builder's motion features, and the policy decides the next min-snap segment and 
 - `best-view`: the thesis' chapter-3 skeleton-PCA viewpoint heuristic;
 - `expert` (policy None): the scripted style trajectory of the scene replayed (not a policy, a yardstick);
 - `expert-labels`: the onboard chain flying the expert's own motion labels (a yardstick for the chain);
+  with `onboard.gimbal_target=demo` its gimbal keeps the subject where the labelled flight has it, as a
+  learned policy keeps the demo's framing (without it the framing drifts, and with it the camera-frame
+  direction of travel: an orbit spirals out);
 - `demo-labels`: the onboard chain flying the DEMO's motion labels at the same progress (what replaying
-  the demo, with no model, gives in a new scene).
+  the demo, with no model, gives in a new scene), with the demo's framing.
 """
 
 from __future__ import annotations
@@ -132,7 +135,11 @@ def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, d
             raise ValueError("expert-labels needs the expert's flight of the scene (expert_rec)")
         rec = expert_rec if name == "expert-labels" else demo_rec
         labels = expert_labels(rec, round(dt * scene.fps), scene.fps, scene.size[1])
-        return ExpertLabelPolicy(labels, scene.K, scene.size, dt, scene.motion.height, planner=planner, **onboard)
+        W, H = scene.size
+        xy, h = np.asarray(rec.screen_xy, float), np.asarray(rec.box_h, float)  # (N, 2), (N,): every frame
+        framing = np.column_stack([xy[:, 0] / W, xy[:, 1] / H, np.zeros(len(h)), np.where(h > 0, h / H, np.nan)])
+        return ExpertLabelPolicy(labels, scene.K, scene.size, dt, scene.motion.height, planner=planner,
+                                 framing=framing, **onboard)
     if name == "follow":
         return FollowBaseline(scene.K, scene.size, dt, scene.motion.height, planner=planner, **follow)
     if name == "best-view":

@@ -40,3 +40,33 @@ def test_curves_read_each_runs_history_and_say_where_its_best_fell(tmp_path):
     assert saved["recipes"]["motion"]["proposed/seed_0"]["best_step"] == 20
     report = write_report(tmp_path / "run").read_text()
     assert "## Learning curves" in report and "0.5 at step 20" in report and "no history" in report
+
+
+def test_runs_on_different_numbers_of_clips_give_the_best_value_against_clips(tmp_path):
+    ckpts = tmp_path / "ckpts"
+    for clips, seed, best in ((10, 0, 0.8), (20, 0, 0.6), (20, 1, 0.4), (40, 0, 0.3)):
+        run = make_run("motion", "proposed", seed, None, None) | {"train_clips": clips, "clip_subset": clips < 40}
+        hist = [{"step": 10, "epoch": 1, "train_loss": 1.0, "val/loss": best + 0.1},
+                {"step": 20, "epoch": 2, "train_loss": 0.5, "val/loss": best}]
+        ck.save_checkpoint(ckpts / f"n{clips}" / f"seed_{seed}", 20, torch.nn.Module(), MODEL, recipe="motion",
+                           run=run, config={"train": {"monitor": "val/loss", "monitor_mode": "min"}},
+                           training_state={"step": 20, "history": hist})
+    _run(ckpts / "other", "duan", 0, [{"step": 5, "train_loss": 1.0, "val/loss": 0.5}])  # no train_clips: no line
+    with RunLogger(tmp_path / "run", name="eval_curves") as log:
+        r = C.run(run_dir=tmp_path / "run", log=log, ckpt_root=str(ckpts))
+    d = r["data"]["motion"]["proposed"]
+    assert d["clips"] == [10, 20, 20, 40] and d["best"] == [0.8, 0.6, 0.4, 0.3] and d["steps"] == [20] * 4
+    assert list(r["data"]["motion"]) == ["proposed"]
+    assert (tmp_path / "run" / r["plots"]["motion vs clips"]).is_file()
+    report = write_report(tmp_path / "run").read_text()
+    assert "10: 0.8, 20: 0.6, 20: 0.4, 40: 0.3" in report
+
+
+def test_a_run_on_a_subset_of_clips_is_not_a_default_run(tmp_path):
+    from mimicam.eval.runs import plain_runs
+
+    for name, subset in (("all", False), ("few", True)):
+        run = make_run("motion", "proposed", 0, None, None) | {"train_clips": 5, "clip_subset": subset}
+        ck.save_checkpoint(tmp_path / name, 1, torch.nn.Module(), MODEL, recipe="motion", run=run, config={},
+                           training_state={"step": 1})
+    assert [r["path"] for r in plain_runs(tmp_path, "motion", "proposed")] == [str(tmp_path / "all")]

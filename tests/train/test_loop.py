@@ -22,8 +22,9 @@ class ToyData(WindowSet):
         self.tensors = {"x": x, "y": x @ torch.tensor([1.0, -2.0, 0.5, 3.0]) + 0.1}
 
 
-def toy_data(n: int = 64):
-    return {"train": ToyData(n, 0), "val": ToyData(16, 1)}
+def toy_data(n: int = 64, clips: int | None = None):
+    out = {"train": ToyData(n, 0), "val": ToyData(16, 1)}
+    return out | ({"clips": {"train": clips, "val": 2, "subset": True}} if clips else {})
 
 
 class ToyModel(torch.nn.Module):
@@ -83,6 +84,14 @@ def test_loop_learns_and_writes_checkpoints(tmp_path):
     rows = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert any(r["name"] == "val/mae" for r in rows)
     assert ck.load_example_inputs(tmp_path / "ckpt")[0].shape == (2, 4)
+
+
+def test_the_run_block_records_how_many_clips_a_run_trained_on(tmp_path):
+    train(_cfg(tmp_path, size={"max_steps": 2}, recipe={"data": {"clips": 7}}), tmp_path / "run")
+    run = json.loads((ck.resolve_checkpoint(tmp_path / "ckpt") / "config.json").read_text())["run"]
+    assert run["train_clips"] == 7 and run["clip_subset"] is True
+    train(_cfg(tmp_path / "b", size={"max_steps": 2}), tmp_path / "run_b")
+    assert "train_clips" not in json.loads((ck.resolve_checkpoint(tmp_path / "b" / "ckpt") / "config.json").read_text())["run"]
 
 
 def test_resume_matches_uninterrupted(tmp_path):

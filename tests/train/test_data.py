@@ -1,0 +1,37 @@
+"""Training-clip subsets (train/data.clip_subset): the learning curve against the number of clips."""
+
+import numpy as np
+import pytest
+
+from mimicam.datasets import windows as W
+from mimicam.train.data import clip_subset
+
+
+def _clips(per_style: int, mixed: int = 0) -> list[W.Episode]:
+    eps = []
+    for s in range(5):
+        for k in range(per_style):
+            eps.append(W.Episode(len(eps), f"s{s}_{k}", "train", [], {"style": np.full(8, s)}))
+    for k in range(mixed):
+        eps.append(W.Episode(len(eps), f"mixed_{k}", "train", [], {"style": np.repeat([0, 3], 4)}))
+    return eps
+
+
+def test_a_subset_keeps_each_styles_share_and_is_the_same_for_a_seed():
+    eps = _clips(per_style=6, mixed=2)
+    sub = clip_subset(eps, 10, seed=0)
+    assert len(sub) == 10 and len({e.clip_id for e in sub}) == 10
+    counts = np.bincount([e.single_style if e.single_style is not None else 5 for e in sub], minlength=6)
+    assert counts.tolist() == [2, 2, 2, 2, 1, 1]  # round robin over the styles, the mixed clips a sixth group
+    assert [e.clip_id for e in clip_subset(eps, 10, seed=0)] == [e.clip_id for e in sub]
+    assert [e.clip_id for e in clip_subset(eps, 10, seed=1)] != [e.clip_id for e in sub]
+    assert [e.index for e in sub] == sorted(e.index for e in sub)  # dataset order kept
+    more = clip_subset(eps, 12, seed=0)
+    assert sum(e.single_style is None for e in more) == 2 and len(more) == 12
+
+
+def test_a_subset_of_none_or_more_than_there_are_is_every_clip_and_below_one_is_refused():
+    eps = _clips(per_style=2)
+    assert clip_subset(eps, None) == eps and clip_subset(eps, 50) == eps
+    with pytest.raises(W.DatasetError, match="max_train_clips"):
+        clip_subset(eps, 0)
