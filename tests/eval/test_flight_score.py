@@ -214,6 +214,23 @@ def test_expert_labels_fly_the_style_only_with_the_framed_chain():
         assert got["thesis"]["style_success"] == 0.0, (style, got["thesis"]["style_segments"])
 
 
+def test_expert_labels_with_the_demo_gimbal_target_keep_the_labelled_flights_framing():
+    """gimbal_target=demo: expert-labels keeps the subject where the labelled flight has it, as a learned
+    policy keeps the demo's framing; with the predicted target its framing drifts off (known answer on this
+    orbit: up to 16 % of the width, against under 5 %)."""
+    from mimicam.eval.flight.task import configured_onboard
+
+    scene = make_scene(["orbiting"], 3, 6.0, W, H, speed_max=1.4, name="orbit", spec=SPEC)
+    expert_rec = fly(scene, None, keep_frames=False, features=False)
+    dx = {}
+    for target in ("predicted", "demo"):
+        onboard = configured_onboard() | {"gimbal_target": target}
+        pol = make_policy("expert-labels", scene, expert_rec, {}, 0.25, None, {}, {}, onboard, expert_rec)
+        rec = fly(scene, pol, keep_frames=False)
+        dx[target] = np.nanmax(np.abs(np.asarray(rec.screen_xy)[:, 0] - np.asarray(expert_rec.screen_xy)[:, 0])) / W
+    assert dx["demo"] < 0.06 < 0.12 < dx["predicted"], dx
+
+
 def test_compare_policies_pairs_demos_and_reads_the_verdict_from_the_interval():
     from mimicam.eval.flight.score import compare_policies
 
