@@ -303,6 +303,8 @@ class RunIndex:
 
     def matches(self, spec: RunSpec, run: dict[str, Any]) -> bool:
         r = run["run"]
+        if r.get("clip_subset"):  # trained on part of the clips (a learning-curve point): never a task's run
+            return False
         if (r["recipe"], r["variant"], int(r["seed"])) != (spec.recipe, spec.variant, spec.seed):
             return False
         if tuple(sorted(int(s) for s in r["heldout_styles"])) != spec.heldout_styles:

@@ -70,3 +70,8 @@ def test_a_run_on_a_subset_of_clips_is_not_a_default_run(tmp_path):
         ck.save_checkpoint(tmp_path / name, 1, torch.nn.Module(), MODEL, recipe="motion", run=run, config={},
                            training_state={"step": 1})
     assert [r["path"] for r in plain_runs(tmp_path, "motion", "proposed")] == [str(tmp_path / "all")]
+    from mimicam.eval.runs import RunIndex, RunSpec
+
+    index = RunIndex(tmp_path, {})
+    hits = [r["path"] for r in index.runs if index.matches(RunSpec("motion", "proposed", 0), r)]
+    assert hits == [str(tmp_path / "all")]
