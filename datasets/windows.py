@@ -563,9 +563,11 @@ def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[
                      window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
                      root: str | Path = "", extra_content: Sequence[Episode] = (),
                      rollout_pairs: int | None = None, mixed_content: bool = False,
-                     content_stride: int | None = None) -> dict[str, MotionData]:
+                     content_stride: int | None = None, val_demos: Sequence[Episode] | None = None
+                     ) -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
-    and the validation + training clips of its style as demos (a style rarely has two val clips).
+    and the validation + training clips of its style as demos (a style rarely has two val clips;
+    `val_demos`: these instead of `train`, e.g. the whole split when `train` is a subset of it).
     Falls back to validating on the training pairs, with a warning, when there are no val clips.
     `embeddings` must hold the training clips' mirrored copies when `flip`. `extra_content`: clips that are
     training content only, never demos (DAgger rollouts), each paired with `rollout_pairs` demos (None:
@@ -577,8 +579,9 @@ def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[
                                      rollout_pairs=rollout_pairs, mixed_content=mixed_content,
                                      content_stride=content_stride)
     try:
+        # seed 0: the validation pairs are the dataset's, not the run's (seeds and subsets compare)
         val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,
-                                       seed=seed, demos=val + train)
+                                       seed=0, demos=val + list(train if val_demos is None else val_demos))
     except MissingEmbeddings:
         raise
     except DatasetError as e:

@@ -44,15 +44,17 @@ def clip_subset(episodes: Sequence[W.Episode], n: int | None, seed: int = 0) -> 
 
 
 def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = (),
-              max_train_clips: int | None = None, seed: int = 0):
+              max_train_clips: int | None = None, seed: int = 0, whole_split: bool = False):
     """Training and validation clips; `exclude_styles`: drop every clip with a frame of those styles
     (held-out-style runs: the style is never seen, mixed clips included); `max_train_clips`: train on
-    that many of the training clips (`clip_subset`; validation keeps all of its clips)."""
+    that many of the training clips (`clip_subset`; validation keeps all of its clips); `whole_split`:
+    the whole training split as a third item (what a subset run validates against, too)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
     ex = sorted({int(s) for s in exclude_styles})
     if ex:
         eps = [e for e in eps if not np.isin(e.data["style"], ex).any()]
-    train = clip_subset([e for e in eps if e.split == "train"], max_train_clips, seed)
+    every = [e for e in eps if e.split == "train"]
+    train = clip_subset(every, max_train_clips, seed)
     val = [e for e in eps if e.split == "val"]
     if not train:
         raise W.DatasetError(f"dataset {root} has no training clips"
@@ -60,7 +62,7 @@ def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: S
     if not val:
         warnings.warn(f"dataset {root} has no validation clips; validating on the training clips")
         val = train
-    return train, val
+    return (train, val, every) if whole_split else (train, val)
 
 
 def _clips(train: Sequence[W.Episode], val: Sequence[W.Episode], capped: bool) -> dict[str, Any]:
@@ -176,11 +178,15 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
         raise W.DatasetError(f"the motion model's snippets {dict(window_spec)} are not the style extractor's "
                              f"{own} ({style_ckpt})")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
+    train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed, whole_split=True)
     extra = rollouts(extra_roots, exclude_styles)
     dense = content_stride is not None and int(content_stride) != own["snippet_stride"]
+    left_out = [e for e in every if e.clip_id not in {t.clip_id for t in train}]
     embeddings = style_embeddings(style_model, train + extra, flip, mixed=mixed_content, dense=dense) \
-        | style_embeddings(style_model, val, flip=False)
+        | style_embeddings(style_model, val + left_out, flip=False)
+    # validation pairs: the whole training split's clips as demos, whatever the subset, so a learning
+    # curve's runs validate on the same pairs
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
-                              rollout_pairs, mixed_content=mixed_content, content_stride=content_stride) \
+                              rollout_pairs, mixed_content=mixed_content, content_stride=content_stride,
+                              val_demos=every) \
         | {"clips": _clips(train, val, max_train_clips is not None)}
