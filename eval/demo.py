@@ -223,6 +223,17 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         pols = [p for p in ecfg.tasks.flight.policies if p != "dagger"] + ["dagger"]
         eval_over = [o for o in eval_over if not o.startswith("tasks.flight.policies=")]
         eval_over += [f"dagger_ckpt={ckpts / dagger.ckpt_dir}", f"tasks.flight.policies=[{','.join(pols)}]"]
+    # the learning curve against the number of training clips (task=curves): the pipeline's extractor and
+    # predictor (on the pipeline's extractor) trained on `demo.clip_curve` clips each, into <ckpts>/curves/n<N>
+    # (subset runs: no other task takes them)
+    style_dir = ckpts / main["train_style"].ckpt_dir
+    for n in (int(x) for x in d.get("clip_curve") or []):
+        root, cap = ckpts / "curves" / f"n{n}", [f"recipe.data.max_train_clips={n}"]
+        for recipe, key in (("style", "train_style"), ("motion", "train_motion")):
+            name = f"train_curve_{recipe}_n{n}"
+            extras.append((name, _train_step(main[key], root, lerobot, repo_id,
+                                             size + list(d.train[recipe]) + cap + hyd(name), None,
+                                             style_ckpt=style_dir if recipe == "motion" else None)))
     steps += extras
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))

@@ -25,6 +25,8 @@ demo:
   sfm_check:
     clips: 5
     seconds: 8.0
+  clip_curve: []            # training-clip counts of the learning curve against data (task=curves): the pipeline's
+                            # extractor and predictor on that many clips each (off here: 1-2 min per point)
   only: null                # a list of step names to run only those (e.g. [eval])
   jobs: 2                   # training / export steps side by side, one thread each, once what they read
                             # is done (eval/demo.py run_steps); 1 = one step at a time with torch's threads

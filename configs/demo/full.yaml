@@ -21,6 +21,7 @@ demo:
   sfm_check:
     clips: 0                # every clip already goes through SfM
     seconds: 8.0
+  clip_curve: [12, 25, 50]  # the learning curve against the number of training clips (task=curves; all: the main run)
   only: null
   jobs: 2                   # training / export steps side by side (eval/demo.py run_steps)
   build_overrides: []

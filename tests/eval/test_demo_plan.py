@@ -65,6 +65,22 @@ def test_dagger_rounds_by_default_and_none_when_off(tmp_path):
     assert "rollouts_1" in full and full.index("train_motion_dagger") < full.index("eval")
 
 
+def test_the_clip_curve_trains_the_extractor_and_predictor_on_subsets_before_the_evaluation(tmp_path):
+    assert not any(n.startswith("train_curve_") for n, _ in _steps(tmp_path, []))  # off in the default demo
+    steps = _steps(tmp_path, ["demo.clip_curve=[5,10]"])
+    names, argv = [n for n, _ in steps], dict(steps)
+    for n in (5, 10):
+        for recipe in ("style", "motion"):
+            a = argv[f"train_curve_{recipe}_n{n}"]
+            assert f"recipe.data.max_train_clips={n}" in a and f"recipe={recipe}" in a
+            assert any(x.startswith("ckpt_dir=") and f"curves/n{n}/{recipe}/" in x for x in a)
+        assert "recipe.data.style_ckpt=checkpoints/demo/style/fg_bg_att/seed_0" in argv[f"train_curve_motion_n{n}"]
+    deps = step_dependencies(steps)
+    assert "train_style" in deps["train_curve_motion_n5"] and "train_curve_style_n5" in deps["eval"]
+    assert names.index("train_curve_motion_n10") < names.index("eval")
+    assert not any(n.startswith("train_curve_") for n in deps["rollouts_0"])
+
+
 def test_step_dependencies_follow_the_paths(tmp_path):
     steps = _steps(tmp_path, [])
     deps = step_dependencies(steps)
