@@ -40,6 +40,18 @@ def test_build_writes_a_lerobot_dataset(pipeline):
     assert {json.loads(x)["split"] for x in extra} >= {"train", "test"}
 
 
+def test_a_training_clip_subset_keeps_each_style_and_is_recorded(pipeline):
+    from mimicam.models.style_extractor import StyleExtractor
+    from mimicam.train.data import style
+
+    spec = StyleExtractor.window_spec
+    whole = style(str(pipeline["lerobot"]), "mimicam/synthetic", spec)["clips"]
+    some = style(str(pipeline["lerobot"]), "mimicam/synthetic", spec, max_train_clips=2)["clips"]
+    assert whole["subset"] is False and whole["train"] > 2
+    assert some["train"] == 2 and some["subset"] is True  # (no val split here: it validates on its training clips)
+    assert style(str(pipeline["lerobot"]), "mimicam/synthetic", spec, max_train_clips=99)["clips"] == whole
+
+
 def test_train_resume_export_load(pipeline):
     tmp, ck = pipeline["tmp"], pipeline["ck"] / "style"
     common = ["recipe=style", "debug=default", f"dataset.root={pipeline['lerobot']}", f"ckpt_dir={ck}",
@@ -57,6 +69,7 @@ def test_train_resume_export_load(pipeline):
     from mimicam.core.runs import dataset_hash
 
     run = json.loads((ck / "step_000006" / "config.json").read_text())["run"]
+    assert run.pop("clip_subset") is False and run.pop("train_clips") >= 1  # every training clip
     assert run == {"recipe": "style", "variant": "fg_bg_att", "heldout_styles": [], "seed": 0,
                    "dataset": {"root": str(pipeline["lerobot"].resolve()), "repo_id": "mimicam/synthetic",
                                "hash": dataset_hash(pipeline["lerobot"])}, "style_ckpt": None,

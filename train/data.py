@@ -44,11 +44,11 @@ def clip_subset(episodes: Sequence[W.Episode], n: int | None, seed: int = 0) -> 
 
 
 def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = (),
-              max_train_clips: int | None = None, seed: int = 0, whole_split: bool = False):
+              max_train_clips: int | None = None, seed: int = 0):
     """Training and validation clips; `exclude_styles`: drop every clip with a frame of those styles
     (held-out-style runs: the style is never seen, mixed clips included); `max_train_clips`: train on
-    that many of the training clips (`clip_subset`; validation keeps all of its clips); `whole_split`:
-    the whole training split as a third item (what a subset run validates against, too)."""
+    that many of the training clips (`clip_subset`; validation keeps all of its clips). Returns (train,
+    val, the whole training split)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
     ex = sorted({int(s) for s in exclude_styles})
     if ex:
@@ -62,25 +62,25 @@ def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: S
     if not val:
         warnings.warn(f"dataset {root} has no validation clips; validating on the training clips")
         val = train
-    return (train, val, every) if whole_split else (train, val)
+    return train, val, every
 
 
-def _clips(train: Sequence[W.Episode], val: Sequence[W.Episode], capped: bool) -> dict[str, Any]:
+def _clips(train: Sequence[W.Episode], val: Sequence[W.Episode], every: Sequence[W.Episode]) -> dict[str, Any]:
     """What a builder trained on, for the checkpoint's `run` block (train/loop.py): clip counts and
     whether `max_train_clips` left some training clips out."""
-    return {"train": len(train), "val": len(val), "subset": bool(capped)}
+    return {"train": len(train), "val": len(val), "subset": len(train) < len(every)}
 
 
 def viewpoint(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
               max_tuples_per_clip: int | None = None, seed: int = 0,
               exclude_styles: Sequence[int] = (), max_train_clips: int | None = None) -> dict[str, Any]:
     """Shot tuples (s_≤t, s_d → s_e) of thesis §4.2; K and min_window from the model's window_spec."""
-    train, val = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"], exclude_styles,
-                           max_train_clips, seed)
+    train, val, every = _episodes(root, repo_id, ["observation.shot", "frame_valid", "style"], exclude_styles,
+                                  max_train_clips, seed)
     kw = {"max_tuples_per_clip": max_tuples_per_clip, "seed": seed}
     return {"train": W.ViewpointData.from_spec(train, window_spec, flip=flip, **kw),
             "val": W.ViewpointData.from_spec(val, window_spec, flip=False, **kw),
-            "clips": _clips(train, val, max_train_clips is not None)}
+            "clips": _clips(train, val, every)}
 
 
 def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True,
@@ -89,10 +89,10 @@ def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = T
     """M observed + N future frames of maps for the ConvLSTM planner (thesis §4.3); M, N from the
     model's window_spec."""
     keys = ["observation.image", "observation.keypoint_maps", "observation.flow", "frame_valid", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
+    train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     return {"train": W.PlannerData.from_spec(train, window_spec, flip=flip),
             "val": W.PlannerData.from_spec(val, window_spec, flip=False),
-            "clips": _clips(train, val, max_train_clips is not None)}
+            "clips": _clips(train, val, every)}
 
 
 def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
@@ -102,12 +102,12 @@ def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = Tru
     the held-out styles, never seen; `mixed_segments`: the training split's mixed clips' labelled
     segments as samples too (`W.StyleData`)."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
-    train, val = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
+    train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
                                            min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
             "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,
                                          min_snippets=min_snippets, seed=seed),
-            "clips": _clips(train, val, max_train_clips is not None)}
+            "clips": _clips(train, val, every)}
 
 
 def style_extractor(style_ckpt: str | Path) -> Any:
@@ -178,7 +178,7 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
         raise W.DatasetError(f"the motion model's snippets {dict(window_spec)} are not the style extractor's "
                              f"{own} ({style_ckpt})")
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
-    train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed, whole_split=True)
+    train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     extra = rollouts(extra_roots, exclude_styles)
     dense = content_stride is not None and int(content_stride) != own["snippet_stride"]
     left_out = [e for e in every if e.clip_id not in {t.clip_id for t in train}]
@@ -189,4 +189,4 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
                               rollout_pairs, mixed_content=mixed_content, content_stride=content_stride,
                               val_demos=every) \
-        | {"clips": _clips(train, val, max_train_clips is not None)}
+        | {"clips": _clips(train, val, every)}
