@@ -114,7 +114,7 @@ class StyleExtractor(nn.Module):
     def __init__(self, use_fg: bool = True, use_bg: bool = True, use_attention: bool = True,
                  fg_hidden: int = 64, bg_hidden: int = 128, video_hidden: int = 80,
                  n_styles: int = N_STYLES, lambda_fg: float = 0.01, lambda_bg: float = 0.01,
-                 recon_weight: float = 1.0, pooling: str = "attention"):
+                 recon_weight: float = 1.0, pooling: str = "attention", fg_keep: list[int] | None = None):
         super().__init__()
         if not (use_fg or use_bg):
             raise ValueError("StyleExtractor needs at least one of use_fg / use_bg")
@@ -135,6 +135,13 @@ class StyleExtractor(nn.Module):
         self.register_buffer("fg_mean", torch.zeros(FG_DIM))
         self.register_buffer("fg_std", torch.ones(FG_DIM))
         self.register_buffer("bg_scale", torch.ones(2))
+        keep = list(range(FG_DIM)) if fg_keep is None else [int(i) for i in fg_keep]
+        if not keep or any(not 0 <= i < FG_DIM for i in keep):
+            raise ValueError(f"StyleExtractor: fg_keep {fg_keep!r}; expected a non-empty list of fg dims 0..{FG_DIM - 1}")
+        # fg dims the network sees (the rest are zero after normalisation, onboard too): 0-3 the box, 4-5 the
+        # body orientation, which real clips' pose estimates give as noise (README)
+        self.register_buffer("fg_weight", torch.zeros(FG_DIM).index_fill_(0, torch.tensor(keep), 1.0),
+                             persistent=False)  # from fg_keep (the config): checkpoints without it load
 
     # -- normalisation ---------------------------------------------------------------------------
     @staticmethod
@@ -156,7 +163,7 @@ class StyleExtractor(nn.Module):
         set_buffers(self, stats, self.normalization_keys())
 
     def _normalize(self, fg_snippets: Tensor, bg_snippets: Tensor) -> tuple[Tensor, Tensor]:
-        fg = (fg_snippets - self.fg_mean) / self.fg_std  # (B, S, 8, 6)
+        fg = (fg_snippets - self.fg_mean) / self.fg_std * self.fg_weight  # (B, S, 8, 6)
         bg_scale = self.bg_scale.repeat_interleave(64)  # (128,) u block (64) then v block (64)
         return fg, bg_snippets / bg_scale
 

@@ -14,3 +14,5 @@ lambda_fg: 0.01      # λ1 of Eq. 4.14
 lambda_bg: 0.01      # λ2
 recon_weight: 1.0    # auto-encoder reconstruction, trained jointly
 pooling: attention   # video level: attention (thesis: β-weighted mean of c_t) | last (c_t of the last snippet; README)
+fg_keep: null        # fg dims the network sees (null: all 6; 0-3 the box, 4-5 the body orientation, noise in real
+                     # clips' pose estimates: README)

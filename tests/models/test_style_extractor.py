@@ -17,6 +17,7 @@ VARIANTS = {
     "fg_only": {"use_bg": False, "use_attention": False, "video_hidden": 160},
     "bg_only": {"use_fg": False, "use_attention": False, "video_hidden": 160},
     "fg_bg_att_last": {"pooling": "last"},
+    "fg_bg_att_box": {"fg_keep": [0, 1, 2, 3]},
 }
 
 
@@ -94,6 +95,18 @@ def test_last_pooling_is_the_feature_lstm_at_the_last_real_snippet():
     assert not torch.allclose(mean.eval().style_feature(*inputs(b)), v)
     with pytest.raises(ValueError, match="pooling"):
         StyleExtractor(pooling="max")
+
+
+def test_fg_dims_left_out_do_not_reach_the_network():
+    m = StyleExtractor(fg_keep=[0, 1, 2, 3]).eval()
+    b = make_batch()
+    other = dict(b, fg_snippets=b["fg_snippets"].clone())
+    other["fg_snippets"][..., 4:] = torch.rand_like(other["fg_snippets"][..., 4:])  # another orientation
+    assert torch.equal(m.style_feature(*inputs(b)), m.style_feature(*inputs(other)))
+    other["fg_snippets"][..., 3] += 0.1  # the box height is seen
+    assert not torch.equal(m.style_feature(*inputs(b)), m.style_feature(*inputs(other)))
+    with pytest.raises(ValueError, match="fg_keep"):
+        StyleExtractor(fg_keep=[6])
 
 
 def test_no_attention_is_uniform_average():
