@@ -38,6 +38,8 @@ Batch (§4): ``fg_snippets`` (B, S, 8, 6), ``bg_snippets`` (B, S, 8, 128) (``obs
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Iterable
 
 import numpy as np
@@ -114,8 +116,10 @@ class StyleExtractor(nn.Module):
     def __init__(self, use_fg: bool = True, use_bg: bool = True, use_attention: bool = True,
                  fg_hidden: int = 64, bg_hidden: int = 128, video_hidden: int = 80,
                  n_styles: int = N_STYLES, lambda_fg: float = 0.01, lambda_bg: float = 0.01,
-                 recon_weight: float = 1.0, pooling: str = "attention", fg_keep: list[int] | None = None):
+                 recon_weight: float = 1.0, pooling: str = "attention", fg_keep: list[int] | None = None,
+                 framing_jitter: float = 0.0):
         super().__init__()
+        self.framing_jitter = float(framing_jitter)  # training only: see jitter_framing
         if not (use_fg or use_bg):
             raise ValueError("StyleExtractor needs at least one of use_fg / use_bg")
         if pooling not in POOLINGS:
@@ -220,9 +224,24 @@ class StyleExtractor(nn.Module):
     def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         return batch["fg_snippets"], batch["bg_snippets"], batch["snippet_mask"]
 
+    def jitter_framing(self, fg_snippets: Tensor) -> Tensor:
+        """Training only: the subject's screen position (fg dims 0-1) drifts by a slow sinusoid per clip and
+        axis (amplitude up to ``framing_jitter`` of the frame, period 8-40 frames), the same at a frame in
+        every snippet that holds it. A rendered camera keeps its subject centred; an operator does not, and
+        the extractor must not read that drift as style (README)."""
+        B, S, L = fg_snippets.shape[0], fg_snippets.shape[1], fg_snippets.shape[2]
+        t = (torch.arange(S).view(1, S, 1, 1) * SNIPPET_STRIDE + torch.arange(L).view(1, 1, L, 1)).to(fg_snippets)
+        amp = torch.rand(B, 1, 1, 2).to(fg_snippets) * self.framing_jitter
+        period = 8.0 + 32.0 * torch.rand(B, 1, 1, 2).to(fg_snippets)
+        phase = 2 * math.pi * torch.rand(B, 1, 1, 2).to(fg_snippets)
+        drift = amp * torch.sin(2 * math.pi * t / period + phase)  # (B, S, L, 2)
+        return torch.cat([fg_snippets[..., :2] + drift, fg_snippets[..., 2:]], dim=-1)
+
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 4.14 + the joint auto-encoder reconstruction term (see the module docstring)."""
         fg_s, bg_s, snippet_mask = self.forward_inputs(batch)
+        if self.training and self.framing_jitter > 0:
+            fg_s = self.jitter_framing(fg_s)
         v, beta_fg, beta_bg, fg_embed, bg_embed = self.encode(fg_s, bg_s, snippet_mask)
         logits = self.classifier(v)  # (B, 5)
         target = batch["style"].long().view(-1)

@@ -109,6 +109,24 @@ def test_fg_dims_left_out_do_not_reach_the_network():
         StyleExtractor(fg_keep=[6])
 
 
+def test_framing_jitter_drifts_the_screen_position_alike_in_every_snippet_of_a_frame():
+    from mimicam.models.style_extractor import SNIPPET_STRIDE
+
+    m = StyleExtractor(framing_jitter=0.1)
+    fg = torch.zeros(3, 4, 8, 6)
+    out = m.jitter_framing(fg)
+    assert torch.equal(out[..., 2:], fg[..., 2:]) and out[..., :2].abs().max() <= 0.1
+    assert out[..., :2].abs().max() > 0.01
+    # frame 4 is the 5th frame of snippet 0 and the 1st of snippet 1 (stride 4)
+    assert torch.allclose(out[:, 0, SNIPPET_STRIDE, :2], out[:, 1, 0, :2])
+    b = make_batch()
+    m.eval()  # the loss jitters only in training
+    torch.manual_seed(0)
+    first = m.compute_loss(b)[0]
+    torch.manual_seed(1)
+    assert torch.equal(first, m.compute_loss(b)[0])
+
+
 def test_no_attention_is_uniform_average():
     m = StyleExtractor(use_attention=False).eval()
     b = make_batch()
