@@ -225,16 +225,17 @@ class StyleExtractor(nn.Module):
         return batch["fg_snippets"], batch["bg_snippets"], batch["snippet_mask"]
 
     def jitter_framing(self, fg_snippets: Tensor) -> Tensor:
-        """Training only: the subject's screen position (fg dims 0-1) drifts by a slow sinusoid per clip and
-        axis (amplitude up to ``framing_jitter`` of the frame, period 8-40 frames), the same at a frame in
-        every snippet that holds it. A rendered camera keeps its subject centred; an operator does not, and
+        """Training only: the subject's screen position (fg dims 0-1) moves by a constant offset and a slow
+        sinusoid per clip and axis (each up to ``framing_jitter`` of the frame, period 8-40 frames), the same
+        at a frame in every snippet that holds it. A rendered camera keeps its subject centred; an operator does not, and
         the extractor must not read that drift as style (README)."""
         B, S, L = fg_snippets.shape[0], fg_snippets.shape[1], fg_snippets.shape[2]
         t = (torch.arange(S).view(1, S, 1, 1) * SNIPPET_STRIDE + torch.arange(L).view(1, 1, L, 1)).to(fg_snippets)
         amp = torch.rand(B, 1, 1, 2).to(fg_snippets) * self.framing_jitter
         period = 8.0 + 32.0 * torch.rand(B, 1, 1, 2).to(fg_snippets)
         phase = 2 * math.pi * torch.rand(B, 1, 1, 2).to(fg_snippets)
-        drift = amp * torch.sin(2 * math.pi * t / period + phase)  # (B, S, L, 2)
+        offset = (2 * torch.rand(B, 1, 1, 2) - 1).to(fg_snippets) * self.framing_jitter  # where the operator keeps it
+        drift = offset + amp * torch.sin(2 * math.pi * t / period + phase)  # (B, S, L, 2)
         return torch.cat([fg_snippets[..., :2] + drift, fg_snippets[..., 2:]], dim=-1)
 
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:

@@ -115,7 +115,7 @@ def test_framing_jitter_drifts_the_screen_position_alike_in_every_snippet_of_a_f
     m = StyleExtractor(framing_jitter=0.1)
     fg = torch.zeros(3, 4, 8, 6)
     out = m.jitter_framing(fg)
-    assert torch.equal(out[..., 2:], fg[..., 2:]) and out[..., :2].abs().max() <= 0.1
+    assert torch.equal(out[..., 2:], fg[..., 2:]) and out[..., :2].abs().max() <= 0.2
     assert out[..., :2].abs().max() > 0.01
     # frame 4 is the 5th frame of snippet 0 and the 1st of snippet 1 (stride 4)
     assert torch.allclose(out[:, 0, SNIPPET_STRIDE, :2], out[:, 1, 0, :2])
