@@ -29,6 +29,11 @@ Choices where the thesis is silent:
   penalised, but does not weigh anything). A unidirectional c_t only knows snippets up to t, so the mean
   weighs early snippets most; the style a fly-through shows only at its pass, late in the clip, is then
   outvoted (README: held-out accuracy on rendered clips up, real clips down).
+- ``fg_keep`` (default all six): the fg dims the network sees, the others zeroed after normalisation
+  (inside the module, so onboard too). ``[2, 3]``, the box size alone, names 6 of 7 real dev clips like
+  BG-only; with the box position the foreground branch reads real follows as fly-throughs (README).
+- ``framing_jitter`` (training only, default 0): the subject's screen position moves per clip (offset +
+  slow sinusoid); measured, it does not make the foreground branch transfer (README).
 - Normalisation: buffers ``fg_mean``/``fg_std`` (6,) and ``bg_scale`` (2,) (RMS of u and v motion,
   zero mean so a horizontal flip stays a sign change), from the training split.
 
@@ -39,7 +44,6 @@ Batch (§4): ``fg_snippets`` (B, S, 8, 6), ``bg_snippets`` (B, S, 8, 128) (``obs
 from __future__ import annotations
 
 import math
-
 from collections.abc import Iterable
 
 import numpy as np
@@ -141,9 +145,10 @@ class StyleExtractor(nn.Module):
         self.register_buffer("bg_scale", torch.ones(2))
         keep = list(range(FG_DIM)) if fg_keep is None else [int(i) for i in fg_keep]
         if not keep or any(not 0 <= i < FG_DIM for i in keep):
-            raise ValueError(f"StyleExtractor: fg_keep {fg_keep!r}; expected a non-empty list of fg dims 0..{FG_DIM - 1}")
+            raise ValueError(f"StyleExtractor: fg_keep {fg_keep!r}; expected a non-empty list of fg dims "
+                             f"0..{FG_DIM - 1}")
         # fg dims the network sees (the rest are zero after normalisation, onboard too): 0-3 the box, 4-5 the
-        # body orientation, which real clips' pose estimates give as noise (README)
+        # body orientation
         self.register_buffer("fg_weight", torch.zeros(FG_DIM).index_fill_(0, torch.tensor(keep), 1.0),
                              persistent=False)  # from fg_keep (the config): checkpoints without it load
 
@@ -226,9 +231,9 @@ class StyleExtractor(nn.Module):
 
     def jitter_framing(self, fg_snippets: Tensor) -> Tensor:
         """Training only: the subject's screen position (fg dims 0-1) moves by a constant offset and a slow
-        sinusoid per clip and axis (each up to ``framing_jitter`` of the frame, period 8-40 frames), the same
-        at a frame in every snippet that holds it. A rendered camera keeps its subject centred; an operator does not, and
-        the extractor must not read that drift as style (README)."""
+        sinusoid per clip and axis (each up to ``framing_jitter`` of the frame, period 8-40 frames), the
+        same at a frame in every snippet that holds it. A rendered camera keeps its subject centred, an
+        operator does not; the extractor should not read that as style (README)."""
         B, S, L = fg_snippets.shape[0], fg_snippets.shape[1], fg_snippets.shape[2]
         t = (torch.arange(S).view(1, S, 1, 1) * SNIPPET_STRIDE + torch.arange(L).view(1, 1, L, 1)).to(fg_snippets)
         amp = torch.rand(B, 1, 1, 2).to(fg_snippets) * self.framing_jitter

@@ -14,7 +14,7 @@ lambda_fg: 0.01      # λ1 of Eq. 4.14
 lambda_bg: 0.01      # λ2
 recon_weight: 1.0    # auto-encoder reconstruction, trained jointly
 pooling: attention   # video level: attention (thesis: β-weighted mean of c_t) | last (c_t of the last snippet; README)
-fg_keep: null        # fg dims the network sees (null: all 6; 0-3 the box, 4-5 the body orientation, noise in real
-                     # clips' pose estimates: README)
-framing_jitter: 0.0  # training only: the subject's screen position drifts by up to this share of the frame (operators
-                     # do not centre the subject as the renderer does; README)
+fg_keep: null        # fg dims the network sees (null: all 6; 0-3 the box, 4-5 the body orientation). README: [2, 3],
+                     # the box size alone, names 6 of 7 real dev clips (as BG-only) at 0.86 rendered
+framing_jitter: 0.0  # training only: the subject's screen position moves by up to this share of the frame (operators
+                     # do not centre it as the renderer does). README: 0.1 / 0.2 did not make FG transfer
