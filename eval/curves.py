@@ -73,13 +73,14 @@ def _plot(recipe: str, curves: dict[str, dict[str, Any]]):
     return fig
 
 
-def data_curves(found: list[dict[str, Any]], curves: dict[str, dict[str, Any]], root) -> dict[str, Any]:
+def data_curves(found: list[dict[str, Any]], curves: dict[str, dict[str, dict[str, Any]]], root) -> dict[str, Any]:
     """{recipe: {variant (+ held-out styles): {"clips", "best", "steps", "runs", "monitor"}}} over the runs
-    that record `train_clips`, where one recipe and variant has at least two clip counts."""
+    that record `train_clips`, where one recipe and variant has at least two clip counts; `curves`: recipe ->
+    run label -> `run_curve`."""
     groups: dict[tuple, list[tuple[int, dict[str, Any], str]]] = {}
     for r in found:
         n = r["run"].get("train_clips")
-        c = curves.get(run_label(r, root), {})
+        c = curves.get(r["recipe"], {}).get(run_label(r, root), {})
         if n is None or "steps" not in c:
             continue
         held = r["run"].get("heldout_styles") or []
@@ -135,8 +136,7 @@ def run(*, run_dir: str | Path, log, dataset: dict | None = None, size=None, ckp
             path = log.log_plot(f"curves/{recipe}", fig)
             P.close(fig)
             result["plots"][recipe] = str(Path(path).relative_to(log.run_dir))
-    flat = {run_label(r, ckpt_root): result["recipes"][r["recipe"]][run_label(r, ckpt_root)] for r in found}
-    result["data"] = data_curves(found, flat, ckpt_root)
+    result["data"] = data_curves(found, result["recipes"], ckpt_root)
     for recipe, lines in result["data"].items():
         fig = _plot_data(recipe, lines)
         path = log.log_plot(f"curves/{recipe}_clips", fig)

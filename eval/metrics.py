@@ -167,9 +167,8 @@ def camera_position_error_m(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 
 # -- segmentation of mixed clips ------------------------------------------------------------------
-def segments_from_labels(labels: Sequence[int]) -> list[tuple[int, int, int]]:
-    """Runs of equal labels as (start, end exclusive, label) (`datasets.windows.label_runs`)."""
-    return label_runs(labels)
+#: runs of equal labels as (start, end exclusive, label): the one definition, `datasets.windows.label_runs`
+segments_from_labels = label_runs
 
 
 def boundaries(labels: Sequence[int]) -> np.ndarray:

@@ -181,7 +181,8 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     extra = rollouts(extra_roots, exclude_styles)
     dense = content_stride is not None and int(content_stride) != own["snippet_stride"]
-    left_out = [e for e in every if e.clip_id not in {t.clip_id for t in train}]
+    taken = {e.clip_id for e in train}
+    left_out = [e for e in every if e.clip_id not in taken]
     embeddings = style_embeddings(style_model, train + extra, flip, mixed=mixed_content, dense=dense) \
         | style_embeddings(style_model, val + left_out, flip=False)
     # validation pairs: the whole training split's clips as demos, whatever the subset, so a learning
