@@ -10,10 +10,6 @@ import numpy as np
 
 STYLE_NAMES: tuple[str, ...] = ("fly-by", "fly-through", "follow", "orbiting", "super-dolly")
 STYLE_IDS: dict[str, int] = {name: i for i, name in enumerate(STYLE_NAMES)}
-#: How far an operator's aim wanders off the subject, per style, as a share of the styles that aim at it:
-#: a fly-through holds its orientation (its test allows a 10° yaw range), so its aim error is a tenth.
-#: Read by the renderer's aim drift and the style extractor's framing jitter.
-AIM_ERROR_SCALE: tuple[float, ...] = tuple(0.1 if name == "fly-through" else 1.0 for name in STYLE_NAMES)
 
 KEYPOINT_NAMES: tuple[str, ...] = (
     "head", "nose", "hip",

@@ -33,8 +33,8 @@ Choices where the thesis is silent:
   (inside the module, so onboard too). ``[2, 3]``, the box size alone, names 6 of 7 real dev clips like
   BG-only; with the box position the foreground branch reads real follows as fly-throughs (README).
 - ``framing_jitter`` (training only, default 0): the subject's screen position moves per clip (offset +
-  slow sinusoid, scaled by the style's aim error). Alone it does not make the foreground branch transfer;
-  with the orientation left out too (``fg_keep=[0, 1, 2, 3]``) it does, at BG-only's rendered accuracy (README).
+  slow sinusoid). Alone it does not make the foreground branch transfer; with the orientation left out
+  too (``fg_keep=[0, 1, 2, 3]``) it does, at BG-only's rendered accuracy (README).
 - Normalisation: buffers ``fg_mean``/``fg_std`` (6,) and ``bg_scale`` (2,) (RMS of u and v motion,
   zero mean so a horizontal flip stays a sign change), from the training split.
 
@@ -52,7 +52,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from mimicam.datasets.geometry import AIM_ERROR_SCALE
 from mimicam.models.layers import Moments, masked_mean, set_buffers
 
 FG_DIM, BG_DIM, N_STYLES = 6, 128, 5
@@ -231,21 +230,17 @@ class StyleExtractor(nn.Module):
     def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         return batch["fg_snippets"], batch["bg_snippets"], batch["snippet_mask"]
 
-    def jitter_framing(self, fg_snippets: Tensor, style: Tensor | None = None) -> Tensor:
+    def jitter_framing(self, fg_snippets: Tensor) -> Tensor:
         """Training only: the subject's screen position (fg dims 0-1) moves by a constant offset and a slow
         sinusoid per clip and axis (each up to ``framing_jitter`` of the frame, period 8-40 frames), the
         same at a frame in every snippet that holds it. A rendered camera keeps its subject centred, an
-        operator does not; the extractor should not read that as style (README). Scaled per clip by the
-        style's aim error (``style`` (B,) ids; a fly-through aims at nothing: a tenth), as the renderer's aim drift."""
+        operator does not; the extractor should not read that as style (README)."""
         B, S, L = fg_snippets.shape[0], fg_snippets.shape[1], fg_snippets.shape[2]
         t = (torch.arange(S).view(1, S, 1, 1) * SNIPPET_STRIDE + torch.arange(L).view(1, 1, L, 1)).to(fg_snippets)
-        size = torch.full((B, 1, 1, 1), self.framing_jitter).to(fg_snippets)
-        if style is not None:
-            size = size * torch.tensor(AIM_ERROR_SCALE).to(fg_snippets)[style.long().view(-1)].view(B, 1, 1, 1)
-        amp = torch.rand(B, 1, 1, 2).to(fg_snippets) * size
+        amp = torch.rand(B, 1, 1, 2).to(fg_snippets) * self.framing_jitter
         period = 8.0 + 32.0 * torch.rand(B, 1, 1, 2).to(fg_snippets)
         phase = 2 * math.pi * torch.rand(B, 1, 1, 2).to(fg_snippets)
-        offset = (2 * torch.rand(B, 1, 1, 2) - 1).to(fg_snippets) * size  # where the operator keeps it
+        offset = (2 * torch.rand(B, 1, 1, 2) - 1).to(fg_snippets) * self.framing_jitter  # where the operator keeps it
         drift = offset + amp * torch.sin(2 * math.pi * t / period + phase)  # (B, S, L, 2)
         return torch.cat([fg_snippets[..., :2] + drift, fg_snippets[..., 2:]], dim=-1)
 
@@ -253,7 +248,7 @@ class StyleExtractor(nn.Module):
         """Eq. 4.14 + the joint auto-encoder reconstruction term (see the module docstring)."""
         fg_s, bg_s, snippet_mask = self.forward_inputs(batch)
         if self.training and self.framing_jitter > 0:
-            fg_s = self.jitter_framing(fg_s, batch["style"])
+            fg_s = self.jitter_framing(fg_s)
         v, beta_fg, beta_bg, fg_embed, bg_embed = self.encode(fg_s, bg_s, snippet_mask)
         logits = self.classifier(v)  # (B, 5)
         target = batch["style"].long().view(-1)

@@ -17,5 +17,5 @@ pooling: attention   # video level: attention (thesis: β-weighted mean of c_t) 
 fg_keep: null        # fg dims the network sees (null: all 6; 0-3 the box, 4-5 the body orientation). README: [2, 3],
                      # the box size alone, names 6 of 7 real dev clips (as BG-only) at 0.86 rendered
 framing_jitter: 0.0  # training only: the subject's screen position moves by up to this share of the frame (operators
-                     # do not centre it as the renderer does; a fly-through a tenth). README: 0.2 with fg_keep
-                     # [0, 1, 2, 3] names 6 of 7 real dev clips in 3 seeds, at BG-only's 0.86 rendered
+                     # do not centre it as the renderer does). README: alone, 0.1 / 0.2 did not make FG transfer;
+                     # 0.2 with fg_keep [0, 1, 2, 3] names 6 of 7 real dev clips in 3 seeds, at BG-only's 0.86 rendered

@@ -25,7 +25,7 @@ import numpy as np
 
 from mimicam.core.jsonio import json_default
 from mimicam.datasets.geometry import (
-    AIM_ERROR_SCALE,
+    STYLE_IDS,
     STYLE_NAMES,
     intrinsics,
     project,
@@ -331,7 +331,7 @@ def aim_drift(aux, style: np.ndarray, deg: float, fps: float, seconds: float = 1
     w = smooth(aux.normal(0, 1, (len(style), 3)), seconds * fps)
     w *= np.deg2rad(deg) / max(float(w[:, :2].std()), 1e-9)
     w[:, 2] = 0.0
-    return w * np.asarray(AIM_ERROR_SCALE)[np.asarray(style, int)][:, None]
+    return w * np.where(style == STYLE_IDS["fly-through"], 0.1, 1.0)[:, None]
 
 
 def _companion_kind(speed: float) -> str:

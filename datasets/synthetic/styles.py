@@ -23,6 +23,7 @@ import numpy as np
 from mimicam.datasets.geometry import STYLE_IDS, look_at, rotation_exp, rotation_log
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
+from mimicam.datasets.synthetic.style_tests import style_passes, subject_frame_path
 
 RANDOM_STYLE = "random"
 RANDOM_STYLE_ID = -1
@@ -444,10 +445,17 @@ def camera_yaw(R: np.ndarray) -> np.ndarray:
 
 
 def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
-    """Shape requirements of single-style clips: fly-by yaws >= 35°, orbiting sweeps >= 95°."""
+    """Shape requirements of single-style clips: fly-by yaws >= 35°, orbiting sweeps >= 95°, and the
+    style's own geometric test (style_tests.py, the flight score's) passes: a clip labelled with a
+    style is one by its definition (README: 9 of 110 clips were not before)."""
     if len(traj.segments) != 1:
         return []
     name = traj.segments[0]["style"]
+    if name not in STYLE_IDS:  # the random camera of the random-camera clips has no definition to meet
+        return []
+    passed, details = style_passes(name, subject_frame_path(ref.times, traj.positions, traj.R_c2w, ref))
+    if not passed:
+        return [f"{name} fails its geometric test ({', '.join(k for k, d in details.items() if not d['ok'])})"]
     if name == "fly-by":
         yaw = np.ptp(camera_yaw(traj.R_c2w))
         if yaw < np.deg2rad(35):

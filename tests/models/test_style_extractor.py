@@ -119,11 +119,6 @@ def test_framing_jitter_drifts_the_screen_position_alike_in_every_snippet_of_a_f
     assert out[..., :2].abs().max() > 0.01
     # frame 4 is the 5th frame of snippet 0 and the 1st of snippet 1 (stride 4)
     assert torch.allclose(out[:, 0, SNIPPET_STRIDE, :2], out[:, 1, 0, :2])
-    # per clip, the style's aim error: a fly-through (id 1) drifts a tenth as far as a follow (id 2)
-    style = torch.tensor([1] * 64 + [2] * 64)
-    out = m.jitter_framing(torch.zeros(128, 4, 8, 6), style)
-    ft, fo = out[:64, ..., :2].abs().amax(dim=(1, 2, 3)), out[64:, ..., :2].abs().amax(dim=(1, 2, 3))
-    assert ft.max() <= 0.02 < fo.max() and 5 < fo.mean() / ft.mean() < 20
     b = make_batch()
     m.eval()  # the loss jitters only in training
     torch.manual_seed(0)

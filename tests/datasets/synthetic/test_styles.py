@@ -139,15 +139,30 @@ def test_style_tests_known_answers_on_renderer_clips(seconds):
 
 
 def test_style_tests_on_the_datasets_motions():
-    """Over every procedural motion the dataset uses (runners too), the renderer's clips still pass their
-    own test (>= 90 %) and rarely another's (<= 5 %): an orbit of a subject whose path turns with it
-    by about the orbit's sweep is, relative to the subject, a follow or a front dolly."""
+    """Over every procedural motion the dataset uses (runners too), every renderer clip passes its own
+    test (the generator redraws one that does not) and rarely another's (<= 5 %): an orbit of a subject
+    whose path turns with it by about the orbit's sweep is, relative to the subject, a follow or a front dolly."""
     for style in STYLE_NAMES:
         clips = _clips(style, n=30, motions=MOTIONS if style not in ("follow", "super-dolly") else ("walk", "run"))
         verdicts = [style_verdicts(_path(m, ref, traj)) for m, ref, traj in clips]
         own = np.mean([v[style] for v in verdicts])
         other = np.mean([v[s] for v in verdicts for s in STYLE_NAMES if s != style])
-        assert own >= 0.9 and other <= 0.05, (style, own, other)
+        assert own == 1.0 and other <= 0.05, (style, own, other)
+
+
+def test_a_clip_that_fails_its_styles_test_is_redrawn():
+    """check_style_shape names a single-style path that does not meet its label's geometric test (an orbit
+    labelled follow), so make_trajectory draws again; the random camera has no test to meet."""
+    from dataclasses import replace
+
+    from mimicam.datasets.synthetic.styles import check_style_shape
+
+    m, ref, orbit = _clips("orbiting", n=1, seconds=6.0, motions=("walk",), speed_max=1.4)[0]
+    assert check_style_shape(orbit, ref) == []
+    as_follow = replace(orbit, segments=[dict(orbit.segments[0], style="follow")])
+    problems = check_style_shape(as_follow, ref)
+    assert len(problems) == 1 and problems[0].startswith("follow fails its geometric test"), problems
+    assert check_style_shape(replace(orbit, segments=[dict(orbit.segments[0], style="random")]), ref) == []
 
 
 def test_style_tests_reject_a_hover_and_know_their_thresholds():
