@@ -11,7 +11,8 @@ the subject, never through it) with a smoothstep weight: position and velocity s
 The geometric test of each style, restating the parameters below with the slack a flown camera needs,
 lives in `style_tests.py` (shared with the flight score, eval/flight/score.py); change a style's
 parameters here and its thresholds there together (tests/datasets/synthetic/test_styles.py checks that
-every style's clips pass their own test and fail the others').
+every style's clips pass their own test and fail the others'). A single-style path that fails its own
+test is drawn again (`check_style_shape`), so a label always meets its style's definition.
 """
 
 from __future__ import annotations
