@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from mimicam.datasets.geometry import STYLE_NAMES
-from mimicam.datasets.windows import label_runs
 
 N_STYLES = len(STYLE_NAMES)
 
@@ -167,10 +166,6 @@ def camera_position_error_m(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 
 # -- segmentation of mixed clips ------------------------------------------------------------------
-#: runs of equal labels as (start, end exclusive, label): the one definition, `datasets.windows.label_runs`
-segments_from_labels = label_runs
-
-
 def boundaries(labels: Sequence[int]) -> np.ndarray:
     """Frame indices where the label changes (first frame of each new segment)."""
     labels = np.asarray(labels)

@@ -84,7 +84,7 @@ def classify_clips(model, episodes: Sequence[W.Episode]) -> dict[str, Any]:
 def _merge_short_runs(labels: np.ndarray, min_len: int) -> np.ndarray:
     labels = labels.copy()
     while True:
-        runs = M.segments_from_labels(labels)
+        runs = W.label_runs(labels)
         short = [k for k, (s, e, _) in enumerate(runs) if e - s < min_len]
         if not short or len(runs) == 1:
             return labels
@@ -169,13 +169,13 @@ def segment_clip(model, ep: W.Episode, half_window: int = 2, smooth: int = 3, mi
     if method == "changepoint":
         starts = change_points(prob, max_segments, min_len, penalty)
         parts = _classify_parts(model, fg, bg, list(zip(starts, starts[1:] + [S])))
-        joined = M.segments_from_labels(parts)  # neighbours of one style joined
+        joined = W.label_runs(parts)  # neighbours of one style joined
         labels = parts if len(joined) == len(starts) else _classify_parts(model, fg, bg, [(a, b) for a, b, _ in joined])
     else:
-        runs = M.segments_from_labels(_merge_short_runs(prob.argmax(1), min_len))
+        runs = W.label_runs(_merge_short_runs(prob.argmax(1), min_len))
         labels = _classify_parts(model, fg, bg, [(a, b) for a, b, _ in runs])
     frames = snippet_to_frames(labels, ep.length)
-    return {"frame_labels": frames, "segments": M.segments_from_labels(frames), "snippet_probabilities": prob}
+    return {"frame_labels": frames, "segments": W.label_runs(frames), "snippet_probabilities": prob}
 
 
 def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[str, Any]:
@@ -191,7 +191,7 @@ def evaluate_segmentation(model, episodes: Sequence[W.Episode], **kw) -> dict[st
         sc = M.segmentation_scores(res["frame_labels"], true)
         sc["clip_id"] = ep.clip_id
         per_clip.append(sc)
-        for s, e, lab in M.segments_from_labels(true):
+        for s, e, lab in W.label_runs(true):
             seg_true.append(lab)
             seg_pred.append(int(np.bincount(res["frame_labels"][s:e], minlength=5).argmax()))
         timelines[ep.clip_id] = {"true": true, "predicted": res["frame_labels"]}

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from mimicam.datasets.windows import label_runs
 from mimicam.eval import metrics as M
 
 
@@ -87,7 +88,7 @@ def test_segmentation_scores_on_hand_made_labels():
     assert s["frame_accuracy"] == pytest.approx(18 / 20)
     assert s["boundary_error"] == pytest.approx(2.0)
     assert s["n_true_segments"] == 2 and s["n_pred_segments"] == 2
-    assert M.segments_from_labels(true) == [(0, 10, 3), (10, 20, 4)]
+    assert label_runs(true) == [(0, 10, 3), (10, 20, 4)]  # the runs the scores compare
     s = M.segmentation_scores([3] * 20, true)           # boundary missed: the clip length
     assert s["boundary_error"] == 20.0 and s["frame_accuracy"] == 0.5
     with pytest.raises(ValueError, match="differ in length"):
