@@ -24,11 +24,19 @@ Choices where the thesis is silent:
 - Variants (Table 4.7) by ``use_fg`` / ``use_bg`` / ``use_attention``; single-branch configs double the
   hidden sizes (snippet and video LSTMs) so the style feature stays 160-dim. A disabled branch yields an
   empty (B, S, 0) embedding and a zero-width feature.
-- ``pooling="last"`` (not the thesis; default ``"attention"``): the branch feature is the feature LSTM's
+- ``pooling="attention_norm"`` (the config's default; not the thesis): v = Σβ_t c_t / Σβ_t, so the gates can put the
+  weight on a few snippets (the thesis' ``"attention"`` divides by T). ``pooling="last"``: the branch feature is the feature LSTM's
   output at the last real snippet instead of the β-weighted mean of c_t (β is still computed and
   penalised, but does not weigh anything). A unidirectional c_t only knows snippets up to t, so the mean
   weighs early snippets most; the style a fly-through shows only at its pass, late in the clip, is then
   outvoted (README: held-out accuracy on rendered clips up, real clips down).
+- ``fg_frame="snippet_turn"`` (the config's default; the thesis reads ``"screen"``, the constructor's default, so
+  checkpoints saved before the option load as they were trained): per snippet, the box as its moves
+  from the snippet's first frame (centre change, log w and h ratio) and the orientation as its turn from the
+  snippet's mean direction. Where operators keep the subject, how large it is (distance, lens) and which way a
+  2D lift says it faces (front and back confused) do not tell the style; rendered clips centre the subject
+  and know its facing, so a network reading them as given fails on real clips (README). ``"snippet"``: the
+  box so, the orientation as given.
 - ``fg_keep`` (default all six): the fg dims the network sees, the others zeroed after normalisation
   (inside the module, so onboard too). ``[2, 3]``, the box size alone, names 6 of 7 real dev clips like
   BG-only; with the box position the foreground branch reads real follows as fly-throughs (README).
@@ -55,7 +63,9 @@ from torch import Tensor, nn
 from mimicam.models.layers import Moments, masked_mean, set_buffers
 
 FG_DIM, BG_DIM, N_STYLES = 6, 128, 5
-POOLINGS = ("attention", "last")
+POOLINGS = ("attention", "last", "attention_norm")
+FG_FRAMES = ("screen", "snippet", "snippet_turn")
+MIN_BOX = 1e-3  # smallest box side (share of the frame) in the snippet frame's log sizes: an empty box stays finite
 SNIPPET_LENGTH, SNIPPET_STRIDE = 8, 4
 
 
@@ -81,11 +91,12 @@ class SnippetAutoencoder(nn.Module):
 class AttentionBranch(nn.Module):
     """Video-level feature LSTM + temporal attention LSTM of one branch (FG or BG)."""
 
-    __constants__ = ["use_attention", "last"]  # the attention branch is compiled out when off
+    __constants__ = ["use_attention", "last", "norm"]  # the attention branch is compiled out when off
 
-    def __init__(self, in_dim: int, hidden: int, use_attention: bool, last: bool = False):
+    def __init__(self, in_dim: int, hidden: int, use_attention: bool, last: bool = False, norm: bool = False):
         super().__init__()
         self.use_attention = use_attention
+        self.norm = norm  # divide by Σβ instead of the snippet count: β can pick a few snippets
         self.last = last  # the feature at the last real snippet instead of the β-weighted mean
         self.feature = nn.LSTM(in_dim, hidden, batch_first=True)
         if use_attention:
@@ -104,6 +115,8 @@ class AttentionBranch(nn.Module):
         if self.last:  # real snippets come first: the last one is at n - 1
             idx = (n.long() - 1).view(-1, 1, 1).expand(-1, 1, c.shape[2])  # (B, 1, H)
             return c.gather(1, idx).squeeze(1), beta
+        if self.norm:
+            n = beta.sum(dim=1, keepdim=True).clamp(min=1e-6)
         v = (beta.unsqueeze(-1) * c).sum(dim=1) / n  # (B, H)
         return v, beta
 
@@ -122,8 +135,12 @@ class StyleExtractor(nn.Module):
                  fg_hidden: int = 64, bg_hidden: int = 128, video_hidden: int = 80,
                  n_styles: int = N_STYLES, lambda_fg: float = 0.01, lambda_bg: float = 0.01,
                  recon_weight: float = 1.0, pooling: str = "attention", fg_keep: list[int] | None = None,
-                 framing_jitter: float = 0.0):
+                 framing_jitter: float = 0.0, fg_frame: str = "screen"):
         super().__init__()
+        if fg_frame not in FG_FRAMES:
+            raise ValueError(f"StyleExtractor: fg_frame {fg_frame!r}; expected one of {FG_FRAMES}")
+        self.fg_frame = fg_frame
+        self.min_box = MIN_BOX
         self.framing_jitter = float(framing_jitter)  # training only: see jitter_framing
         if not (use_fg or use_bg):
             raise ValueError("StyleExtractor needs at least one of use_fg / use_bg")
@@ -136,10 +153,12 @@ class StyleExtractor(nn.Module):
         self.lambda_fg, self.lambda_bg, self.recon_weight = lambda_fg, lambda_bg, recon_weight
         if use_fg:
             self.fg_snippet = SnippetAutoencoder(FG_DIM, fg_hidden)
-            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention, pooling == "last")
+            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention, pooling == "last",
+                                            pooling == "attention_norm")
         if use_bg:
             self.bg_snippet = SnippetAutoencoder(BG_DIM, bg_hidden)
-            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling == "last")
+            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling == "last",
+                                            pooling == "attention_norm")
         self.classifier = nn.Linear(self.style_dim, n_styles)
         self.register_buffer("fg_mean", torch.zeros(FG_DIM))
         self.register_buffer("fg_std", torch.ones(FG_DIM))
@@ -158,13 +177,12 @@ class StyleExtractor(nn.Module):
     def normalization_keys() -> list[str]:
         return ["fg_mean", "fg_std", "bg_scale"]
 
-    @staticmethod
-    def compute_normalization(batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
+    def compute_normalization(self, batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
         """FG mean/std per dim and BG RMS per motion component over the real snippets."""
         fg, bg = Moments(FG_DIM), Moments(2)
         for b in batches:
             mask = b["snippet_mask"].bool()
-            fg.update(b["fg_snippets"][mask])  # (n, 8, 6)
+            fg.update(self.fg_in_frame(b["fg_snippets"][mask]))  # (n, 8, 6)
             bgm = b["bg_snippets"][mask]  # (n, 8, 128)
             bg.update(bgm.reshape(-1, 2, 64).transpose(1, 2))  # (.., 64, 2)
         return {"fg_mean": fg.mean(), "fg_std": fg.std(), "bg_scale": bg.rms()}
@@ -172,8 +190,27 @@ class StyleExtractor(nn.Module):
     def set_normalization(self, stats: dict[str, Tensor]) -> None:
         set_buffers(self, stats, self.normalization_keys())
 
+    def fg_in_frame(self, fg: Tensor) -> Tensor:
+        """fg (..., 8, 6) in the frame the network reads: as given (``screen``), or (``snippet``) the box
+        centre minus its first frame's and log w, log h over the first frame's, so neither where the operator
+        keeps the subject nor how large (distance, focal length) tells the style, only how it moves."""
+        if self.fg_frame == "screen":
+            return fg
+        eps = self.min_box
+        pos = fg[..., :2] - fg[..., :1, :2]
+        size = torch.log(fg[..., 2:4].clamp(min=eps)) - torch.log(fg[..., :1, 2:4].clamp(min=eps))
+        turn = fg[..., 4:]
+        if self.fg_frame == "snippet_turn":
+            # the orientation relative to the snippet's mean direction: a 2D lift confuses front and back
+            ref = fg[..., 4:].mean(dim=-2, keepdim=True)
+            ref = ref / (ref * ref).sum(dim=-1, keepdim=True).sqrt().clamp(min=1e-6)
+            c, s = fg[..., 4], fg[..., 5]
+            rc, rs = ref[..., 0], ref[..., 1]
+            turn = torch.stack([c * rc + s * rs, s * rc - c * rs], dim=-1)
+        return torch.cat([pos, size, turn], dim=-1)
+
     def _normalize(self, fg_snippets: Tensor, bg_snippets: Tensor) -> tuple[Tensor, Tensor]:
-        fg = (fg_snippets - self.fg_mean) / self.fg_std * self.fg_weight  # (B, S, 8, 6)
+        fg = (self.fg_in_frame(fg_snippets) - self.fg_mean) / self.fg_std * self.fg_weight  # (B, S, 8, 6)
         bg_scale = self.bg_scale.repeat_interleave(64)  # (128,) u block (64) then v block (64)
         return fg, bg_snippets / bg_scale
 

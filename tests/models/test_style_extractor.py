@@ -1,3 +1,4 @@
+import math
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ VARIANTS = {
     "bg_only": {"use_fg": False, "use_attention": False, "video_hidden": 160},
     "fg_bg_att_last": {"pooling": "last"},
     "fg_bg_att_box": {"fg_keep": [0, 1, 2, 3]},
+    "fg_bg_att_snippet_norm": {"fg_frame": "snippet_turn", "pooling": "attention_norm"},
+    "fg_bg_snippet": {"use_attention": False, "fg_frame": "snippet"},
 }
 
 
@@ -65,7 +68,7 @@ def test_shapes(name):
     assert (beta_fg[~b["snippet_mask"]] == 0).all() and (beta_bg[~b["snippet_mask"]] == 0).all()
 
 
-@pytest.mark.parametrize("pooling", ["attention", "last"])
+@pytest.mark.parametrize("pooling", ["attention", "last", "attention_norm"])
 def test_padding_does_not_change_the_feature(pooling):
     m = StyleExtractor(pooling=pooling).eval()
     b = make_batch()
@@ -139,7 +142,7 @@ def test_overfit_one_batch(overfit, name):
     kw = dict(VARIANTS[name], fg_hidden=16, bg_hidden=16, video_hidden=16 if name == "fg_bg_att" else 32)
     m = StyleExtractor(**kw)
     b = make_structured_batch(B=10, S=4)
-    m.set_normalization(StyleExtractor.compute_normalization([b]))
+    m.set_normalization(m.compute_normalization([b]))
     first, last = overfit(m, b, steps=200, lr=3e-2)
     assert last <= 0.1 * first, (first, last)
     assert m.compute_loss(b)[1]["accuracy"] == 1.0
@@ -154,7 +157,7 @@ def test_gradients(check_grads, name):
 def test_script_matches_eager(check_script, tmp_path, name):
     b = make_batch()
     m = StyleExtractor(**VARIANTS[name])
-    m.set_normalization(StyleExtractor.compute_normalization([b]))
+    m.set_normalization(m.compute_normalization([b]))
     loaded = check_script(m, inputs(b), tmp_path)
     v, _, _, fg, _ = loaded.encode(*inputs(b))
     assert torch.allclose(v, m.style_feature(*inputs(b)), atol=1e-5)
@@ -163,14 +166,14 @@ def test_script_matches_eager(check_script, tmp_path, name):
 
 def test_normalization():
     b = make_batch()
-    stats = StyleExtractor.compute_normalization([b])
+    stats = StyleExtractor(fg_frame="screen").compute_normalization([b])
     real = b["snippet_mask"]
     fg = b["fg_snippets"][real].reshape(-1, 6)
     assert torch.allclose(stats["fg_mean"], fg.mean(0), atol=1e-5)
     assert torch.allclose(stats["fg_std"], fg.std(0, unbiased=False), atol=1e-5)
     bg = b["bg_snippets"][real].reshape(-1, 2, 64)
     assert torch.allclose(stats["bg_scale"], bg.pow(2).mean((0, 2)).sqrt(), atol=1e-6)
-    m = StyleExtractor().eval()
+    m = StyleExtractor(fg_frame="screen").eval()  # the frame-free units check; the snippet frames are tested below
     m.set_normalization(stats)
     y1 = m(*inputs(b))
     # inputs in other units with matching statistics -> the same logits
@@ -179,6 +182,10 @@ def test_normalization():
     y2 = m(b["fg_snippets"] * 3 + 1, b["bg_snippets"] * 10, b["snippet_mask"])
     assert torch.allclose(y1, y2, atol=1e-5)
     assert not torch.allclose(m(*inputs(b)), y1, atol=1e-4)
+    # the snippet frames take their statistics in their own frame
+    snip = StyleExtractor(fg_frame="snippet_turn")
+    assert torch.allclose(snip.compute_normalization([b])["fg_mean"],
+                          snip.fg_in_frame(b["fg_snippets"][real]).reshape(-1, 6).mean(0), atol=1e-5)
 
 
 def test_snippet_starts():
@@ -243,7 +250,7 @@ def style_videos(n, seed, S=6):
 def test_separates_toy_styles_on_held_out():
     train, test = style_videos(100, 0), style_videos(50, 1)
     m = StyleExtractor(fg_hidden=16, bg_hidden=16, video_hidden=16)
-    m.set_normalization(StyleExtractor.compute_normalization([train]))
+    m.set_normalization(m.compute_normalization([train]))
     opt = torch.optim.Adamax(m.parameters(), lr=2e-2)
     for i in range(60):
         idx = torch.randint(0, 100, (20,), generator=torch.Generator().manual_seed(i))
@@ -255,3 +262,53 @@ def test_separates_toy_styles_on_held_out():
     with torch.no_grad():
         _, metrics = m.compute_loss(test)
     assert metrics["accuracy"] >= 0.9, float(metrics["accuracy"])
+
+
+def test_snippet_frame_sees_box_motion_not_where_or_how_large():
+    """fg_frame=snippet: moving the box or scaling it by a constant (another framing, distance or lens)
+    leaves the network's input unchanged; the orientation passes through."""
+    m = StyleExtractor(fg_frame="snippet")
+    fg = torch.rand(2, 3, 8, 6) * 0.3 + 0.2
+    moved = fg.clone()
+    moved[..., :2] += torch.tensor([0.15, -0.1])
+    moved[..., 2:4] *= 2.5
+    a, b = m.fg_in_frame(fg), m.fg_in_frame(moved)
+    assert torch.allclose(a[..., :4], b[..., :4], atol=1e-5)
+    assert torch.equal(a[..., :, 0, :4], torch.zeros(2, 3, 4))
+    assert torch.allclose(a[..., 3], torch.log(fg[..., 3] / fg[..., :1, 3]), atol=1e-6)
+    assert torch.equal(a[..., 4:], fg[..., 4:])
+    assert torch.equal(StyleExtractor(fg_frame="screen").fg_in_frame(fg), fg)
+    with pytest.raises(ValueError, match="fg_frame"):
+        StyleExtractor(fg_frame="world")
+
+
+def test_normalised_attention_is_the_beta_weighted_mean_of_the_feature_lstm():
+    """pooling=attention_norm: v = Σ β_t c_t / Σ β_t over the real snippets (the thesis divides by T)."""
+    m = StyleExtractor(pooling="attention_norm").eval()
+    b = make_batch()
+    fg_e, _ = m.embed_snippets(b["fg_snippets"], b["bg_snippets"])
+    v, beta_fg, _, _, _ = m.encode(*inputs(b))
+    n = b["snippet_mask"].sum(1)
+    for i in range(5):
+        c, _ = m.fg_video.feature(fg_e[i:i + 1, :n[i]])
+        w = beta_fg[i, :n[i]]
+        assert torch.allclose(v[i, :80], (w[:, None] * c[0]).sum(0) / w.sum(), atol=1e-5)
+    thesis = StyleExtractor(pooling="attention")
+    thesis.load_state_dict(m.state_dict())
+    assert not torch.allclose(thesis.eval().style_feature(*inputs(b)), v)
+
+
+def test_snippet_turn_frame_turns_the_orientation_to_the_snippets_mean_direction():
+    """fg_frame=snippet_turn: a front/back confusion of the whole snippet (θ + π) or another heading (any
+    constant turn) gives the same input; the turn within the snippet stays."""
+    m = StyleExtractor(fg_frame="snippet_turn")
+    theta = torch.linspace(-0.3, 0.5, 8).view(1, 1, 8)
+    fg = torch.rand(1, 1, 8, 6) * 0.3 + 0.2
+    fg[..., 4], fg[..., 5] = torch.cos(theta), torch.sin(theta)
+    flipped = fg.clone()
+    flipped[..., 4], flipped[..., 5] = torch.cos(theta + math.pi), torch.sin(theta + math.pi)
+    a, b = m.fg_in_frame(fg), m.fg_in_frame(flipped)
+    assert torch.allclose(a, b, atol=1e-5)
+    rel = torch.atan2(a[..., 5], a[..., 4])
+    assert torch.allclose(rel - rel[..., :1], theta - theta[..., :1], atol=1e-5)
+    assert torch.allclose(rel.mean(), torch.tensor(0.0), atol=1e-2)
