@@ -21,6 +21,9 @@ from mimicam.core.runs import dataset_hash
 from mimicam.datasets.windows import load_episodes
 from mimicam.eval import runs as R
 from mimicam.eval.main import CONFIG_DIR, ORDER, run_eval
+from mimicam.eval.motion import KEYS as MOTION_KEYS
+from mimicam.eval.motion import eval_pairs
+from mimicam.eval.runs import eval_episodes
 
 REPO = Path(__file__).resolve().parents[2]
 EVAL_OVER = ["debug=default", "tasks.viewpoint.max_tuples_per_clip=40", "tasks.planner.mn=[[2,2],[4,3]]",
@@ -171,14 +174,29 @@ def _angle(a, b):
 
 
 def test_constant_motion_errors_match_the_dataset(eval_run, eval_datasets):
-    """Constant motion's ω and direction errors are mean ‖ω_{t+1} - ω_t‖ and the mean angle between
-    consecutive label directions at the snippet ends, computed here from the raw data."""
+    """Constant motion's ω, direction and scale errors are mean ‖ω_{t+1} - ω_t‖, the mean angle between
+    consecutive label directions and mean |s_{t+1} - s_t| over the evaluated pairs, and every pair is an
+    (a_t, a_{t+1}) of a snippet end of the raw data. A content snippet whose DTW match is the demo's last
+    snippet has no demo a_{t+1} and is left out, so which snippet ends are evaluated depends on the extractor:
+    the pairs are made again with the eval's own extractor and seed."""
     r = _load(eval_run[0], "motion")
-    now, nxt = _snippet_end_motions(eval_datasets)
+    now_raw, nxt_raw = _snippet_end_motions(eval_datasets)
+    raw = np.concatenate([now_raw, nxt_raw], axis=1)
+    eps, _ = eval_episodes(eval_datasets["main"], eval_datasets["repo_id"], MOTION_KEYS, "test")
+    per_seed = []
+    for used in r["checkpoints"]["proposed"]:
+        data = eval_pairs(used["style"], eps, 3, used["seed"])
+        now, nxt = data.tensors["motion"].double().numpy(), data.tensors["motion_next"].double().numpy()
+        pairs = np.concatenate([now, nxt], axis=1)
+        assert 0.7 * len(raw) <= len(pairs) <= 3 * len(raw)
+        assert (np.abs(pairs[:, None, :] - raw[None]).max(-1).min(1) < 1e-6).all()  # raw snippet-end pairs
+        per_seed.append([np.linalg.norm(nxt[:, :3] - now[:, :3], axis=1).mean(), _angle(now[:, 3:6], nxt[:, 3:6]).mean(),
+                         np.abs(nxt[:, 6] - now[:, 6]).mean()])
+    omega, direction, scale = np.mean(per_seed, axis=0)
     const = r["methods"]["constant"]["mean_std"]["all"]
-    assert const["omega"]["mean"] == pytest.approx(np.linalg.norm(nxt[:, :3] - now[:, :3], axis=1).mean(), rel=1e-5)
-    assert const["direction"]["mean"] == pytest.approx(_angle(now[:, 3:6], nxt[:, 3:6]).mean(), rel=1e-5)
-    assert const["scale"]["mean"] == pytest.approx(np.abs(nxt[:, 6] - now[:, 6]).mean(), rel=1e-5)
+    assert const["omega"]["mean"] == pytest.approx(omega, rel=1e-5)
+    assert const["direction"]["mean"] == pytest.approx(direction, rel=1e-5)
+    assert const["scale"]["mean"] == pytest.approx(scale, rel=1e-5)
 
 
 def test_learned_motion_errors_match_their_checkpoints(eval_run, eval_datasets, trained_root):
