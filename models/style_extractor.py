@@ -193,7 +193,8 @@ class StyleExtractor(nn.Module):
     def fg_in_frame(self, fg: Tensor) -> Tensor:
         """fg (..., 8, 6) in the frame the network reads: as given (``screen``), or (``snippet``) the box
         centre minus its first frame's and log w, log h over the first frame's, so neither where the operator
-        keeps the subject nor how large (distance, focal length) tells the style, only how it moves."""
+        keeps the subject nor how large (distance, focal length) tells the style, only how it moves; and
+        (``snippet_turn``) the orientation too as its turn from the snippet's mean direction."""
         if self.fg_frame == "screen":
             return fg
         eps = self.min_box
