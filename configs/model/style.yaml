@@ -20,6 +20,7 @@ fg_keep: null        # fg dims the network sees (null: all 6; 0-3 the box, 4-5 t
 framing_jitter: 0.0  # training only: the subject's screen position moves by up to this share of the frame (operators
                      # do not centre it as the renderer does). README: alone, 0.1 / 0.2 did not make FG transfer;
                      # 0.2 with fg_keep [0, 1, 2, 3] names 6 of 7 real dev clips in 3 seeds, at BG-only's 0.86 rendered
+                     # (measured in the screen frame; in the snippet frames its offset cancels, only the drift is seen)
 fg_frame: snippet_turn  # snippet_turn (default): per snippet, the box's moves from its first frame (position change,
                         # log size ratio) and the orientation's turn from the snippet's mean direction | snippet: the
                         # box so, the orientation as given | screen (thesis): both as given. README: real operators do

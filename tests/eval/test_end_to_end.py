@@ -188,7 +188,7 @@ def test_constant_motion_errors_match_the_dataset(eval_run, eval_datasets):
         data = eval_pairs(used["style"], eps, 3, used["seed"])
         now, nxt = data.tensors["motion"].double().numpy(), data.tensors["motion_next"].double().numpy()
         pairs = np.concatenate([now, nxt], axis=1)
-        assert 0.7 * len(raw) <= len(pairs) <= 3 * len(raw)
+        assert 0.7 * len(raw) <= len(pairs) <= 3 * len(raw)  # up to 3 demos a snippet; few left out
         assert (np.abs(pairs[:, None, :] - raw[None]).max(-1).min(1) < 1e-6).all()  # raw snippet-end pairs
         per_seed.append([np.linalg.norm(nxt[:, :3] - now[:, :3], axis=1).mean(), _angle(now[:, 3:6], nxt[:, 3:6]).mean(),
                          np.abs(nxt[:, 6] - now[:, 6]).mean()])
