@@ -29,14 +29,17 @@ from mimicam.models.style_extractor import FG_FRAMES, StyleExtractor
 DIMS = ["cx", "cy", "w", "h", "cos θ", "sin θ"]
 
 
-def frame_values(root: Path, repo_id: str, fg_frame: str) -> np.ndarray:
-    """Every frame of every snippet of every clip, in `fg_frame`: (N, 6)."""
+def fg_snippets(root: Path, repo_id: str) -> torch.Tensor:
+    """The fg snippets of every clip, stacked: (S, 8, 6)."""
     eps = load_episodes(root, repo_id, keys=["observation.fg", "observation.bg_motion"])
     if not eps:
         raise SystemExit(f"fg_frames: no episodes in {root} ({repo_id})")
-    model = StyleExtractor(fg_frame=fg_frame)
-    out = [model.fg_in_frame(torch.from_numpy(fg_bg_snippets(e)[0])).reshape(-1, 6).numpy() for e in eps]
-    return np.concatenate(out)
+    return torch.from_numpy(np.concatenate([fg_bg_snippets(e)[0] for e in eps]))
+
+
+def in_frame(snippets: torch.Tensor, fg_frame: str) -> np.ndarray:
+    """Every frame of every snippet in `fg_frame`: (N, 6)."""
+    return StyleExtractor(fg_frame=fg_frame).fg_in_frame(snippets).reshape(-1, 6).numpy()
 
 
 def main() -> None:
@@ -53,8 +56,9 @@ def main() -> None:
 
     fig, axes = plt.subplots(len(FG_FRAMES), 6, figsize=(18, 3 * len(FG_FRAMES)))
     print("fg_frame       " + " ".join(f"{d:>7s}" for d in DIMS) + "   (W1 / real spread)")
+    rendered, real_clips = fg_snippets(args.rendered, args.rendered_repo), fg_snippets(args.real, args.real_repo)
     for i, frame in enumerate(FG_FRAMES):
-        ren, real = frame_values(args.rendered, args.rendered_repo, frame), frame_values(args.real, args.real_repo, frame)
+        ren, real = in_frame(rendered, frame), in_frame(real_clips, frame)
         w = [wasserstein_distance(ren[:, j], real[:, j]) / max(real[:, j].std(), 1e-6) for j in range(6)]
         print(f"{frame:14s} " + " ".join(f"{x:7.2f}" for x in w))
         for j, ax in enumerate(axes[i]):

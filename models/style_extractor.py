@@ -93,11 +93,11 @@ class AttentionBranch(nn.Module):
 
     __constants__ = ["use_attention", "last", "norm"]  # the attention branch is compiled out when off
 
-    def __init__(self, in_dim: int, hidden: int, use_attention: bool, last: bool = False, norm: bool = False):
+    def __init__(self, in_dim: int, hidden: int, use_attention: bool, pooling: str = "attention"):
         super().__init__()
         self.use_attention = use_attention
-        self.norm = norm  # divide by Σβ instead of the snippet count: β can pick a few snippets
-        self.last = last  # the feature at the last real snippet instead of the β-weighted mean
+        self.norm = pooling == "attention_norm"  # divide by Σβ instead of the snippet count: β can pick a few snippets
+        self.last = pooling == "last"  # the feature at the last real snippet instead of the β-weighted mean
         self.feature = nn.LSTM(in_dim, hidden, batch_first=True)
         if use_attention:
             self.attention = nn.LSTM(in_dim, hidden, batch_first=True)
@@ -153,12 +153,10 @@ class StyleExtractor(nn.Module):
         self.lambda_fg, self.lambda_bg, self.recon_weight = lambda_fg, lambda_bg, recon_weight
         if use_fg:
             self.fg_snippet = SnippetAutoencoder(FG_DIM, fg_hidden)
-            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention, pooling == "last",
-                                            pooling == "attention_norm")
+            self.fg_video = AttentionBranch(fg_hidden, video_hidden, use_attention, pooling)
         if use_bg:
             self.bg_snippet = SnippetAutoencoder(BG_DIM, bg_hidden)
-            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling == "last",
-                                            pooling == "attention_norm")
+            self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling)
         self.classifier = nn.Linear(self.style_dim, n_styles)
         self.register_buffer("fg_mean", torch.zeros(FG_DIM))
         self.register_buffer("fg_std", torch.ones(FG_DIM))
