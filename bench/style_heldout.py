@@ -3,7 +3,9 @@ splits of a built dataset, the whole clip classified as `task=real` and `task=st
 stride 4, arg-max of the class probabilities), for any variant (also ones `task=style` does not look up
 by identity, or a checkpoint trained on another dataset than the one evaluated). Beside each, the
 majority class of the split and, from the second checkpoint on, the paired difference to the first with
-its 95 % bootstrap interval over clips and verdict (eval.metrics.bootstrap_compare).
+its 95 % bootstrap interval over clips and verdict (eval.metrics.bootstrap_compare). With
+`--min-confidence` (the real task's `min_confidence`), also the share of clips called uncertain: of the
+style clips (wrongly), and of the dataset's clips of no style (rightly: `dataset=synthetic_random`, style -1).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/style_heldout.py --root /tmp/h16/built_real_preset/lerobot \\
         --ckpt /tmp/h16/ckpt/synth_real/style/fg_bg_att/seed_0 [--ckpt ...] [--splits test val | all]
@@ -31,6 +33,8 @@ def main() -> None:
     ap.add_argument("--ckpt", nargs="+", required=True)
     ap.add_argument("--splits", nargs="+", default=["test", "val"], help="'all': every clip of the dataset at once")
     ap.add_argument("--json", default=None, help="write the per-clip calls here")
+    ap.add_argument("--min-confidence", type=float, default=None,
+                    help="also count the clips whose top probability is below this (task=real's uncertain)")
     args = ap.parse_args()
     import torch
 
@@ -60,6 +64,16 @@ def main() -> None:
                 line += f"; − the first {cmp['diff']:+.3f} [{cmp['ci'][0]:+.3f}, {cmp['ci'][1]:+.3f}] {cmp['verdict']}"
             else:
                 first[split] = ok
+            if args.min_confidence is not None:
+                thr = args.min_confidence
+                unsure = [r["confidence"] is None or r["confidence"] < thr for r in calls]
+                none = [e for e in eps if split in (e.split, "all") and (e.data["style"] < 0).all()]
+                none_unsure = [r["confidence"] is None or r["confidence"] < thr for r in classify(model, none, thr)]
+                res[split] |= {"uncertain": float(sum(unsure) / max(len(chosen), 1)),
+                               "right_and_sure": int(sum(o and not u for o, u in zip(right, unsure))),
+                               "no_style": {"n": len(none), "uncertain": int(sum(none_unsure))}}
+                line += (f"; below {thr}: {sum(unsure)} of the style clips ({sum(o and not u for o, u in zip(right, unsure))}"
+                         f" right and sure), {sum(none_unsure)}/{len(none)} of the clips of no style")
             print(f"{line}; wrong: {wrong}")
         out[c] = res
     if args.json:

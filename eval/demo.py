@@ -144,10 +144,13 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     pose = f"dataset.stages.camera.pose_source={d.pose_source}"
     # the builder samples every clip at the dataset rate: frames in between would be rendered for nothing
     fps = [f"dataset.fps={float(d.synth_fps):g}"] if d.get("synth_fps") else []
+    world = str(d.get("dataset") or "synthetic")  # the rendered world of the training clips (configs/dataset)
     steps: list[tuple[str, list[str]]] = [
-        ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + fps + size + seed + hyd("synth")),
-        ("synth_random", [_bin("mimicam-synth"), "dataset=synthetic_random", f"out_dir={synth_rand}",
-                          f"size.n_clips={int(d.random_clips)}"] + fps + no_n + seed + hyd("synth_random")),
+        ("synth", [_bin("mimicam-synth"), f"dataset={world}", f"out_dir={synth}"] + fps + size + seed + hyd("synth")),
+        # the viewpoint baseline's random camera in the same world (dataset=synthetic_random in the default one)
+        ("synth_random", [_bin("mimicam-synth"), f"dataset={world}", "dataset.camera=random", "dataset.mixed_fraction=0",
+                          f"out_dir={synth_rand}", f"size.n_clips={int(d.random_clips)}"] + fps + no_n + seed
+         + hyd("synth_random")),
         ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}", pose]
          + list(d.build_overrides) + size + seed + hyd("build")),
         ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}", pose]

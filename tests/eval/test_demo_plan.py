@@ -85,6 +85,9 @@ def test_step_dependencies_follow_the_paths(tmp_path):
     steps = _steps(tmp_path, [])
     deps = step_dependencies(steps)
     assert deps["build"] == {"synth"} and deps["build_random"] == {"synth_random"}
+    argv = dict(steps)  # training and random-camera clips in the demo's world, the random camera in it too
+    assert "dataset=synthetic_real" in argv["synth"] and "dataset=synthetic_real" in argv["synth_random"]
+    assert "dataset.camera=random" in argv["synth_random"] and not any(a.startswith("dataset=") for a in argv["synth_sfm"])
     assert deps["train_style"] == {"build"}
     assert deps["train_motion"] == {"build", "train_style"}
     assert deps["export_motion"] == {"train_motion"}
