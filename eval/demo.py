@@ -144,18 +144,29 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     pose = f"dataset.stages.camera.pose_source={d.pose_source}"
     # the builder samples every clip at the dataset rate: frames in between would be rendered for nothing
     fps = [f"dataset.fps={float(d.synth_fps):g}"] if d.get("synth_fps") else []
-    world = str(d.get("dataset") or "synthetic")  # the rendered world of the training clips (configs/dataset)
     steps: list[tuple[str, list[str]]] = [
-        ("synth", [_bin("mimicam-synth"), f"dataset={world}", f"out_dir={synth}"] + fps + size + seed + hyd("synth")),
-        # the viewpoint baseline's random camera in the same world (dataset=synthetic_random in the default one)
-        ("synth_random", [_bin("mimicam-synth"), f"dataset={world}", "dataset.camera=random", "dataset.mixed_fraction=0",
-                          f"out_dir={synth_rand}", f"size.n_clips={int(d.random_clips)}"] + fps + no_n + seed
-         + hyd("synth_random")),
+        ("synth", [_bin("mimicam-synth"), f"out_dir={synth}"] + fps + size + seed + hyd("synth")),
+        ("synth_random", [_bin("mimicam-synth"), "dataset=synthetic_random", f"out_dir={synth_rand}",
+                          f"size.n_clips={int(d.random_clips)}"] + fps + no_n + seed + hyd("synth_random")),
         ("build", [_bin("mimicam-build"), f"paths.synthetic={synth}", f"build_root={built}", pose]
          + list(d.build_overrides) + size + seed + hyd("build")),
         ("build_random", [_bin("mimicam-build"), f"paths.synthetic={synth_rand}", f"build_root={built_rand}", pose]
          + list(d.build_overrides) + size + seed + hyd("build_random")),
     ]
+    # the style extractor's own clips, in another rendered world (demo.style_dataset), so that it transfers to
+    # real footage; every style run trains on them (the ablations keep equal data), the other stages on the
+    # clips of the world the flight flies in
+    style_lerobot = lerobot
+    if d.get("style_dataset"):
+        synth_style, built_style = data / "synthetic_style", data / "built_style"
+        style_lerobot = built_style / "lerobot"
+        steps += [
+            ("synth_style", [_bin("mimicam-synth"), f"dataset={d.style_dataset}", f"out_dir={synth_style}"] + fps + size
+             + seed + hyd("synth_style")),
+            ("build_style", [_bin("mimicam-build"), f"paths.synthetic={synth_style}", f"build_root={built_style}", pose]
+             + list(d.build_overrides) + size + seed + hyd("build_style")),
+        ]
+    data_of = lambda recipe: style_lerobot if recipe == "style" else lerobot  # noqa: E731
     if d.sfm_check.clips:
         # Structure from motion on clips of every style: the label-accuracy report (SfM vs GT labels)
         sfm_size = [f"size.n_clips={int(d.sfm_check.clips)}", f"size.clip_seconds={float(d.sfm_check.seconds)}"]
@@ -176,8 +187,8 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     repo_id = str(ecfg.dataset.repo_id)
     # the pipeline's models (sizes of demo.train), then every other run the evaluation needs (demo.train_extra)
     for name, spec in main.items():
-        steps.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + list(d.train[spec.recipe]) + hyd(name),
-                                        None)))
+        steps.append((name, _train_step(spec, ckpts, data_of(spec.recipe), repo_id,
+                                        size + list(d.train[spec.recipe]) + hyd(name), None)))
     taken = {spec.ckpt_dir for spec in main.values()}
     threads = ecfg.get("torch_threads")
     extras = []  # after the DAgger chain in plan order: side by side, the chain's steps start first
@@ -186,7 +197,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
             continue
         name = "train_" + spec.ckpt_dir.replace("/", "_")
         extra = list(d.train_extra.get(spec.recipe) or [])
-        extras.append((name, _train_step(spec, ckpts, lerobot, repo_id, size + extra + hyd(name), threads)))
+        extras.append((name, _train_step(spec, ckpts, data_of(spec.recipe), repo_id, size + extra + hyd(name), threads)))
     jobs = demo_jobs(d)
     for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
@@ -234,7 +245,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         root, cap = ckpts / "curves" / f"n{n}", [f"recipe.data.max_train_clips={n}"]
         for recipe, key in (("style", "train_style"), ("motion", "train_motion")):
             name = f"train_curve_{recipe}_n{n}"
-            extras.append((name, _train_step(main[key], root, lerobot, repo_id,
+            extras.append((name, _train_step(main[key], root, data_of(recipe), repo_id,
                                              size + list(d.train[recipe]) + cap + hyd(name), None,
                                              style_ckpt=style_dir if recipe == "motion" else None)))
     steps += extras

@@ -18,10 +18,11 @@ demo:
   # clips rendered at the dataset rate (the builder samples them at it; null: size.render_fps, 2.2x the
   # synth time for the same built dataset)
   synth_fps: ${size.dataset_fps}
-  # the rendered world of the training (and random-camera) clips: synthetic_real covers real aerial footage
-  # (issue 16: farther, higher, other lenses, faster subjects, water, other people, compression); the SfM check
-  # and the flight scenes stay in the default world (configs/dataset/synthetic.yaml)
-  dataset: synthetic_real
+  # the rendered world of the style extractor's training clips (every style run; null: the demo's own clips):
+  # synthetic_real covers real aerial footage (issue 16: farther, higher, other lenses, faster subjects, water,
+  # other people, compression). The other stages train on the default world's clips, where the flight flies
+  # (README: trained on synthetic_real too, the flight's path error rose beyond its interval)
+  style_dataset: synthetic_real
   random_clips: 12
   # Training labels from GT poses keeps the demo short; the SfM path runs on `sfm_check` clips (one
   # per style) and its label-accuracy report lands in <data_dir>/built_sfm/label_accuracy.md.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -85,10 +86,17 @@ def test_step_dependencies_follow_the_paths(tmp_path):
     steps = _steps(tmp_path, [])
     deps = step_dependencies(steps)
     assert deps["build"] == {"synth"} and deps["build_random"] == {"synth_random"}
-    argv = dict(steps)  # training and random-camera clips in the demo's world, the random camera in it too
-    assert "dataset=synthetic_real" in argv["synth"] and "dataset=synthetic_real" in argv["synth_random"]
-    assert "dataset.camera=random" in argv["synth_random"] and not any(a.startswith("dataset=") for a in argv["synth_sfm"])
-    assert deps["train_style"] == {"build"}
+    # every style run trains on the style world's clips (demo.style_dataset), every other run on the demo's own
+    argv = dict(steps)
+    assert "dataset=synthetic_real" in argv["synth_style"] and deps["build_style"] == {"synth_style"}
+    assert not any(a.startswith("dataset=") for a in argv["synth"] + argv["synth_sfm"])
+    style_root = "dataset.root=" + str(Path("data/demo/built_style/lerobot"))
+    for name, a in steps:
+        if name.startswith("train_"):
+            is_style = "recipe=style" in a or "experiment=train_heldout_style" in a
+            assert (style_root in a) == is_style, name
+            assert is_style or "build_style" not in deps[name], name
+    assert deps["train_style"] == {"build_style"}
     assert deps["train_motion"] == {"build", "train_style"}
     assert deps["export_motion"] == {"train_motion"}
     held = [n for n, _ in steps if n.startswith("train_heldout_orbiting_motion")]
