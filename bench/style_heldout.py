@@ -69,11 +69,11 @@ def main() -> None:
                 unsure = [r["confidence"] is None or r["confidence"] < thr for r in calls]
                 none = [e for e in eps if split in (e.split, "all") and (e.data["style"] < 0).all()]
                 none_unsure = [r["confidence"] is None or r["confidence"] < thr for r in classify(model, none, thr)]
-                res[split] |= {"uncertain": float(sum(unsure) / max(len(chosen), 1)),
-                               "right_and_sure": int(sum(o and not u for o, u in zip(right, unsure))),
+                sure_right = int(sum(o and not u for o, u in zip(right, unsure)))
+                res[split] |= {"uncertain": float(sum(unsure) / max(len(chosen), 1)), "right_and_sure": sure_right,
                                "no_style": {"n": len(none), "uncertain": int(sum(none_unsure))}}
-                line += (f"; below {thr}: {sum(unsure)} of the style clips ({sum(o and not u for o, u in zip(right, unsure))}"
-                         f" right and sure), {sum(none_unsure)}/{len(none)} of the clips of no style")
+                line += (f"; below {thr}: {sum(unsure)} of the style clips ({sure_right} right and sure), "
+                         f"{sum(none_unsure)}/{len(none)} of the clips of no style")
             print(f"{line}; wrong: {wrong}")
         out[c] = res
     if args.json:

@@ -1,8 +1,9 @@
-"""Issue 16's bar, measured by the commands a user runs (slow, about 25 min on 2 cores): the style
-extractor of the default config, trained only on rendered clips, names the dev clips of
+"""Issue 16's bar, measured by the commands a user runs (slow: 21 min on 2 cores): the style extractor
+of the default config, trained only on rendered clips of the default world, names the dev clips of
 ../shared/data/real and keeps its accuracy on unseen rendered clips. The sets and sizes are the
 README's (200 clips of seed 5, 148 of them for training, 30 epochs; 110 unseen single-style clips of
-seed 7; the dev clips built with the default yolo backend)."""
+seed 7; the dev clips built with the default yolo backend). Trained on the wider world
+(`dataset=synthetic_real`, as `make demo`'s style runs are) it names 6 of 7 at 0.89 rendered (README)."""
 
 import json
 import os
