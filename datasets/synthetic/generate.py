@@ -589,7 +589,9 @@ def _worker(spec_dict, clip, out_dir):
 def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0, workers: int | None = None,
                      progress: bool = True) -> Path:
     """Generate all planned clips (skipping finished ones) with `workers` processes and a tqdm bar,
-    then write `manifest.json`. Returns the dataset folder."""
+    then write `manifest.json`. A clip whose camera path cannot be drawn (`TrajectoryError`, e.g. no try
+    keeps the subject at the preset's smallest screen height) is reported, left out and listed under
+    `failed`; every clip failing is an error. Returns the dataset folder."""
     from tqdm import tqdm
 
     out = Path(out_dir)
@@ -601,21 +603,33 @@ def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0,
     todo = [c for c in plan if not clip_complete(out / "clips" / c["clip_id"], c["seed"])]
     workers = spec.workers if workers is None else workers
     bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="synthetic clips", disable=not progress)
+    failed: dict[str, str] = {}
     if workers <= 1 or len(todo) <= 1:
         for c in todo:
-            generate_clip(spec, c, out)
+            try:
+                generate_clip(spec, c, out)
+            except TrajectoryError as e:
+                failed[c["clip_id"]] = str(e)
             bar.update(1)
     else:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-            futs = [ex.submit(_worker, spec.to_dict(), c, str(out)) for c in todo]
+            futs = {ex.submit(_worker, spec.to_dict(), c, str(out)): c["clip_id"] for c in todo}
             for f in as_completed(futs):
-                f.result()
+                try:
+                    f.result()
+                except TrajectoryError as e:
+                    failed[futs[f]] = str(e)
                 bar.update(1)
     bar.close()
-    manifest = {"clips": [], "config": {**spec.to_dict(), "seed": seed}, "version": VERSION}
-    for c in plan:
+    if failed and len(failed) == len(plan):
+        raise TrajectoryError(f"no clip of {out} could be drawn (first: {next(iter(failed.values()))})")
+    for clip_id, why in sorted(failed.items()):
+        warnings.warn(f"clip {clip_id} left out of {out}: {why}", stacklevel=2)
+    manifest = {"clips": [], "config": {**spec.to_dict(), "seed": seed}, "version": VERSION,
+                "failed": [{"clip_id": k, "error": v} for k, v in sorted(failed.items())]}
+    for c in [c for c in plan if c["clip_id"] not in failed]:
         meta = json.loads((out / "clips" / c["clip_id"] / "meta.json").read_text())
         manifest["clips"].append({"clip_id": c["clip_id"], "styles": meta["styles"], "n_frames": meta["n_frames"],
                                   "fps": meta["fps"], "seed": c["seed"]})

@@ -145,3 +145,29 @@ def test_parallel_workers_match_sequential(tmp_path, tiny_spec):
         a = (tmp_path / "seq" / "clips" / c["clip_id"] / "gt.npz").read_bytes()
         b = (tmp_path / "par" / "clips" / c["clip_id"] / "gt.npz").read_bytes()
         assert a == b
+
+
+def test_a_clip_that_cannot_be_drawn_is_reported_and_left_out(tmp_path, tiny_spec, monkeypatch):
+    """One clip whose camera path cannot be drawn does not stop the dataset: it is warned about, left out
+    of the manifest's clips and listed under `failed`; when no clip can be drawn, that is an error."""
+    from mimicam.datasets.synthetic import generate as G
+    from mimicam.datasets.synthetic.errors import TrajectoryError
+
+    real = G.generate_clip
+
+    def flaky(spec, clip, out_dir):
+        if clip["clip_id"] == "clip_0001":
+            raise TrajectoryError(f"clip {clip['clip_id']}: subject below 3% of the frame height")
+        return real(spec, clip, out_dir)
+
+    monkeypatch.setattr(G, "generate_clip", flaky)
+    with pytest.warns(UserWarning, match="clip clip_0001 left out of .*: clip clip_0001: subject below 3%"):
+        tiny_spec(n_clips=3).generate(tmp_path / "a", seed=5, progress=False)
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert [c["clip_id"] for c in manifest["clips"]] == ["clip_0000", "clip_0002"]
+    assert manifest["failed"] == [{"clip_id": "clip_0001", "error": "clip clip_0001: subject below 3% of the frame height"}]
+    assert not (tmp_path / "a" / "clips" / "clip_0001").exists()
+    monkeypatch.setattr(G, "generate_clip", real)
+    impossible = tiny_spec(n_clips=2, framing={"screen_height": [0.1, 0.1], "min_screen_height": 0.95})
+    with pytest.raises(TrajectoryError, match="no clip of .* could be drawn"):
+        impossible.generate(tmp_path / "b", seed=5, progress=False)
