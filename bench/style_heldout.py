@@ -23,7 +23,7 @@ from mimicam.core import checkpoint as ck
 from mimicam.datasets import windows as W
 from mimicam.datasets.geometry import STYLE_NAMES
 from mimicam.eval import metrics as M
-from mimicam.eval.real import classify
+from mimicam.eval.real import UNCERTAIN, classify
 
 
 def main() -> None:
@@ -47,7 +47,8 @@ def main() -> None:
         res = {}
         for split in args.splits:
             chosen = [e for e in eps if split in (e.split, "all") and e.single_style is not None]
-            calls = classify(model, chosen, 0.0)
+            # the real task's call (eval.real.call_of): uncertain below the threshold; "top" is the arg-max either way
+            calls = classify(model, chosen, args.min_confidence or 0.0)
             right = [STYLE_NAMES[e.single_style] == r["top"] for e, r in zip(chosen, calls)]
             wrong = [(e.clip_id, STYLE_NAMES[e.single_style], r["top"]) for e, r, ok in zip(chosen, calls, right)
                      if not ok]
@@ -66,9 +67,9 @@ def main() -> None:
                 first[split] = ok
             if args.min_confidence is not None:
                 thr = args.min_confidence
-                unsure = [r["confidence"] is None or r["confidence"] < thr for r in calls]
+                unsure = [r["call"] == UNCERTAIN for r in calls]
                 none = [e for e in eps if split in (e.split, "all") and (e.data["style"] < 0).all()]
-                none_unsure = [r["confidence"] is None or r["confidence"] < thr for r in classify(model, none, thr)]
+                none_unsure = [r["call"] == UNCERTAIN for r in classify(model, none, thr)]
                 sure_right = int(sum(o and not u for o, u in zip(right, unsure)))
                 res[split] |= {"uncertain": float(sum(unsure) / max(len(chosen), 1)), "right_and_sure": sure_right,
                                "no_style": {"n": len(none), "uncertain": int(sum(none_unsure))}}
