@@ -11,12 +11,17 @@ recipe:
     flip: true
     crops_per_clip: 4
     min_snippets: 4
-    mixed_segments: false   # the mixed training clips' labelled segments (>= 2 snippets) as samples too
+    mixed_segments: true    # the mixed training clips' labelled segments (>= 2 snippets) as samples too. README
+                            # (session 33): 24 held-out mixed clips, frame accuracy +0.07 beyond noise at equal steps
     seed: ${seed}
     max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
                             # learning curve against the number of clips, mimicam-eval task=curves)
 train:
   optimizer:
     lr: 1.0e-3
+  epochs: ${size.epochs}    # as the loop's default, named here so that the schedule ends with the run
+  scheduler:                # cosine decay to 0 over the run (README, session 33: the last checkpoint of 3 seeds
+    _target_: torch.optim.lr_scheduler.CosineAnnealingLR   # spreads 0.004 instead of 0.007 on 110 unseen clips)
+    T_max: ${train.epochs}
   monitor: val/accuracy
   monitor_mode: max
