@@ -1,4 +1,5 @@
-"""Issue 16's bar, measured by the commands a user runs (slow: 21 min on 2 cores): the style extractor
+"""Issue 16's bar, measured by the commands a user runs (slow: 21 min on 2 cores before the session-33
+style recipe, whose mixed-clip segments add a third of the training steps): the style extractor
 of the default config, trained only on rendered clips of the default world, names the dev clips of
 ../shared/data/real and keeps its accuracy on unseen rendered clips. The sets and sizes are the
 README's (200 clips of seed 5, 148 of them for training, 30 epochs; 110 unseen single-style clips of
@@ -37,8 +38,9 @@ def _rendered(tmp: Path, name: str, n: int, seed: int, *extra: str, test: bool =
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 16 not met (README): the `other` clip is called follow at >= 0.99, and "
-                          "seed 0 is at 0.936 rendered (6 seeds: 0.944 +- 0.012)", raises=AssertionError, strict=True)
+@pytest.mark.xfail(reason="issue 16 not met (README): the `other` clip is called follow at >= 0.99. With the "
+                          "session-33 style recipe, seed 0 trained by the same commands outside this test: 6 of 7, "
+                          "bike1 both, 0.955 rendered (before: 7 of 7, 0.936)", raises=AssertionError, strict=True)
 def test_rendered_training_names_the_real_dev_clips(tmp_path):
     if not (REAL / "styles.csv").is_file():
         pytest.skip(f"the real dev clips are not at {REAL}")
