@@ -38,11 +38,11 @@ from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 SEGMENTATION = Path(__file__).resolve().parents[1] / "configs" / "eval" / "style.yaml"
 
 
-def score(model, eps, parts, seg_cfg) -> dict:
+def score(model, eps, parts, seg_cfg, root: str) -> dict:
     """Per mixed clip: frame accuracy, boundary error; segments right; per true segment: named right."""
     seg = evaluate_segmentation(model, eps, **seg_cfg)
     if not seg["n_clips"]:
-        raise SystemExit("no mixed clips to segment")
+        raise SystemExit(f"{root}: no mixed clip to segment (labelled with >= 2 styles, >= 8 frames)")
     calls = classify(model, parts, 0.0)
     return {"clip_ids": [c["clip_id"] for c in seg["per_clip"]],
             "frame_accuracy": [c["frame_accuracy"] for c in seg["per_clip"]],
@@ -68,7 +68,7 @@ def main() -> None:
     part_clip = [p.clip_id.split("#")[0] for p in parts]
     out, first = {}, None
     for group in args.ckpt:
-        members = [score(ck.load_model(c), eps, parts, seg_cfg) for c in group.split(",")]
+        members = [score(ck.load_model(c), eps, parts, seg_cfg, args.root) for c in group.split(",")]
         cur = {k: np.mean([m[k] for m in members], axis=0) for k in ("frame_accuracy", "boundary_error", "parts")}
         clip_ids = members[0]["clip_ids"]
 
