@@ -16,11 +16,7 @@ demo:
   # clips rendered at the dataset rate (the builder samples them at it; null: size.render_fps, 2.2x the
   # synth time for the same built dataset)
   synth_fps: ${size.dataset_fps}
-  # the rendered world of the style extractor's training clips (every style run; null: the demo's own clips):
-  # synthetic_real covers real aerial footage (issue 16: farther, higher, other lenses, faster subjects, water,
-  # other people, compression). The other stages train on the default world's clips, where the flight flies
-  # (README: trained on synthetic_real too, the flight's path error rose beyond its interval)
-  style_dataset: synthetic_real
+  style_dataset: synthetic_real   # the style runs' rendered world, as configs/demo/default.yaml says why
   random_clips: 50
   pose_source: sfm          # SfM labels for every clip
   sfm_check:
