@@ -32,7 +32,12 @@ synthetic clips the trend is what lets a learned predictor beat constant motion 
 ``context_dropout`` (default 0.5) drops units of C_t while training: with a few dozen training clips
 the context otherwise memorises per-clip scale changes. ``history_noise`` / ``history_dropout``
 (default 0, training only; issue #17) perturb the content's motion history so that it gives the answer
-away less: measured in closed loop on the demo's data they were not separable from 0 (README). Normalisation buffers ``motion_mean`` /
+away less: measured in closed loop on the demo's data they were not separable from 0 (README).
+``demo_motion`` (default off; issue #17, an addition): the action network also reads the gap a^s_t - a_t
+between the DTW-matched style snippet's current motion and the content's (in motion_std units), as
+Duan et al.'s one-shot imitation reads the demo's actions; onboard a^s_t is the demo's motion label at the
+same progress. With the true history a one-step loss can ignore it; where the history is dropped to rest
+or the style changes (mixed content) it is what tells the next motion. Normalisation buffers ``motion_mean`` /
 ``motion_std`` / ``delta_std`` (7,) from the training split.
 
 Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 128), ``motion_prev``,
@@ -44,6 +49,7 @@ Batch (§4): ``style_feature`` (B, 160), ``fg_embed`` (B, 64), ``bg_embed`` (B, 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import Optional
 
 import torch
 import torch.nn.functional as F
@@ -81,7 +87,7 @@ def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float =
 class MotionPredictor(nn.Module):
     """f_θ(a_t, v, o_t) -> a_{t+1}: context network (128, 64) + action network (32, 7)."""
 
-    __constants__ = ["residual", "motion_history"]
+    __constants__ = ["residual", "motion_history", "demo_motion"]
     temporal_context = _context_offsets()
     #: windows: a content episode and a style episode of the same style, cut into the style extractor's
     #: snippets; each content snippet takes the style snippet it meets first on the DTW path
@@ -92,7 +98,7 @@ class MotionPredictor(nn.Module):
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
                  residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
-                 history_noise: float = 0.0, history_dropout: float = 0.0):
+                 history_noise: float = 0.0, history_dropout: float = 0.0, demo_motion: bool = False):
         super().__init__()
         if motion_history not in (1, 2):
             raise ValueError(f"MotionPredictor: motion_history must be 1 (a_t) or 2 (a_t and a_t - a_t-1), "
@@ -104,6 +110,7 @@ class MotionPredictor(nn.Module):
         self.loss_kind, self.style_weight, self.style_context = loss, style_weight, style_context
         self.dir_weight, self.residual, self.motion_history = dir_weight, residual, int(motion_history)
         self.history_noise, self.history_dropout = float(history_noise), float(history_dropout)
+        self.demo_motion = bool(demo_motion)
         layers: list[nn.Module] = []
         width = style_dim + fg_dim + bg_dim
         for size in context_sizes:
@@ -111,7 +118,8 @@ class MotionPredictor(nn.Module):
             width = size
         self.context_net = nn.Sequential(*layers)
         self.context_dropout = nn.Dropout(float(context_dropout))
-        self.action_net = nn.Sequential(nn.Linear(width + MOTION_DIM * self.motion_history, action_hidden), nn.ReLU(),
+        n_motion = MOTION_DIM * (self.motion_history + int(self.demo_motion))
+        self.action_net = nn.Sequential(nn.Linear(width + n_motion, action_hidden), nn.ReLU(),
                                         nn.Linear(action_hidden, MOTION_DIM))
         if residual:  # start (almost) as the constant-motion baseline; not exactly 0, so gradients flow
             nn.init.normal_(self.action_net[-1].weight, std=1e-2)
@@ -149,12 +157,17 @@ class MotionPredictor(nn.Module):
         return self.context_net(torch.cat([style_feature, fg_embed, bg_embed], dim=1))
 
     @torch.jit.export
-    def act(self, context: Tensor, motion: Tensor, motion_prev: Tensor) -> Tensor:
-        """Next motion (B, 7) from C_t (B, 64), the current motion a_t (B, 7) and the previous one
-        a_{t-1} (B, 7; unused when motion_history=1)."""
+    def act(self, context: Tensor, motion: Tensor, motion_prev: Tensor,
+            demo_motion: Optional[Tensor] = None) -> Tensor:
+        """Next motion (B, 7) from C_t (B, 64), the current motion a_t (B, 7), the previous one
+        a_{t-1} (B, 7; unused when motion_history=1) and, with ``demo_motion``, the demo's motion a^s_t
+        (B, 7) where it matches the content (None: no gap to it)."""
         parts = [self.context_dropout(context), (motion - self.motion_mean) / self.motion_std]
         if self.motion_history == 2:
             parts.append((motion - motion_prev) / self.delta_std)
+        if self.demo_motion:
+            gap = torch.zeros_like(motion) if demo_motion is None else demo_motion - motion
+            parts.append(gap / self.motion_std)
         raw = self.action_net(torch.cat(parts, dim=1))  # (B, 7)
         if self.residual:
             omega = motion[:, :3] + raw[:, :3] * self.delta_std[:3]
@@ -167,14 +180,15 @@ class MotionPredictor(nn.Module):
         return torch.cat([omega, F.normalize(direction, dim=1, eps=1e-6), scale], dim=1)
 
     def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor,
-                motion_prev: Tensor) -> Tensor:
-        """v (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion a_t (B, 7), motion_prev a_{t-1} (B, 7)
-        -> next motion a_{t+1} (B, 7)."""
-        return self.act(self.context(style_feature, fg_embed, bg_embed), motion, motion_prev)
+                motion_prev: Tensor, demo_motion: Optional[Tensor] = None) -> Tensor:
+        """v (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion a_t (B, 7), motion_prev a_{t-1} (B, 7),
+        demo_motion a^s_t (B, 7, optional: read only with ``demo_motion=True``) -> next motion a_{t+1} (B, 7)."""
+        return self.act(self.context(style_feature, fg_embed, bg_embed), motion, motion_prev, demo_motion)
 
     # -- training / eval -------------------------------------------------------------------------
-    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        return batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"], batch["motion_prev"]
+    def forward_inputs(self, batch: dict[str, Tensor]) -> tuple[Tensor, ...]:
+        ins = (batch["style_feature"], batch["fg_embed"], batch["bg_embed"], batch["motion"], batch["motion_prev"])
+        return ins + (batch["style_motion"],) if self.demo_motion else ins
 
     def perturb_history(self, motion: Tensor, motion_prev: Tensor) -> tuple[Tensor, Tensor]:
         """Training only: the content's motion history made less of a give-away. ``history_noise`` (in
@@ -200,14 +214,15 @@ class MotionPredictor(nn.Module):
         motion, motion_prev = batch["motion"], batch["motion_prev"]
         if self.training:
             motion, motion_prev = self.perturb_history(motion, motion_prev)
-        pred = self.act(ctx, motion, motion_prev)
+        demo = batch["style_motion"] if self.demo_motion else None
+        pred = self.act(ctx, motion, motion_prev, demo)
         loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
         loss = loss_c
         metrics["loss_content"] = loss_c.detach()
         if self.loss_kind == "proposed" and self.style_weight > 0:
             if self.style_context == "style":
                 ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
-            pred_s = self.act(ctx, batch["style_motion"], batch["style_motion_prev"])
+            pred_s = self.act(ctx, batch["style_motion"], batch["style_motion_prev"], demo)
             loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self.motion_std, self.dir_weight)
             loss = loss_c + self.style_weight * loss_s
             metrics["loss_style"] = loss_s.detach()
@@ -224,6 +239,7 @@ class ConstantMotionBaseline(nn.Module):
 
     temporal_context = _context_offsets()
     window_spec = MotionPredictor.window_spec
+    demo_motion = False  # reads no demo motion (forward_inputs: the five of the thesis' predictor)
 
     def __init__(self):
         super().__init__()
@@ -239,7 +255,7 @@ class ConstantMotionBaseline(nn.Module):
         set_buffers(self, stats, self.normalization_keys())
 
     def forward(self, style_feature: Tensor, fg_embed: Tensor, bg_embed: Tensor, motion: Tensor,
-                motion_prev: Tensor) -> Tensor:
+                motion_prev: Tensor, demo_motion: Optional[Tensor] = None) -> Tensor:
         return motion.clone()
 
     forward_inputs = MotionPredictor.forward_inputs

@@ -82,12 +82,14 @@ class LearnedPolicy:
     """OneShotPolicy with the demo's style feature; for mixed demos the feature of the demo segment
     at the same relative progress (segments from `segments` = [(start, end)] in demo sampled frames).
     Each step also hands the policy the demo's subject box at that progress (`set_framing`: the gimbal's
-    target when onboard.gimbal_target="demo")."""
+    target when onboard.gimbal_target="demo") and its motion label (`set_demo_motion`: read by a
+    predictor trained with `model.demo_motion`, whose matched demo snippet the progress stands for)."""
 
     def __init__(self, policy: OneShotPolicy, fg: np.ndarray, bg: np.ndarray,
-                 segments: list[tuple[int, int]] | None = None):
+                 segments: list[tuple[int, int]] | None = None, motion: np.ndarray | None = None):
         self.policy = policy
         self.fg, self.bg = fg, bg  # (D, 6), (D, 128) demo features per sampled frame
+        self.motion = motion  # (D, 7) the demo's motion labels per sampled frame (None: not handed over)
         D = len(fg)
         self.segments = segments or [(0, D)]
         self.features = [policy.set_demo(*demo_snippets(fg[a:b], bg[a:b])) for a, b in self.segments]
@@ -98,6 +100,8 @@ class LearnedPolicy:
         D = len(self.fg)
         i = min(int(u * D), D - 1)
         self.policy.set_framing(self.fg[i, :4])
+        if self.motion is not None:
+            self.policy.set_demo_motion(self.motion[min(i, len(self.motion) - 1)])
         k = next((j for j, (a, b) in enumerate(self.segments) if a <= i < b), len(self.segments) - 1)
         if k != self._current:
             import torch
@@ -149,7 +153,8 @@ def make_policy(name: str, scene: Scene, demo_rec: FlightRecord, models: dict, d
                         planner=planner, **onboard)
     fg = np.asarray(demo_rec.fg, np.float32)  # (D, 6)
     bg = np.asarray(demo_rec.bg_motion, np.float32).reshape(len(fg), 128)
-    return LearnedPolicy(pol, fg, bg, demo_segments)
+    labels = expert_labels(demo_rec, round(dt * scene.fps), scene.fps, scene.size[1])  # (D, 7) the demo's motion
+    return LearnedPolicy(pol, fg, bg, demo_segments, labels)
 
 
 def fly(scene: Scene, policy=None, stride: int = 3, perception: dict | None = None, keep_frames: bool = True,

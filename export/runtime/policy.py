@@ -16,7 +16,9 @@ Forward signatures assumed (docs/interface.md §4, models/style_extractor.py, mo
   extractor.embed_snippets(fg (B, S, 8, 6), bg (B, S, 8, 128)) -> (fg_embed (B, S, 64), bg_embed (B, S, 128))
   extractor.style_feature(fg (B, S, 8, 6), bg (B, S, 8, 128), mask (B, S) bool) -> (B, 160)
   predictor(style_feature (B, 160), fg_embed (B, 64), bg_embed (B, 128), motion a_t (B, 7),
-            motion_prev a_{t-1} (B, 7)) -> a_{t+1} (B, 7)
+            motion_prev a_{t-1} (B, 7)[, demo_motion a^s_t (B, 7)]) -> a_{t+1} (B, 7)
+  (a predictor exported with the optional demo_motion argument is handed the demo's motion at the same
+  progress, `set_demo_motion`; one exported without it never is)
 """
 
 from __future__ import annotations
@@ -111,6 +113,11 @@ def lift_over_sphere(end: np.ndarray, subject: np.ndarray | None, radius: float)
 MOTION_FEEDBACK = ("flown", "predicted")
 
 
+#: the on-screen size s the step's camera-motion estimation aims at: the predictor's ("predicted", the
+#: thesis) or the demo's at the same progress ("demo", `set_framing`'s box height; 0 where the demo does
+#: not see its subject, so the drone coasts): size feedback, as gimbal_target="demo" is for the position
+SIZE_TARGETS = ("predicted", "demo")
+
 #: where the PD gimbal keeps the subject: where the previous step's predicted orientation was to put it
 #: ("predicted", the thesis' loop: it corrects only the chain's errors) or where the demo has it at the
 #: same progress ("demo", `set_framing`; framing feedback: a predictor that under-turns is pulled round)
@@ -125,7 +132,8 @@ class OneShotPolicy:
                  gimbal: PDGimbal | None = None, kalman: ConstantVelocityKalman | None = None,
                  num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
                  motion_feedback: str = "flown", radial_gain: float = 0.0,
-                 speed_weight: float = 0.0, gimbal_target: str = "predicted"):
+                 speed_weight: float = 0.0, gimbal_target: str = "predicted",
+                 size_target: str = "predicted"):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -152,7 +160,14 @@ class OneShotPolicy:
         if gimbal_target not in GIMBAL_TARGETS:
             raise ValueError(f"OneShotPolicy: gimbal_target must be one of {GIMBAL_TARGETS}, got {gimbal_target!r}")
         self.gimbal_target = gimbal_target
+        if size_target not in SIZE_TARGETS:
+            raise ValueError(f"OneShotPolicy: size_target must be one of {SIZE_TARGETS}, got {size_target!r}")
+        self.size_target = size_target
+        self.framing_size = 0.0  # the demo's box height / H now (set_framing; 0: not on screen)
         self.framing_uv: np.ndarray | None = None  # (2,) px: where the demo has the subject now (set_framing)
+        self.demo_motion: np.ndarray | None = None  # (7,) the demo's motion at the current progress (set_demo_motion)
+        # a predictor exported with forward(..., motion_prev, demo_motion) takes the demo's motion
+        self._takes_demo = style_extractor is not None and len(self.predictor.forward.schema.arguments) > 6
         self.style: torch.Tensor | None = None  # (1, 160)
         self.last_motion: np.ndarray | None = None
         self._motion_in: np.ndarray | None = None  # the previous step's current motion a_{t-1}
@@ -179,12 +194,19 @@ class OneShotPolicy:
         b = None if box_xywh_norm is None else np.asarray(box_xywh_norm, float)
         ok = b is not None and np.all(np.isfinite(b)) and 0.0 < b[0] < 1.0 and 0.0 < b[1] < 1.0 and b[3] > 0
         self.framing_uv = np.array([b[0] * self.image_size[0], b[1] * self.image_size[1]]) if ok else None
+        self.framing_size = float(b[3]) if ok else 0.0
+
+    def set_demo_motion(self, motion: np.ndarray | None) -> None:
+        """The demo's camera motion (7,) at the current progress (its `action.camera_motion` label; None or
+        not finite: none), handed to a predictor that takes it."""
+        m = None if motion is None else np.asarray(motion, float)
+        self.demo_motion = m if m is not None and m.shape == (7,) and np.all(np.isfinite(m)) else None
 
     # -- every step ----------------------------------------------------------------------------
     def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray,
                        motion_prev: np.ndarray | None = None) -> np.ndarray:
-        """Next (ω, v, s) (7,) from the latest 8-frame observation, the current motion a_t and the
-        previous one a_{t-1} (None: a_t, i.e. no change yet)."""
+        """Next (ω, v, s) (7,) from the latest 8-frame observation, the current motion a_t, the
+        previous one a_{t-1} (None: a_t, i.e. no change yet) and the demo's (`set_demo_motion`)."""
         if self.style is None:
             raise RuntimeError("set_demo() must run before the first step (the style feature is missing)")
         fg = torch.as_tensor(np.asarray(fg_window), dtype=torch.float32)[None, None]  # (1, 1, 8, 6)
@@ -193,7 +215,11 @@ class OneShotPolicy:
         m_prev = m if motion_prev is None else torch.as_tensor(np.asarray(motion_prev), dtype=torch.float32)[None]
         with torch.no_grad():
             fg_e, bg_e = self.extractor.embed_snippets(fg, bg)  # (1, 1, 64), (1, 1, 128)
-            out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev)  # (1, 7)
+            if self._takes_demo and self.demo_motion is not None:
+                demo = torch.as_tensor(self.demo_motion, dtype=torch.float32)[None]  # (1, 7)
+                out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev, demo)  # (1, 7)
+            else:
+                out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev)
         return out[0].double().numpy()
 
     def _default_motion(self, obs: Observation) -> np.ndarray:
@@ -242,7 +268,8 @@ class OneShotPolicy:
             yaw_err = float(PDGimbal.angle_error(current, demo_uv, self.K)[0])
             omega = omega + R.T @ np.array([0.0, 0.0, self.gimbal.kp * yaw_err])
             folded = True
-        wp = next_waypoint(p, R, omega, motion[3:6], float(motion[6]), subject_next, self.K,
+        size = self.framing_size if self.size_target == "demo" else float(motion[6])
+        wp = next_waypoint(p, R, omega, motion[3:6], size, subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
                            screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
                            speed_now=speed, speed_weight=self.speed_weight,

@@ -219,3 +219,34 @@ def test_history_perturbation_is_training_only_and_keeps_label_shape():
              "motion": motion, "motion_prev": motion, "motion_next": motion}
     noisy.eval()
     assert torch.equal(noisy.predict(batch)["motion_next"], MotionPredictor.forward(noisy, *noisy.forward_inputs(batch)))
+
+
+def test_demo_motion_is_read_and_optional():
+    """With `demo_motion` the action network reads the matched demo snippet's motion a^s_t: where the
+    content's history is rest (history dropout) and the next motion is the demo's, it learns that, which
+    the predictor without it cannot; the exported forward takes the argument as optional."""
+    g = torch.Generator().manual_seed(0)
+    n = 512
+    demo = motion(n, g)
+    b = {"style_feature": torch.zeros(n, 160), "fg_embed": torch.zeros(n, 64), "bg_embed": torch.zeros(n, 128),
+         "motion": motion(n, g), "motion_prev": motion(n, g), "motion_next": demo.clone(),
+         "style_motion": demo, "style_motion_prev": demo, "style_motion_next": demo.clone()}
+    errs = {}
+    for on in (False, True):
+        torch.manual_seed(0)
+        m = MotionPredictor(demo_motion=on, history_dropout=1.0, context_dropout=0.0)
+        m.set_normalization(MotionPredictor.compute_normalization([b]))
+        opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+        for _ in range(300):
+            loss, _ = m.compute_loss(b)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        m.eval()
+        errs[on] = float(m.compute_loss(b)[1]["err_omega"])
+        assert len(m.forward_inputs(b)) == 5 + int(on)
+    assert errs[True] < 0.3 * errs[False], errs
+    s = torch.jit.script(m)  # the demo_motion one: both call forms
+    ins = inputs(b)
+    assert torch.allclose(s(*ins, b["style_motion"]), m(*ins, b["style_motion"]), atol=1e-5)
+    assert torch.allclose(s(*ins), m(*ins, b["motion"]), atol=1e-5)  # no demo motion: no gap to it

@@ -1,3 +1,5 @@
+from typing import Optional
+
 import numpy as np
 import pytest
 import torch
@@ -282,3 +284,64 @@ def test_gimbal_target_demo_turns_towards_the_demos_framing(tmp_path, target):
     assert pol.framing_uv is None
     with pytest.raises(ValueError, match="gimbal_target"):
         OneShotPolicy(ex, mp, K, (W, H), gimbal_target="centre")
+
+
+class DemoMotion(nn.Module):
+    """Stand-in predictor that takes the optional demo motion and returns it (its input a_t without one)."""
+
+    def forward(self, style_feature: torch.Tensor, fg_embed: torch.Tensor, bg_embed: torch.Tensor,
+                motion: torch.Tensor, motion_prev: torch.Tensor, demo_motion: Optional[torch.Tensor] = None):
+        return motion if demo_motion is None else demo_motion
+
+
+def test_demo_motion_reaches_a_predictor_that_takes_it(tmp_path):
+    """A predictor exported with the optional `demo_motion` argument gets the demo's motion of
+    `set_demo_motion`; one exported without it (ScriptedMotion) is never handed one."""
+    ex, old = _export(tmp_path, [0, 0, 0, 0, 0, 1, 0.2])
+    new = tmp_path / "motion_demo.pt"
+    torch.jit.script(DemoMotion()).save(str(new))
+    rng = np.random.default_rng(0)
+    fg, bg, a = rng.normal(size=(8, 6)), rng.normal(size=(8, 128)), np.array([0, 0, 0, 0, 0, 1, 0.2])
+    demo = np.array([0.0, 0.4, 0.0, 1.0, 0.0, 0.0, 0.25])
+    for path, takes in ((new, True), (old, False)):
+        pol = OneShotPolicy(ex, str(path), K, (W, H))
+        pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+        assert pol._takes_demo is takes
+        pol.set_demo_motion(demo)
+        out = pol.predict_motion(fg, bg, a)
+        if takes:
+            np.testing.assert_allclose(out, demo, atol=1e-6)
+            pol.set_demo_motion(np.full(7, np.nan))  # not finite: none
+            np.testing.assert_allclose(pol.predict_motion(fg, bg, a), a, atol=1e-6)
+        else:
+            np.testing.assert_allclose(out, [0, 0, 0, 0, 0, 1, 0.2], atol=1e-6)
+
+
+@pytest.mark.parametrize("target", ["predicted", "demo"])
+def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target):
+    """predicted: the network's s; demo: the demo's box height now (0 where it is off screen: the drone
+    coasts). Checked on the size the step's camera-motion estimation is given."""
+    s_pred = screen_height(6.0, K[1, 1], H)
+    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, s_pred])
+    subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
+    rng = np.random.default_rng(0)
+    seen = []
+    import mimicam.export.runtime.policy as P
+
+    real = P.next_waypoint
+    P.next_waypoint = lambda *a, **k: seen.append(a[4]) or real(*a, **k)
+    try:
+        pol = OneShotPolicy(ex, mp, K, (W, H), size_target=target)
+        pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+        pol.set_framing(np.array([0.5, 0.5, 0.05, 0.3]))
+        obs = _observe(p, look_at(p, subject), subject, rng)
+        pol.step(obs)
+        pol.set_framing(np.array([1.2, 0.5, 0.05, 0.3]))  # off screen in the demo
+        pol.step(obs)
+    finally:
+        P.next_waypoint = real
+    want = {"predicted": [s_pred, s_pred], "demo": [0.3, 0.0]}[target]
+    np.testing.assert_allclose(seen, want, rtol=1e-5)
+    with pytest.raises(ValueError, match="size_target"):
+        OneShotPolicy(ex, mp, K, (W, H), size_target="both")
+
