@@ -17,5 +17,6 @@ motion_history: 2       # a_t and a_t - a_{t-1} into the action network (1: a_t 
 context_dropout: 0.5    # on C_t while training (small training sets)
 history_noise: 0.0      # training only: a_t, a_t-1 shifted by N(0, this * motion_std) (closed-loop-like errors)
 history_dropout: 0.0    # training only: share of pairs whose history is replaced by rest (ω 0)
-demo_motion: false      # the action network also reads the DTW-matched demo snippet's motion a^s_t (onboard: the demo's
-                        # label at the same progress); an addition to the thesis (issue 17)
+demo_motion: true       # the action network also reads the DTW-matched demo snippet's motion a^s_t (onboard: the demo's
+                        # label at the same progress); an addition to the thesis (issue 17). README (session 34): on the
+                        # demo's 28 flight scenes, 3 seeds, proposed 0.48 -> 0.54, higher beyond the interval
