@@ -54,7 +54,8 @@ onboard:               # the learned policy's camera-motion estimation (export/r
                        # the predicted orientation puts it (predicted, the thesis). README: with radial_gain 0.5, on the
                        # 600b346 demo's 28 scenes, proposed lost - demo's own 0.10 -> 0.03, style 0.50 -> 0.55 (n.s.)
   size_target: predicted # the on-screen size each step aims at: the predictor's (the thesis) or the demo's at the
-                       # same progress (demo: size feedback, as gimbal_target=demo is for the position)
+                       # same progress (demo: size feedback, as gimbal_target=demo is for the position). README
+                       # (session 34): 0.48 -> 0.46 over 3 seeds, not separable (fly-bys up, super-dollies down)
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)

@@ -5,7 +5,8 @@ The drone starts where the style's scripted camera starts and films at the rende
 builder's motion features, and the policy decides the next min-snap segment and gimbal rates:
 
 - `proposed` / `duan` / `dagger` / `literal`: the exported TorchScript style extractor + motion predictor (loaded with
-  torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once (`LearnedPolicy`);
+  torch.jit.load by the onboard `OneShotPolicy`), given the demo's fg/bg snippets once and, each step, its
+  framing and motion label at the same progress (`LearnedPolicy`);
   `dagger` is the proposed predictor retrained on DAgger rollouts (eval/flight/rollouts.py), `literal` the
   network exactly as the thesis writes it (configs/model/motion_predictor_literal.yaml);
 - `constant`: the same onboard chain with the constant-motion predictor (a_{t+1} = a_t, no model: what

@@ -196,11 +196,18 @@ class OneShotPolicy:
         self.framing_uv = np.array([b[0] * self.image_size[0], b[1] * self.image_size[1]]) if ok else None
         self.framing_size = float(b[3]) if ok else 0.0
 
-    def set_demo_motion(self, motion: np.ndarray | None) -> None:
+    def set_demo_motion(self, motion: np.ndarray | None, direction_valid: bool = True) -> None:
         """The demo's camera motion (7,) at the current progress (its `action.camera_motion` label; None or
-        not finite: none), handed to a predictor that takes it."""
-        m = None if motion is None else np.asarray(motion, float)
-        self.demo_motion = m if m is not None and m.shape == (7,) and np.all(np.isfinite(m)) else None
+        ω / s not finite: none), handed to a predictor that takes it. An unknown direction (the label's
+        `direction_valid` false: a rotation-only pose path, README) is left out: the predictor then sees
+        no gap to it."""
+        m = None if motion is None else np.array(motion, float)
+        if m is None or m.shape != (7,) or not np.all(np.isfinite(m[[0, 1, 2, 6]])):
+            self.demo_motion = None
+            return
+        if not direction_valid or not np.all(np.isfinite(m[3:6])):
+            m[3:6] = np.nan
+        self.demo_motion = m
 
     # -- every step ----------------------------------------------------------------------------
     def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray,
@@ -217,6 +224,7 @@ class OneShotPolicy:
             fg_e, bg_e = self.extractor.embed_snippets(fg, bg)  # (1, 1, 64), (1, 1, 128)
             if self._takes_demo and self.demo_motion is not None:
                 demo = torch.as_tensor(self.demo_motion, dtype=torch.float32)[None]  # (1, 7)
+                demo = torch.where(torch.isfinite(demo), demo, m)  # an unknown direction: no gap to it
                 out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev, demo)  # (1, 7)
             else:
                 out = self.predictor(self.style, fg_e[:, 0], bg_e[:, 0], m, m_prev)

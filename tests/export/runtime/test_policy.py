@@ -313,6 +313,8 @@ def test_demo_motion_reaches_a_predictor_that_takes_it(tmp_path):
             np.testing.assert_allclose(out, demo, atol=1e-6)
             pol.set_demo_motion(np.full(7, np.nan))  # not finite: none
             np.testing.assert_allclose(pol.predict_motion(fg, bg, a), a, atol=1e-6)
+            pol.set_demo_motion(demo, direction_valid=False)  # a rotation-only label: its turn, not its direction
+            np.testing.assert_allclose(pol.predict_motion(fg, bg, a), np.r_[demo[:3], a[3:6], demo[6]], atol=1e-6)
         else:
             np.testing.assert_allclose(out, [0, 0, 0, 0, 0, 1, 0.2], atol=1e-6)
 
