@@ -47,9 +47,14 @@ def model_cases():
                                                torch.randn(1, demo_snippets, 8, 128),
                                                torch.ones(1, demo_snippets, dtype=torch.bool)), "forward"),
         ("style_extractor", "StyleExtractor", (torch.randn(1, 1, 8, 6), torch.randn(1, 1, 8, 128)), "embed_snippets"),
+        # as configs/model/motion_predictor.yaml trains it: reading the demo's motion (a sixth input)
         ("motion_predictor", "MotionPredictor", (torch.randn(1, 160), torch.randn(1, 64), torch.randn(1, 128),
-                                                 torch.randn(1, 7), torch.randn(1, 7)), "forward"),
+                                                 torch.randn(1, 7), torch.randn(1, 7), torch.randn(1, 7)), "forward"),
     ]
+
+
+#: constructor arguments of a benchmarked model (the default config's, where it departs from the constructor)
+MODEL_KWARGS = {"MotionPredictor": {"demo_motion": True}}
 
 
 def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
@@ -57,7 +62,7 @@ def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
     exported: dict[str, Path] = {}
     for module, cls, inputs, method in model_cases():
         try:
-            model = getattr(importlib.import_module(f"mimicam.models.{module}"), cls)().eval()
+            model = getattr(importlib.import_module(f"mimicam.models.{module}"), cls)(**MODEL_KWARGS.get(cls, {})).eval()
         except (ImportError, AttributeError) as e:
             print(f"{module}.{cls}: skipped ({e})")
             continue
@@ -118,6 +123,7 @@ def bench_step(reps: int, exported: dict[str, Path]) -> None:
     policy = OneShotPolicy(exported["style_extractor"], exported["motion_predictor"], K, (640, 480))
     rng = np.random.default_rng(0)
     policy.set_demo(rng.normal(size=(11, 8, 6)), rng.normal(size=(11, 8, 128)))
+    policy.set_demo_motion(np.array([0, 0.3, 0, 1, 0, 0, 0.2]))  # the demo's motion at this progress
     subject = np.array([8.0, 0.0, 0.9])
     p = np.array([0.0, 0.0, 1.5])
     R = look_at(p, subject)
