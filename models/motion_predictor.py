@@ -35,8 +35,8 @@ the context otherwise memorises per-clip scale changes. ``history_noise`` / ``hi
 away less: measured in closed loop on the demo's data they were not separable from 0 (README).
 ``demo_motion`` (issue #17, an addition; on in configs/model/motion_predictor.yaml, off in the constructor
 and the thesis-literal config): the action network also reads the gap a^s_t - a_t between the DTW-matched
-style snippet's current motion and the content's (in motion_std units), as Duan et al.'s one-shot
-imitation reads the demo's actions; onboard a^s_t is the demo's motion label at the same progress. A
+style snippet's current motion and the content's (in motion_std units): the demo's trajectory, not only
+its style feature; onboard a^s_t is the demo's motion label at the same progress. A
 one-step loss with the true history gives it a small weight (0.002-0.07 of the gap per step on validation
 pairs), which adds up over a flight: an orbit's turn rate is pulled towards the demo's (README, session 34).
 Normalisation buffers ``motion_mean`` / ``motion_std`` / ``delta_std`` (7,) from the training split.
