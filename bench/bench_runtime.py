@@ -53,8 +53,20 @@ def model_cases():
     ]
 
 
-#: constructor arguments of a benchmarked model (the default config's, where it departs from the constructor)
-MODEL_KWARGS = {"MotionPredictor": {"demo_motion": True}}
+#: models built as their configs/model/<name>.yaml builds them (the others with their constructor defaults):
+#: the motion predictor's default config reads the demo's motion, which its constructor does not
+FROM_CONFIG = {"motion_predictor": "motion_predictor"}
+MODEL_CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "model"
+
+
+def build(module: str, cls: str) -> torch.nn.Module:
+    if module in FROM_CONFIG:
+        from omegaconf import OmegaConf
+
+        from mimicam.core.checkpoint import build_model
+
+        return build_model(OmegaConf.to_container(OmegaConf.load(MODEL_CONFIGS / f"{FROM_CONFIG[module]}.yaml")))
+    return getattr(importlib.import_module(f"mimicam.models.{module}"), cls)()
 
 
 def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
@@ -62,7 +74,7 @@ def bench_models(reps: int, out_dir: Path) -> dict[str, Path]:
     exported: dict[str, Path] = {}
     for module, cls, inputs, method in model_cases():
         try:
-            model = getattr(importlib.import_module(f"mimicam.models.{module}"), cls)(**MODEL_KWARGS.get(cls, {})).eval()
+            model = build(module, cls).eval()
         except (ImportError, AttributeError) as e:
             print(f"{module}.{cls}: skipped ({e})")
             continue

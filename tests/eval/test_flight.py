@@ -484,4 +484,3 @@ def test_policies_fly_the_last_checkpoint_of_a_motion_run_not_its_best_validated
     assert got["proposed"] == ("style_extractor.pt", "motion_proposed.pt")
     assert seen == [("step_000020", "last"), ("motion", "last")]
     assert M.export_if_needed(str(motion), tmp_path, "m", which="best") == "m.pt" and seen[-1] == ("motion", "best")
-

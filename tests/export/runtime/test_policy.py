@@ -320,7 +320,7 @@ def test_demo_motion_reaches_a_predictor_that_takes_it(tmp_path):
 
 
 @pytest.mark.parametrize("target", ["predicted", "demo"])
-def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target):
+def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatch):
     """predicted: the network's s; demo: the demo's box height now (0 where it is off screen: the drone
     coasts). Checked on the size the step's camera-motion estimation is given."""
     s_pred = screen_height(6.0, K[1, 1], H)
@@ -331,19 +331,15 @@ def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target):
     import mimicam.export.runtime.policy as P
 
     real = P.next_waypoint
-    P.next_waypoint = lambda *a, **k: seen.append(a[4]) or real(*a, **k)
-    try:
-        pol = OneShotPolicy(ex, mp, K, (W, H), size_target=target)
-        pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
-        pol.set_framing(np.array([0.5, 0.5, 0.05, 0.3]))
-        obs = _observe(p, look_at(p, subject), subject, rng)
-        pol.step(obs)
-        pol.set_framing(np.array([1.2, 0.5, 0.05, 0.3]))  # off screen in the demo
-        pol.step(obs)
-    finally:
-        P.next_waypoint = real
+    monkeypatch.setattr(P, "next_waypoint", lambda *a, **k: seen.append(a[4]) or real(*a, **k))
+    pol = OneShotPolicy(ex, mp, K, (W, H), size_target=target)
+    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.3]))
+    obs = _observe(p, look_at(p, subject), subject, rng)
+    pol.step(obs)
+    pol.set_framing(np.array([1.2, 0.5, 0.05, 0.3]))  # off screen in the demo
+    pol.step(obs)
     want = {"predicted": [s_pred, s_pred], "demo": [0.3, 0.0]}[target]
     np.testing.assert_allclose(seen, want, rtol=1e-5)
     with pytest.raises(ValueError, match="size_target"):
         OneShotPolicy(ex, mp, K, (W, H), size_target="both")
-
