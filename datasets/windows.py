@@ -465,7 +465,8 @@ class MotionData(WindowSet):
                  motion_key: str = "action.camera_motion", demos: list[Episode] | None = None,
                  snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE,
                  target_key: str = EXPERT_KEY, rollout_pairs: int | None = None,
-                 mixed_content: bool = False, content_stride: int | None = None):
+                 mixed_content: bool = False, content_stride: int | None = None,
+                 turn_aligned: Sequence[int] = ()):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
         same episodes; e.g. validation clips as content with training clips as demos). `rollout_pairs`:
         demos per content clip that has its own targets (a rollout; None: `pairs_per_clip`).
@@ -475,8 +476,12 @@ class MotionData(WindowSet):
         `content_stride` (None: the snippet stride): a content state every this many frames, each the
         8-frame window ending there (the decision rate onboard is every frame); embeddings then need
         "fg_dense" / "bg_dense" (T - 7 windows, `train.data.style_embeddings(dense=True)`), and the matched style snippet is
-        shifted by the same number of frames."""
+        shifted by the same number of frames.
+        `turn_aligned`: style ids (`geometry.FREE_TURN_STYLES`) whose demo is taken as the copy, original or
+        mirrored (when `flip` put both in the pool), that turns the same way as the content's run (the sum
+        of its yaw rate ω_y), so that the demo's sense of turning tells which way to turn."""
         rng = np.random.default_rng(seed)
+        aligned = {int(s) for s in turn_aligned}
 
         flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
 
@@ -505,6 +510,17 @@ class MotionData(WindowSet):
         by_style: dict[int, list[Episode]] = {}
         for e in demo_eps:
             by_style.setdefault(e.single_style, []).append(e)
+        by_id = {e.clip_id: e for e in demo_eps}
+
+        def turn(m: np.ndarray) -> float:  # the yaw rate's sum (ω_y; a mirror negates it)
+            return float(np.nansum(np.asarray(m)[:, 1]))
+
+        def same_turn(style: Episode, content_turn: float) -> Episode:
+            other = by_id.get(style.clip_id[:-len(FLIP_SUFFIX)] if style.clip_id.endswith(FLIP_SUFFIX)
+                              else style.clip_id + FLIP_SUFFIX)
+            if other is None or turn(style.data[motion_key]) * content_turn >= 0:
+                return style
+            return other
         cols: dict[str, list[np.ndarray]] = {}
 
         def add(**kw: np.ndarray) -> None:
@@ -524,8 +540,13 @@ class MotionData(WindowSet):
             ok = content.data["frame_valid"] if own and "frame_valid" in content.data else np.ones(len(mc), bool)
             for sid, snips in _style_runs(content, len(ce["fg"]), snippet_length, snippet_stride):
                 partners = [e for e in by_style.get(sid, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
+                if sid in aligned:
+                    lo = max(snippet_last_frame(int(snips[0]), snippet_length, snippet_stride) - snippet_length + 1, 0)
+                    content_turn = turn(target[lo:snippet_last_frame(int(snips[-1]), snippet_length, snippet_stride) + 1])
                 for j in rng.choice(len(partners), min(n_pairs, len(partners)), replace=False) if partners else []:
                     style = partners[int(j)]
+                    if sid in aligned:
+                        style = same_turn(style, content_turn)
                     se = embeddings[style.clip_id]
                     match = matched_index(match_videos(ce["fg"][snips], ce["bg"][snips], se["fg"], se["bg"]), len(snips))
                     ms = style.data[motion_key]
@@ -563,8 +584,8 @@ def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[
                      window_spec: dict[str, Any], pairs_per_clip: int, flip: bool, seed: int,
                      root: str | Path = "", extra_content: Sequence[Episode] = (),
                      rollout_pairs: int | None = None, mixed_content: bool = False,
-                     content_stride: int | None = None, val_demos: Sequence[Episode] | None = None
-                     ) -> dict[str, MotionData]:
+                     content_stride: int | None = None, val_demos: Sequence[Episode] | None = None,
+                     turn_aligned: Sequence[int] = ()) -> dict[str, MotionData]:
     """Training pairs among the training clips; validation pairs with each validation clip as content
     and the validation + training clips of its style as demos (a style rarely has two val clips;
     `val_demos`: these instead of `train`, e.g. the whole split when `train` is a subset of it).
@@ -572,12 +593,13 @@ def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[
     `embeddings` must hold the training clips' mirrored copies when `flip`. `extra_content`: clips that are
     training content only, never demos (DAgger rollouts), each paired with `rollout_pairs` demos (None:
     `pairs_per_clip`). `mixed_content` / `content_stride`: the training pairs' (`MotionData`); validation
-    keeps the snippet stride and single-style content."""
+    keeps the snippet stride and single-style content. `turn_aligned`: the training pairs' (`MotionData`;
+    validation pairs have no mirrors to choose from)."""
     extra = list(extra_content)
     train_set = MotionData.from_spec(train + extra, embeddings, window_spec, pairs_per_clip=pairs_per_clip,
                                      flip=flip, seed=seed, demos=train if extra else None,
                                      rollout_pairs=rollout_pairs, mixed_content=mixed_content,
-                                     content_stride=content_stride)
+                                     content_stride=content_stride, turn_aligned=turn_aligned)
     try:
         # seed 0: the validation pairs are the dataset's, not the run's (seeds and subsets compare)
         val_set = MotionData.from_spec(val, embeddings, window_spec, pairs_per_clip=pairs_per_clip, flip=False,

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from mimicam.datasets import windows as W
-from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.geometry import FREE_TURN_STYLES, STYLE_NAMES
 from mimicam.models.style_extractor import clip_snippets
 
 
@@ -166,12 +166,14 @@ def rollouts(roots: Sequence[str], exclude_styles: Sequence[int] = ()) -> list[W
 def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any], pairs_per_clip: int = 3,
            flip: bool = True, seed: int = 0, exclude_styles: Sequence[int] = (),
            extra_roots: Sequence[str] = (), rollout_pairs: int | None = None, mixed_content: bool = False,
-           content_stride: int | None = None, max_train_clips: int | None = None) -> dict[str, Any]:
+           content_stride: int | None = None, max_train_clips: int | None = None,
+           turn_aligned: bool = False) -> dict[str, Any]:
     """DTW-matched content/style snippet pairs (thesis Eq. 4.15) from a frozen style extractor; snippet
     length / stride from the predictor's window_spec (they must be the extractor's). `extra_roots`: DAgger
     rollout datasets whose states join the training content (their demos stay the dataset's clips).
     `mixed_content` / `content_stride`: training content from mixed clips too / a state every this many
-    frames (`MotionData`; validation keeps the thesis' pairs)."""
+    frames (`MotionData`; validation keeps the thesis' pairs). `turn_aligned`: in the styles of
+    `geometry.FREE_TURN_STYLES` each training demo turns the way its content does (`MotionData`)."""
     style_model = style_extractor(style_ckpt)
     own = {k: style_model.window_spec[k] for k in ("snippet_length", "snippet_stride")}
     if own != {k: window_spec.get(k) for k in own}:
@@ -189,5 +191,6 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     # curve's runs validate on the same pairs
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,
                               rollout_pairs, mixed_content=mixed_content, content_stride=content_stride,
-                              val_demos=every) \
+                              val_demos=every,
+                              turn_aligned=[STYLE_NAMES.index(s) for s in FREE_TURN_STYLES] if turn_aligned else ()) \
         | {"clips": _clips(train, val, every)}

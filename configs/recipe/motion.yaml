@@ -18,6 +18,8 @@ recipe:
     rollout_pairs: null   # demos per rollout content clip (null: pairs_per_clip): the weight of the rollouts' states
     mixed_content: false  # mixed clips as training content too, each style run paired with demos of its style
     content_stride: null  # a training state every this many frames (null: the snippet stride, 4; 1: every frame)
+    turn_aligned: true    # orbiting / fly-by pairs: the demo (original or mirrored) turns the way its content does
+                          # (geometry.FREE_TURN_STYLES: the sense of turning is the demo's to give; README, session 35)
 train:
   optimizer:
     lr: 1.0e-3

@@ -320,6 +320,20 @@ def test_motion_pairs_need_embeddings_of_the_mirrored_copies():
     assert torch.equal(b["style_feature"][:, 0] % 1 == 0.5, demo_mirrored)
 
 
+def test_turn_aligned_demos_turn_the_way_their_content_does():
+    eps = [_motion_episode(0, 1), _motion_episode(1, 1), _motion_episode(2, 2), _motion_episode(3, 2)]
+    emb = _embeddings(eps, True)
+    # every content draws both copies of its partner (pairs_per_clip=2): half the demos turn the other way
+    b = W.MotionData(eps, emb, pairs_per_clip=2, flip=True).tensors
+    agree = torch.sign(b["style_motion"][:, 1]) == torch.sign(b["motion"][:, 1])
+    assert agree.float().mean() == 0.5
+    b = W.MotionData(eps, emb, pairs_per_clip=2, flip=True, turn_aligned=[1]).tensors
+    agree = torch.sign(b["style_motion"][:, 1]) == torch.sign(b["motion"][:, 1])
+    assert agree[b["style_id"] == 1].all()                        # style 1: the copy that turns the same way
+    assert agree[b["style_id"] == 2].float().mean() == 0.5        # style 2 is not aligned
+    assert torch.equal(b["style_feature"][:, 0] % 1 == 0.5, b["style_motion"][:, 1] < 0)  # with that copy's embeddings
+
+
 def test_mixed_content_pairs_each_style_run_with_demos_of_its_style():
     mixed = _motion_episode(2, 1)
     mixed.data["style"] = np.array([1] * 12 + [2] * 8)  # snippets end at 7, 11 (style 1), 15, 19 (style 2)
