@@ -11,7 +11,7 @@ import numpy as np
 STYLE_NAMES: tuple[str, ...] = ("fly-by", "fly-through", "follow", "orbiting", "super-dolly")
 STYLE_IDS: dict[str, int] = {name: i for i, name in enumerate(STYLE_NAMES)}
 #: styles whose sense of turning is the operator's free choice (the renderer draws it: an orbit's direction, the
-#: side a fly-by passes on), so that a one-shot policy must take it from the demo (README, session 35)
+#: side a fly-by passes on), so that a one-shot policy must take it from the demo (recipe.data.turn_aligned)
 FREE_TURN_STYLES: tuple[str, ...] = ("fly-by", "orbiting")
 
 KEYPOINT_NAMES: tuple[str, ...] = (

@@ -18,8 +18,9 @@ recipe:
     rollout_pairs: null   # demos per rollout content clip (null: pairs_per_clip): the weight of the rollouts' states
     mixed_content: false  # mixed clips as training content too, each style run paired with demos of its style
     content_stride: null  # a training state every this many frames (null: the snippet stride, 4; 1: every frame)
-    turn_aligned: true    # orbiting / fly-by pairs: the demo (original or mirrored) turns the way its content does
-                          # (geometry.FREE_TURN_STYLES: the sense of turning is the demo's to give; README, session 35)
+    turn_aligned: false   # orbiting / fly-by pairs: the demo (original or mirrored) that turns the way its content does
+                          # (geometry.FREE_TURN_STYLES). README (session 35): the predictor then turns the demo's way,
+                          # but style success 0.54 -> 0.49 over 3 seeds, not separable; off
 train:
   optimizer:
     lr: 1.0e-3
