@@ -466,7 +466,7 @@ class MotionData(WindowSet):
                  snippet_length: int = SNIPPET_LENGTH, snippet_stride: int = SNIPPET_STRIDE,
                  target_key: str = EXPERT_KEY, rollout_pairs: int | None = None,
                  mixed_content: bool = False, content_stride: int | None = None,
-                 turn_aligned: Sequence[int] = ()):
+                 turn_aligned: Sequence[int] = (), unroll: int = 1):
         """Content snippets come from `episodes`, their style (demo) videos from `demos` (default: the
         same episodes; e.g. validation clips as content with training clips as demos). `rollout_pairs`:
         demos per content clip that has its own targets (a rollout; None: `pairs_per_clip`).
@@ -479,8 +479,13 @@ class MotionData(WindowSet):
         shifted by the same number of frames.
         `turn_aligned`: style ids (`geometry.FREE_TURN_STYLES`) whose demo is taken as the copy, original or
         mirrored (when `flip` put both in the pool), that turns the same way as the content's run (the sum
-        of its yaw rate ω_y), so that the demo's sense of turning tells which way to turn."""
+        of its yaw rate ω_y), so that the demo's sense of turning tells which way to turn.
+        `unroll` > 1 (the model's window_spec): each pair also holds the next unroll - 1 decisions, a frame
+        apart as onboard (`unroll_fg_embed` / `unroll_bg_embed` (unroll - 1, *) of the dense windows,
+        `unroll_demo_motion` the demo's motion a frame on, `unroll_size` the measured size, `unroll_target`
+        the motion after); a pair without them (at a clip's end) is left out."""
         rng = np.random.default_rng(seed)
+        unroll = int(unroll)
         aligned = {int(s) for s in turn_aligned}
 
         flipped: dict[int, Episode] = {}  # one mirrored copy per clip, shared by content and demo pools
@@ -529,8 +534,8 @@ class MotionData(WindowSet):
 
         for content in eps:
             ce = embeddings[content.clip_id]
-            if step != snippet_stride and "fg_dense" not in ce:
-                raise MissingEmbeddings(f"clip {content.clip_id}: content_stride {step} needs its dense window "
+            if (step != snippet_stride or unroll > 1) and "fg_dense" not in ce:
+                raise MissingEmbeddings(f"clip {content.clip_id}: content_stride {step} / unroll {unroll} needs its dense window "
                                         "embeddings (mimicam.train.data.style_embeddings(dense=True))")
             # target of the state at t: the next flown motion, or a rollout's own label of that state
             own = target_key in content.data
@@ -562,11 +567,21 @@ class MotionData(WindowSet):
                             w = ta - snippet_length + 1  # the window ending at ta
                             fg_e = ce["fg"][a] if shift == 0 else ce["fg_dense"][w]
                             bg_e = ce["bg"][a] if shift == 0 else ce["bg_dense"][w]
+                            more: dict[str, np.ndarray] = {}
+                            if unroll > 1:
+                                js = np.arange(1, unroll)
+                                if (ta + js[-1] >= len(target) or tb + js[-1] >= len(ms) or not ok[ta + js].all()
+                                        or not (np.isfinite(target[ta + js]).all() and np.isfinite(ms[tb + js]).all()
+                                                and np.isfinite(mc[ta + js, 6]).all())):
+                                    continue
+                                more = {"unroll_fg_embed": ce["fg_dense"][w + js], "unroll_bg_embed": ce["bg_dense"][w + js],
+                                        "unroll_demo_motion": ms[tb + js], "unroll_size": mc[ta + js, 6],
+                                        "unroll_target": target[ta + js]}
                             add(style_feature=se["style"], fg_embed=fg_e, bg_embed=bg_e,
                                 motion_prev=mc[ta - 1], motion=mc[ta], motion_next=target[ta],
                                 style_fg_embed=se["fg"][b], style_bg_embed=se["bg"][b],
                                 style_motion_prev=ms[tb - 1], style_motion=ms[tb], style_motion_next=ms[tb + 1],
-                                style_id=np.int64(sid))
+                                style_id=np.int64(sid), **more)
         if not cols:
             raise DatasetError("no motion-predictor pairs: each style needs at least two clips")
         self.tensors = {k: torch.from_numpy(np.stack(v).astype(np.int64 if k == "style_id" else np.float32))
@@ -577,7 +592,8 @@ class MotionData(WindowSet):
                   window_spec: dict[str, Any], **kw: Any) -> "MotionData":
         """Snippet length / stride from the model's window_spec (MotionPredictor.window_spec)."""
         length, stride = _spec(window_spec, "pair", ("snippet_length", "snippet_stride"), cls.__name__)
-        return cls(episodes, embeddings, snippet_length=length, snippet_stride=stride, **kw)
+        return cls(episodes, embeddings, snippet_length=length, snippet_stride=stride,
+                   unroll=int(window_spec.get("unroll", 1)), **kw)
 
 
 def motion_train_val(train: list[Episode], val: list[Episode], embeddings: dict[str, dict[str, np.ndarray]],

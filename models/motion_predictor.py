@@ -99,8 +99,14 @@ class MotionPredictor(nn.Module):
                  context_sizes: Sequence[int] = (128, 64), action_hidden: int = 32, loss: str = "proposed",
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
                  residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
-                 history_noise: float = 0.0, history_dropout: float = 0.0, demo_motion: bool = False):
+                 history_noise: float = 0.0, history_dropout: float = 0.0, demo_motion: bool = False,
+                 unroll: int = 1):
         super().__init__()
+        if int(unroll) < 1:
+            raise ValueError(f"MotionPredictor: unroll must be >= 1 (decisions per training sample), got {unroll!r}")
+        self.unroll = int(unroll)
+        if self.unroll > 1:  # the dataset resolves the unrolled decisions (MotionData's `unroll_*` columns)
+            self.window_spec = dict(MotionPredictor.window_spec, unroll=self.unroll)
         if motion_history not in (1, 2):
             raise ValueError(f"MotionPredictor: motion_history must be 1 (a_t) or 2 (a_t and a_t - a_t-1), "
                              f"got {motion_history!r}")
@@ -218,8 +224,11 @@ class MotionPredictor(nn.Module):
         demo = batch["style_motion"] if self.demo_motion else None
         pred = self.act(ctx, motion, motion_prev, demo)
         loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
-        loss = loss_c
         metrics["loss_content"] = loss_c.detach()
+        if "unroll_target" in batch:  # the next decisions on the predictor's own fed-back history
+            loss_c = loss_c + self.unrolled_loss(batch, pred, motion)
+            metrics["loss_unrolled"] = loss_c.detach()
+        loss = loss_c
         if self.loss_kind == "proposed" and self.style_weight > 0:
             if self.style_context == "style":
                 ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
@@ -229,6 +238,20 @@ class MotionPredictor(nn.Module):
             metrics["loss_style"] = loss_s.detach()
         metrics["loss"] = loss.detach()
         return loss, metrics
+
+    def unrolled_loss(self, batch: dict[str, Tensor], pred: Tensor, motion: Tensor) -> Tensor:
+        """Sum of the content errors of decisions t+1 .. t+unroll-1, each fed the motion as onboard
+        (`onboard.motion_feedback=predicted`): its own last ω and direction with the measured size. A drift
+        that one-step training never sees (the true history is always given) costs here what it costs in flight."""
+        total = pred.new_zeros(())
+        prev = motion
+        for j in range(batch["unroll_target"].shape[1]):
+            fed = torch.cat([pred[:, :6], batch["unroll_size"][:, j:j + 1]], dim=1)
+            ctx = self.context(batch["style_feature"], batch["unroll_fg_embed"][:, j], batch["unroll_bg_embed"][:, j])
+            pred = self.act(ctx, fed, prev, batch["unroll_demo_motion"][:, j] if self.demo_motion else None)
+            total = total + motion_errors(pred, batch["unroll_target"][:, j], self.motion_std, self.dir_weight)[0]
+            prev = fed
+        return total
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:

@@ -20,3 +20,5 @@ history_dropout: 0.0    # training only: share of pairs whose history is replace
 demo_motion: true       # the action network also reads the DTW-matched demo snippet's motion a^s_t (onboard: the demo's
                         # label at the same progress); an addition to the thesis (issue 17). README (session 34): on the
                         # demo's 28 flight scenes, 3 seeds, proposed 0.48 -> 0.54, higher beyond the interval
+unroll: 1               # decisions per training sample: > 1 adds the next ones on the predictor's own fed-back history
+                        # (ω and direction; the measured size), a frame apart as onboard (README, session 35)

@@ -367,6 +367,25 @@ def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
     assert torch.equal(b["style_motion"][:, 0] % 100, t)  # the matched style snippet shifted as far
 
 
+def test_unrolled_pairs_hold_the_next_decisions_a_frame_apart():
+    eps = [_motion_episode(0, 1), _motion_episode(1, 1)]
+    emb = _embeddings(eps, False)
+    with pytest.raises(W.MissingEmbeddings, match="unroll 3"):
+        W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3)
+    for e in eps:
+        n = e.length - 7
+        emb[e.clip_id] |= {"fg_dense": np.tile(1000 + np.arange(n, dtype=np.float32)[:, None], (1, 2)),
+                           "bg_dense": np.zeros((n, 0), np.float32)}
+    b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3).tensors
+    t = b["motion"][:, 0] % 100
+    assert sorted(t.tolist()) == [7, 7, 11, 11, 15, 15]  # snippets ending at 7, 11, 15 have two more decisions
+    assert b["unroll_target"].shape == (6, 2, 7)
+    assert torch.equal(b["unroll_target"][:, :, 0] % 100, t[:, None] + torch.tensor([2.0, 3.0]))  # a_{t+2}, a_{t+3}
+    assert torch.equal(b["unroll_size"] % 100, t[:, None] + torch.tensor([1.0, 2.0]))      # measured at t+1, t+2
+    assert torch.equal(b["unroll_demo_motion"][:, :, 0] % 100, t[:, None] + torch.tensor([1.0, 2.0]))
+    assert torch.equal(b["unroll_fg_embed"][:, :, 0], 1000 + t[:, None] - 7 + torch.tensor([1.0, 2.0]))
+
+
 def test_style_embeddings_step_gives_what_motion_data_slices(dataset_root):
     """`train.data.style_embeddings`: one entry per single-style clip and its mirror, = embed_clip."""
     from mimicam.models.style_extractor import StyleExtractor

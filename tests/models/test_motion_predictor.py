@@ -250,3 +250,32 @@ def test_demo_motion_is_read_and_optional():
     ins = inputs(b)
     assert torch.allclose(s(*ins, b["style_motion"]), m(*ins, b["style_motion"]), atol=1e-5)
     assert torch.allclose(s(*ins), m(*ins, b["motion"]), atol=1e-5)  # no demo motion: no gap to it
+
+
+def test_unrolled_loss_feeds_the_predictors_own_motion_back():
+    """unroll 2: the second decision's error is added, computed on the first prediction fed back (ω and
+    direction) with the measured size; its window_spec asks the dataset for it, and it still scripts."""
+    torch.manual_seed(0)
+    m = MotionPredictor(demo_motion=True, unroll=2)
+    assert m.window_spec["unroll"] == 2 and "unroll" not in MotionPredictor().window_spec
+    B = 16
+    motion = torch.cat([torch.randn(B, 3) * 0.1, torch.nn.functional.normalize(torch.randn(B, 3), dim=1),
+                        torch.rand(B, 1)], 1)
+    batch = {"style_feature": torch.randn(B, 160), "fg_embed": torch.randn(B, 64), "bg_embed": torch.randn(B, 128),
+             "motion": motion, "motion_prev": motion, "motion_next": motion, "style_motion": motion,
+             "style_motion_prev": motion, "style_motion_next": motion, "style_fg_embed": torch.randn(B, 64),
+             "style_bg_embed": torch.randn(B, 128)}
+    m.eval()
+    one, metrics_one = m.compute_loss(batch)
+    unrolled = dict(batch, unroll_fg_embed=torch.randn(B, 1, 64), unroll_bg_embed=torch.randn(B, 1, 128),
+                    unroll_demo_motion=motion[:, None], unroll_size=motion[:, None, 6], unroll_target=motion[:, None])
+    two, metrics_two = m.compute_loss(unrolled)
+    with torch.no_grad():
+        pred = m(*m.forward_inputs(batch))
+        fed = torch.cat([pred[:, :6], motion[:, 6:]], 1)
+        ctx = m.context(batch["style_feature"], unrolled["unroll_fg_embed"][:, 0], unrolled["unroll_bg_embed"][:, 0])
+        second = m.act(ctx, fed, motion, motion)
+        want = motion_errors(second, motion, m.motion_std, m.dir_weight)[0]
+    assert torch.isclose(two - one, want, atol=1e-6)
+    assert torch.isclose(metrics_two["loss_content"], metrics_one["loss_content"])
+    torch.jit.script(m)
