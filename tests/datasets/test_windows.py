@@ -288,6 +288,14 @@ def _embeddings(eps, flip):
     return out
 
 
+def _add_dense(eps, emb):
+    """Hand-made dense windows: the window ending at frame t of every clip = [1000 + t - 7, ...]."""
+    for e in eps:
+        n = e.length - 7
+        emb[e.clip_id] |= {"fg_dense": np.tile(1000 + np.arange(n, dtype=np.float32)[:, None], (1, 2)),
+                           "bg_dense": np.zeros((n, 0), np.float32)}
+
+
 def test_motion_pairs_slice_the_given_embeddings():
     from mimicam.models.motion_predictor import MotionPredictor
 
@@ -352,10 +360,7 @@ def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
     emb = _embeddings(eps, False)
     with pytest.raises(W.MissingEmbeddings, match="dense"):
         W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1)
-    for e in eps:
-        n = e.length - 7
-        emb[e.clip_id] |= {"fg_dense": np.tile(1000 + np.arange(n, dtype=np.float32)[:, None], (1, 2)),
-                           "bg_dense": np.zeros((n, 0), np.float32)}
+    _add_dense(eps, emb)
     b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1).tensors
     t = b["motion"][:, 0] % 100
     assert sorted(t.tolist()) == sorted(list(range(7, 19)) * 2)  # every frame with a next motion
@@ -372,10 +377,7 @@ def test_unrolled_pairs_hold_the_next_decisions_a_frame_apart():
     emb = _embeddings(eps, False)
     with pytest.raises(W.MissingEmbeddings, match="unroll 3"):
         W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3)
-    for e in eps:
-        n = e.length - 7
-        emb[e.clip_id] |= {"fg_dense": np.tile(1000 + np.arange(n, dtype=np.float32)[:, None], (1, 2)),
-                           "bg_dense": np.zeros((n, 0), np.float32)}
+    _add_dense(eps, emb)
     b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3).tensors
     t = b["motion"][:, 0] % 100
     assert sorted(t.tolist()) == [7, 7, 11, 11, 15, 15]  # snippets ending at 7, 11, 15 have two more decisions
