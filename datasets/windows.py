@@ -447,6 +447,17 @@ def _style_runs(ep: Episode, n_snippets: int, length: int, stride: int) -> list[
 EXPERT_KEY = "action.camera_motion_expert"
 
 
+def _turn(motion: np.ndarray) -> float:
+    """Sum of the yaw rate ω_y over (T, 7) motions: its sign is the sense of turning (a mirror negates it)."""
+    return float(np.nansum(np.asarray(motion)[:, 1]))
+
+
+def needs_dense_windows(content_stride: int | None, snippet_stride: int, unroll: int = 1) -> bool:
+    """Whether `MotionData` slices the dense 8-frame windows (`fg_dense` / `bg_dense`) of its content: states
+    between snippets (`content_stride`) or unrolled decisions a frame apart (`unroll` > 1)."""
+    return (content_stride is not None and int(content_stride) != snippet_stride) or int(unroll) > 1
+
+
 class MotionData(WindowSet):
     """Meta-learning pairs of thesis Eq. 4.15: a content clip and a style clip of the same style; each
     content snippet is matched to a style snippet by DTW on the concatenated snippet embeddings of the
@@ -516,16 +527,12 @@ class MotionData(WindowSet):
         for e in demo_eps:
             by_style.setdefault(e.single_style, []).append(e)
         by_id = {e.clip_id: e for e in demo_eps}
-
-        def turn(m: np.ndarray) -> float:  # the yaw rate's sum (ω_y; a mirror negates it)
-            return float(np.nansum(np.asarray(m)[:, 1]))
+        demo_turn = {e.clip_id: _turn(e.data[motion_key]) for e in demo_eps} if aligned else {}
 
         def same_turn(style: Episode, content_turn: float) -> Episode:
             other = by_id.get(style.clip_id[:-len(FLIP_SUFFIX)] if style.clip_id.endswith(FLIP_SUFFIX)
                               else style.clip_id + FLIP_SUFFIX)
-            if other is None or turn(style.data[motion_key]) * content_turn >= 0:
-                return style
-            return other
+            return style if other is None or demo_turn[style.clip_id] * content_turn >= 0 else other
         cols: dict[str, list[np.ndarray]] = {}
 
         def add(**kw: np.ndarray) -> None:
@@ -534,7 +541,7 @@ class MotionData(WindowSet):
 
         for content in eps:
             ce = embeddings[content.clip_id]
-            if (step != snippet_stride or unroll > 1) and "fg_dense" not in ce:
+            if needs_dense_windows(step, snippet_stride, unroll) and "fg_dense" not in ce:
                 raise MissingEmbeddings(f"clip {content.clip_id}: content_stride {step} / unroll {unroll} needs its dense window "
                                         "embeddings (mimicam.train.data.style_embeddings(dense=True))")
             # target of the state at t: the next flown motion, or a rollout's own label of that state
@@ -547,7 +554,7 @@ class MotionData(WindowSet):
                 partners = [e for e in by_style.get(sid, []) if e.clip_id.split("~")[0] != content.clip_id.split("~")[0]]
                 if sid in aligned:
                     lo = max(snippet_last_frame(int(snips[0]), snippet_length, snippet_stride) - snippet_length + 1, 0)
-                    content_turn = turn(target[lo:snippet_last_frame(int(snips[-1]), snippet_length, snippet_stride) + 1])
+                    content_turn = _turn(target[lo:snippet_last_frame(int(snips[-1]), snippet_length, snippet_stride) + 1])
                 for j in rng.choice(len(partners), min(n_pairs, len(partners)), replace=False) if partners else []:
                     style = partners[int(j)]
                     if sid in aligned:

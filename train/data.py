@@ -182,12 +182,13 @@ def motion(root: str, repo_id: str, style_ckpt: str, window_spec: dict[str, Any]
     keys = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
     train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     extra = rollouts(extra_roots, exclude_styles)
-    dense = (content_stride is not None and int(content_stride) != own["snippet_stride"]) \
-        or int(window_spec.get("unroll", 1)) > 1
+    unroll = int(window_spec.get("unroll", 1))
+    dense = W.needs_dense_windows(content_stride, own["snippet_stride"], unroll)
     taken = {e.clip_id for e in train}
     left_out = [e for e in every if e.clip_id not in taken]
     embeddings = style_embeddings(style_model, train + extra, flip, mixed=mixed_content, dense=dense) \
-        | style_embeddings(style_model, val + left_out, flip=False, dense=int(window_spec.get("unroll", 1)) > 1)
+        | style_embeddings(style_model, val + left_out, flip=False,
+                           dense=W.needs_dense_windows(None, own["snippet_stride"], unroll))  # validation: snippet stride
     # validation pairs: the whole training split's clips as demos, whatever the subset, so a learning
     # curve's runs validate on the same pairs
     return W.motion_train_val(train, val, embeddings, window_spec, pairs_per_clip, flip, seed, root, extra,

@@ -355,13 +355,19 @@ def test_mixed_content_pairs_each_style_run_with_demos_of_its_style():
     assert by_t == {7: (0, 1), 11: (0, 1), 15: (1, 2)}  # each run's demo: the clip of its style
 
 
-def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
+def _dense_pairs(missing: str, **kw):
+    """Pairs of two style-1 clips that need dense windows: refused without them (`missing` in the error),
+    then built with `_add_dense`'s."""
     eps = [_motion_episode(0, 1), _motion_episode(1, 1)]
     emb = _embeddings(eps, False)
-    with pytest.raises(W.MissingEmbeddings, match="dense"):
-        W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1)
+    with pytest.raises(W.MissingEmbeddings, match=missing):
+        W.MotionData(eps, emb, pairs_per_clip=1, flip=False, **kw)
     _add_dense(eps, emb)
-    b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, content_stride=1).tensors
+    return W.MotionData(eps, emb, pairs_per_clip=1, flip=False, **kw).tensors
+
+
+def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
+    b = _dense_pairs("dense", content_stride=1)
     t = b["motion"][:, 0] % 100
     assert sorted(t.tolist()) == sorted(list(range(7, 19)) * 2)  # every frame with a next motion
     assert torch.equal(b["motion_next"][:, 0] % 100, t + 1)
@@ -373,12 +379,7 @@ def test_content_stride_one_gives_a_state_per_frame_from_the_dense_windows():
 
 
 def test_unrolled_pairs_hold_the_next_decisions_a_frame_apart():
-    eps = [_motion_episode(0, 1), _motion_episode(1, 1)]
-    emb = _embeddings(eps, False)
-    with pytest.raises(W.MissingEmbeddings, match="unroll 3"):
-        W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3)
-    _add_dense(eps, emb)
-    b = W.MotionData(eps, emb, pairs_per_clip=1, flip=False, unroll=3).tensors
+    b = _dense_pairs("unroll 3", unroll=3)
     t = b["motion"][:, 0] % 100
     assert sorted(t.tolist()) == [7, 7, 11, 11, 15, 15]  # snippets ending at 7, 11, 15 have two more decisions
     assert b["unroll_target"].shape == (6, 2, 7)
