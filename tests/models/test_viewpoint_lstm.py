@@ -79,3 +79,58 @@ def test_residual_predictor_starts_by_keeping_the_current_shot():
     res, absolute = ViewpointLSTM(hidden_size=32), ViewpointLSTM(hidden_size=32, residual=False)
     assert (res(past, desired) - past[:, -1]).abs().max() < 0.05
     assert (absolute(past, desired) - past[:, -1]).abs().max() > 0.3
+
+
+def _moving_shots(B=64, K=5, seed=0):
+    """Shots moving at a constant rate per tuple (a camera sweeping past its subject): the next shot is the
+    last past one plus the same per-frame change."""
+    g = torch.Generator().manual_seed(seed)
+    start = (torch.rand(B, 1, 5, generator=g) * 2 - 1) * torch.tensor([0.5, 0.5, 20.0, 20.0, 3.0])
+    rate = (torch.rand(B, 1, 5, generator=g) * 2 - 1) * torch.tensor([0.02, 0.02, 0.6, 0.6, 0.1])
+    t = torch.arange(K + 16, dtype=torch.float32).view(1, -1, 1)
+    shots = start + rate * t                                                   # (B, K + 16, 5)
+    return {"shot_past": shots[:, :K], "shot_next": shots[:, K], "shot_desired": shots[:, -1]}
+
+
+def test_step_scale_is_the_rms_change_per_frame():
+    b = _moving_shots()
+    stats = ViewpointLSTM.compute_normalization([b])
+    rate = b["shot_next"] - b["shot_past"][:, -1]
+    assert torch.allclose(stats["step_scale"], rate.pow(2).mean(0).sqrt(), rtol=1e-4)
+    # the thesis' predictor ignores it (and does not save it); a step_norm one holds it
+    m, s = ViewpointLSTM(hidden_size=8), ViewpointLSTM(hidden_size=8, step_norm=True)
+    m.set_normalization(stats)
+    s.set_normalization(stats)
+    assert torch.equal(m.step_scale, torch.ones(5)) and "step_scale" not in m.state_dict()
+    assert torch.allclose(s.step_scale, stats["step_scale"]) and "step_scale" in s.state_dict()
+    with pytest.raises(ValueError, match="residual"):
+        ViewpointLSTM(step_norm=True, residual=False)
+
+
+def test_step_norm_learns_the_shot_change_the_thesis_units_hide():
+    """On shots moving at constant rates, the same short training (150 steps) takes the step_norm predictor
+    to a tenth of "keep the shot"'s camera-position error on new tuples, half the Eq. 4.3 one's."""
+    train, test = _moving_shots(seed=0), _moving_shots(seed=1)
+    keep = (test["shot_past"][:, -1, 2:] - test["shot_next"][:, 2:]).norm(dim=1).mean()
+    errs = {}
+    for step_norm in (False, True):
+        torch.manual_seed(0)
+        m = ViewpointLSTM(hidden_size=32, step_norm=step_norm)
+        m.set_normalization(ViewpointLSTM.compute_normalization([train]))
+        opt = torch.optim.Adamax(m.parameters(), lr=1e-3)
+        for _ in range(150):
+            loss, _ = m.compute_loss(train)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            pred = m(test["shot_past"], test["shot_desired"])
+        errs[step_norm] = float((pred[:, 2:] - test["shot_next"][:, 2:]).norm(dim=1).mean() / keep)
+    assert errs[True] < 0.12 and errs[True] < 0.6 * errs[False], errs
+
+
+def test_step_norm_scripts(check_script, tmp_path):
+    b = _moving_shots(B=4)
+    m = ViewpointLSTM(hidden_size=16, step_norm=True)
+    m.set_normalization(ViewpointLSTM.compute_normalization([b]))
+    check_script(m, (b["shot_past"], b["shot_desired"]), tmp_path)
