@@ -37,18 +37,28 @@ from mimicam.eval import plots as P
 from mimicam.eval import runs as R
 from mimicam.eval.runs import EvalError, RunIndex, RunSpec, eval_episodes, heldout_ids, motion_specs
 from mimicam.eval.style import _save, budget_of
-from mimicam.models.motion_predictor import ConstantMotionBaseline
+from mimicam.models.motion_predictor import ConstantMotionBaseline, motion_loss_terms
 
 KEYS = ["observation.fg", "observation.bg_motion", "action.camera_motion", "style"]
 METHODS = R.MOTION_METHODS  # method (the model config's variant) -> model config
 LABELS = {"proposed": "proposed (Eq. 4.15)", "duan": "Duan et al.", "literal": "Eq. 4.15, thesis-literal net",
           "constant": "constant motion"}
 ERRORS = ("omega", "direction", "scale")
+#: the 7-dim error in the loss' units (issue 15: ≥ 30 % below constant motion), beside ERRORS where measured
+LOSS_UNITS = "loss_units"
+
+
+def loss_unit(model) -> tuple[torch.Tensor, float] | None:
+    """(training std (7,), direction weight) of a learned predictor's loss; None without them."""
+    std = getattr(model, "motion_std", None)
+    return None if std is None else (std.detach().clone(), float(getattr(model, "dir_weight", 1.0)))
 
 
 @torch.no_grad()
-def pair_errors(model, data: W.MotionData, batch_size: int = 512) -> dict[str, np.ndarray]:
-    """Per-pair errors (N,) of a motion predictor on MotionData, plus the style id of each pair."""
+def pair_errors(model, data: W.MotionData, batch_size: int = 512,
+                unit: tuple[torch.Tensor, float] | None = None) -> dict[str, np.ndarray]:
+    """Per-pair errors (N,) of a motion predictor on MotionData, plus the style id of each pair; with
+    `unit` (`loss_unit` of a learned predictor) also the error in that loss' units (`LOSS_UNITS`)."""
     model.eval()
     preds = []
     for s in range(0, len(data), batch_size):
@@ -56,6 +66,10 @@ def pair_errors(model, data: W.MotionData, batch_size: int = 512) -> dict[str, n
         preds.append(model.predict(b)["motion_next"].numpy())
     pred = np.concatenate(preds)                                           # (N, 7)
     err = M.camera_motion_errors(pred, data.tensors["motion_next"].numpy())
+    if unit is not None:
+        terms, _ = motion_loss_terms(torch.from_numpy(pred).double(), data.tensors["motion_next"].double(),
+                                     unit[0].double(), unit[1])
+        err[LOSS_UNITS] = terms.numpy()
     err["style_id"] = data.tensors["style_id"].numpy()
     if getattr(data, "clip_ids", None) is not None:
         err["clip_id"] = np.asarray(data.clip_ids)
@@ -68,7 +82,7 @@ def clip_record(err: dict[str, np.ndarray], pairs: str) -> dict[str, Any] | None
     clips in report.md; None when the pairs carry no clip ids."""
     if "clip_id" not in err:
         return None
-    rec = M.per_clip_means(err["clip_id"].tolist(), {k: err[k] for k in ERRORS})
+    rec = M.per_clip_means(err["clip_id"].tolist(), {k: err[k] for k in _measured(err)})
     style = {str(c): int(s) for c, s in zip(err["clip_id"].tolist(), err["style_id"].tolist())}  # one per clip
     return rec | {"style_id": [style[c] for c in rec["clip_ids"]], "pairs": pairs}
 
@@ -78,9 +92,13 @@ def per_style(err: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     out = {}
     for sid in sorted(np.unique(err["style_id"]).tolist()):
         sel = err["style_id"] == sid
-        out[STYLE_NAMES[sid]] = {k: float(err[k][sel].mean()) for k in ERRORS} | {"n_pairs": int(sel.sum())}
-    out["all"] = {k: float(err[k].mean()) for k in ERRORS} | {"n_pairs": len(err["style_id"])}
+        out[STYLE_NAMES[sid]] = {k: float(err[k][sel].mean()) for k in _measured(err)} | {"n_pairs": int(sel.sum())}
+    out["all"] = {k: float(err[k].mean()) for k in _measured(err)} | {"n_pairs": len(err["style_id"])}
     return out
+
+
+def _measured(err: dict[str, np.ndarray]) -> list[str]:
+    return list(ERRORS) + ([LOSS_UNITS] if LOSS_UNITS in err else [])
 
 
 def eval_pairs(style_ckpt: str, episodes: Sequence[W.Episode], pairs_per_clip: int, seed: int) -> W.MotionData:
@@ -115,7 +133,7 @@ def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec
     errs: dict[str, dict] = {}
     used: dict[str, dict] = {}
     clips: dict[str, dict | None] = {}
-    first = None
+    first, unit = None, None
     for spec in specs:
         hit = index.need_motion(spec)
         if hit is None:
@@ -125,7 +143,9 @@ def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec
         if key not in pairs_cache:
             pairs_cache[key] = eval_pairs(style, episodes, pairs_per_clip, seed)
         first = first or key
-        err = pair_errors(ck.load_model(run["path"]), pairs_cache[key])
+        model = ck.load_model(run["path"])
+        unit = unit or loss_unit(model)  # every method is scored in the first predictor's loss units
+        err = pair_errors(model, pairs_cache[key], unit=unit)
         errs[spec.variant] = per_style(err)
         clips[spec.variant] = clip_record(err, key)
         used[spec.variant] = {"motion": str(ck.resolve_checkpoint(run["path"])), "style": str(ck.resolve_checkpoint(style)),
@@ -137,7 +157,7 @@ def _seed_errors(index: RunIndex, specs: Sequence[RunSpec], const_style: RunSpec
             if first not in pairs_cache:
                 pairs_cache[first] = eval_pairs(hit["path"], episodes, pairs_per_clip, seed)
     if first is not None:
-        err = pair_errors(ConstantMotionBaseline(), pairs_cache[first])
+        err = pair_errors(ConstantMotionBaseline(), pairs_cache[first], unit=unit)
         errs["constant"] = per_style(err)
         clips["constant"] = clip_record(err, first)
     return errs, used, clips

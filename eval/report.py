@@ -285,15 +285,17 @@ def section_motion(r: dict[str, Any], run_dir: Path) -> str:
             if m == "constant":
                 continue
             mine = meth[m]["mean_std"]["all"]
-            rel = {k: mine[k]["mean"] / max(const[k]["mean"], 1e-12) - 1 for k in ("omega", "direction", "scale")}
+            keys = [k for k in ("omega", "direction", "scale", "loss_units") if k in mine and k in const]
+            rel = {k: mine[k]["mean"] / max(const[k]["mean"], 1e-12) - 1 for k in keys}
             verdicts.append(f"{meth[m]['label']}: " + ", ".join(
-                f"{q} {100 * rel[k]:+.0f} %" for q, k in (("ω", "omega"), ("v", "direction"), ("s", "scale"))))
+                f"{q} {100 * rel[k]:+.0f} %" for q, k in MOTION_COLUMNS if k in rel))
             crow.append([meth[m]["label"]] + [fmt_compare(compare(meth[m].get("per_clip"), meth["constant"].get("per_clip"), k))
-                                              for k in ("omega", "direction", "scale")] + [fmt_budgets(budgets.get(m))])
+                                              if k in rel else "n/a" for _, k in MOTION_COLUMNS] + [fmt_budgets(budgets.get(m))])
         out.append("Against the constant-motion baseline (all styles, relative to its error, negative = lower "
-                   "error): " + "; ".join(verdicts) + ".")
+                   "error; 7-dim: the error in the loss' units, the proposed run's training std and direction "
+                   "weight for every row): " + "; ".join(verdicts) + ".")
         if crow:
-            out.append(_table(["method vs constant motion", "ω", "v", "s", "budget"], crow))
+            out.append(_table(["method vs constant motion"] + [q for q, _ in MOTION_COLUMNS] + ["budget"], crow))
         out.append("**Gap:** synthetic clips with motion labels from the builder, short trainings; the thesis "
                    "reports no constant-motion baseline, so its numbers cannot be judged against one.")
     flag = _flag_line(budgets)
@@ -345,6 +347,10 @@ def section_heldout(r: dict[str, Any], run_dir: Path) -> str:
                "number; the constant-motion rows say how much of the error any learned model removes.")
     out.append(_images(run_dir, r.get("plots", {})))
     return "\n\n".join(out)
+
+
+#: the motion errors against constant motion: (column, metrics key); "7-dim" is issue 15's error in the loss' units
+MOTION_COLUMNS = (("ω", "omega"), ("v", "direction"), ("s", "scale"), ("7-dim", "loss_units"))
 
 
 def section_viewpoint(r: dict[str, Any], run_dir: Path) -> str:

@@ -68,14 +68,21 @@ def _context_offsets() -> dict[str, list[int]]:
     return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [-1, 0, 1]}
 
 
-def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0
-                  ) -> tuple[Tensor, dict[str, Tensor]]:
-    """Angle-aware error of predicted vs true motions (B, 7); returns (loss, metrics in physical units)."""
+def motion_loss_terms(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0) -> tuple[Tensor, Tensor]:
+    """Per-pair error of predicted vs true motions (B, 7) in the loss' units (B,): the mean squared ω error
+    per training std + dir_weight · (1 - cos) of the directions + the squared scale error per std; and the cos."""
     d_omega = (pred[:, :3] - target[:, :3]) / std[:3]  # (B, 3)
     d_scale = (pred[:, 6] - target[:, 6]) / std[6]  # (B,)
     p_dir, t_dir = pred[:, 3:6], target[:, 3:6]
     cos = (p_dir * t_dir).sum(1) / (p_dir.norm(dim=1) * t_dir.norm(dim=1)).clamp(min=1e-6)  # (B,)
-    loss = d_omega.pow(2).mean() + dir_weight * (1.0 - cos).mean() + d_scale.pow(2).mean()
+    return d_omega.pow(2).mean(1) + dir_weight * (1.0 - cos) + d_scale.pow(2), cos
+
+
+def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0
+                  ) -> tuple[Tensor, dict[str, Tensor]]:
+    """Angle-aware error of predicted vs true motions (B, 7); returns (loss, metrics in physical units)."""
+    terms, cos = motion_loss_terms(pred, target, std, dir_weight)
+    loss = terms.mean()
     with torch.no_grad():
         metrics = {
             "err_omega": (pred[:, :3] - target[:, :3]).norm(dim=1).mean(),

@@ -34,7 +34,8 @@ def _fake_run(root: Path) -> Path:
     style["variants"]["fg_bg_att"]["per_seed"] = seeds([1] * 10, 621)
     style["majority"] = {"label": "majority class (fly-by)", "style": "fly-by", "source": "training split of /d",
                          "accuracy": 0.2, "per_clip": {"clip_ids": clips, "correct": [1, 1] + [0] * 8}}
-    errs = lambda w: {s: {"omega": ms(w), "direction": ms(0.2), "scale": ms(0.01)} for s in list(STYLE_NAMES) + ["all"]}
+    errs = lambda w: {s: {"omega": ms(w), "direction": ms(0.2), "scale": ms(0.01), "loss_units": ms(100 * w)}
+                      for s in list(STYLE_NAMES) + ["all"]}
     motion = {"split": "test", "seeds": [0], "plots": {"omega": "plots/motion_omega.png"},
               "methods": {"proposed": {"label": "proposed", "mean_std": errs(0.0111)},
                           "duan": {"label": "Duan", "mean_std": errs(0.0222)},
@@ -45,7 +46,8 @@ def _fake_run(root: Path) -> Path:
     for m, w, k in (("proposed", 0.0111, 1.0), ("duan", 0.0333, 1.0), ("constant", 0.0333, 0.0)):
         motion["methods"][m]["per_clip"] = [{"clip_ids": clips, "n": [9] * 10, "style_id": [i // 2 for i in range(10)],
                                              "pairs": "extractor_0", "omega": [w + k * x for x in wobble],
-                                             "direction": [0.2] * 10, "scale": [0.01] * 10}]
+                                             "direction": [0.2] * 10, "scale": [0.01] * 10,
+                                             "loss_units": [100 * (w + k * x) for x in wobble]}]
     viewpoint = {"width": 640, "height": 480, "k": 5, "min_window": 20, "n_tuples": 100, "split": "test",
                  "plots": {"errors": "plots/viewpoint_errors.png", "gone": "plots/not_there.png"},
                  "sources": {"professional": {"label": "pro", "mean_std": {"screen_px": ms(12.5), "position_m": ms(0.4)}},
@@ -98,10 +100,13 @@ def test_report_tables_and_links(tmp_path):
     assert "| FG+BG+Att | 0.912 ± 0.010 | 0.912 | 0.50 | 0.50 | 0.50 | 0.50 | 0.50 | 621 steps, 3 ep |" in text
     assert "| 0.011 |" in text and "0.043±0.012" in text   # ours and the thesis' Table 4.8 fly-by ω
     assert "lower ω error than Duan et al.'s in 5 of 5 styles, the higher in 0, not separable in 0" in text
-    assert "proposed: ω -67 %, v +0 %, s +0 %; Duan: ω -33 %" in text   # relative to constant motion
+    assert "proposed: ω -67 %, v +0 %, s +0 %, 7-dim -67 %; Duan: ω -33 %" in text   # relative to constant motion
     # against constant: proposed's ω beyond the interval; Duan's ω and the identical v, s not separable
     assert re.search(r"\| proposed \| -67 % \[-\d+ %, -\d+ %\] \*\*lower\*\* \| \+0 % \[\+0 %, \+0 %\] "
                      r"\*\*not separable\*\* \| .* \| 50 steps, 2 ep \|", text)
+    # the 7-dim error in the loss' units (issue 15), its own column: beyond the interval like ω
+    assert re.search(r"\| v \| s \| 7-dim \| budget \|", text)
+    assert re.search(r"\*\*not separable\*\* \| -67 % \[-\d+ %, -\d+ %\] \*\*lower\*\* \| 50 steps, 2 ep \|", text)
     assert re.search(r"\| Duan \| \+0 % \[-\d+ %, \+\d+ %\] \*\*not separable\*\*", text)
     assert "Equal training budgets." in text
     assert "| 12.5 |" in text and "| 11 | 0.33 |" in text

@@ -4,7 +4,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor, motion_errors
+from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor, motion_errors, motion_loss_terms
 
 
 def motion(B, g):
@@ -97,6 +97,17 @@ def test_motion_errors_physical_units():
     assert m["err_dir"].item() == pytest.approx(math.pi / 2, abs=1e-5)
     assert m["err_scale"].item() == pytest.approx(0.2)
     assert loss.item() == pytest.approx(0.25 / 3 + 1.0 + 0.04, abs=1e-6)
+
+
+def test_loss_terms_per_pair_in_the_loss_units():
+    """The per-pair error in the loss' units (issue 15's 7-dim error): known answers, and its mean is the loss."""
+    target = torch.tensor([[0.1, 0.0, 0.0, 1.0, 0.0, 0.0, 0.3], [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.2]])
+    pred = torch.tensor([[0.1, 0.3, -0.4, 0.0, 1.0, 0.0, 0.5], [0.2, 0.0, 0.0, 0.0, 0.0, 2.0, 0.2]])
+    std = torch.tensor([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5])
+    terms, cos = motion_loss_terms(pred, target, std, dir_weight=2.0)
+    assert terms.tolist() == pytest.approx([0.25 / 3 + 2.0 + 0.16, 0.04 / 3 + 0.0 + 0.0], abs=1e-6)
+    assert cos.tolist() == pytest.approx([0.0, 1.0], abs=1e-6)
+    assert motion_errors(pred, target, std, 2.0)[0].item() == pytest.approx(terms.mean().item(), abs=1e-6)
 
 
 @pytest.mark.parametrize("kw", [{}, {"loss": "duan"}])
