@@ -4,7 +4,12 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mimicam.models.motion_predictor import ConstantMotionBaseline, MotionPredictor, motion_errors, motion_loss_terms
+from mimicam.models.motion_predictor import (
+    ConstantMotionBaseline,
+    MotionPredictor,
+    motion_errors,
+    motion_loss_terms,
+)
 
 
 def motion(B, g):
