@@ -173,9 +173,12 @@ def heldout_specs(styles: Sequence[str], seeds: int | Sequence[int], methods: Se
     return out
 
 
-def viewpoint_specs(seeds: int | Sequence[int], random_root: str | None = None) -> list[RunSpec]:
-    """Trained on the evaluation's (professional) dataset, and on `random_root` when one is configured."""
-    out = [RunSpec("viewpoint", "default", s, source="professional") for s in _seeds(seeds)]
+def viewpoint_specs(seeds: int | Sequence[int], random_root: str | None = None,
+                    train_root: str | None = None) -> list[RunSpec]:
+    """Trained on the evaluation's (professional) dataset, or on `train_root` when the test clips are
+    another dataset's; and on `random_root` when one is configured."""
+    out = [RunSpec("viewpoint", "default", s, source="professional", data_root=str(train_root) if train_root else None)
+           for s in _seeds(seeds)]
     if random_root:
         out += [RunSpec("viewpoint", "default", s, source="random", data_root=str(random_root))
                 for s in _seeds(seeds)]
@@ -212,7 +215,7 @@ def task_specs(name: str, cfg: dict[str, Any]) -> list[RunSpec]:
     if name == "heldout":
         return heldout_specs(cfg.get("styles", list(STYLE_NAMES)), cfg.get("seeds", 1), cfg.get("methods", ["proposed"]))
     if name == "viewpoint":
-        return viewpoint_specs(cfg.get("seeds", 3), cfg.get("random_root"))
+        return viewpoint_specs(cfg.get("seeds", 3), cfg.get("random_root"), cfg.get("train_root"))
     if name == "planner":
         return planner_specs(cfg.get("mn", [[3, 3], [5, 5]]), cfg.get("seeds", 1), cfg.get("root"))
     if name == "flight":

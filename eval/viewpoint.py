@@ -77,11 +77,12 @@ def _per_clip(data: W.ViewpointData, err: dict[str, np.ndarray]) -> dict[str, An
 
 def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | None = None,
         ckpt_root: str | None = None, seeds: int = 3, split: str = "test", width: int = 640, height: int = 480,
-        max_tuples_per_clip: int | None = 400) -> dict[str, Any]:
+        max_tuples_per_clip: int | None = 400, train_root: str | None = None) -> dict[str, Any]:
     """Table 4.2: screen (px) / relative camera position (m) errors, professional vs random training, on
     the runs found under `ckpt_root` (`viewpoint/<professional|random>/seed_<s>`, matched by the dataset
     they were trained on; the missing ones are listed). K and the shortest window come from each
-    checkpoint's model config."""
+    checkpoint's model config. `train_root`: the professional runs' training dataset when the test clips are
+    another dataset's (e.g. unseen clips with `split=all`); null: `dataset.root`."""
     run_dir = Path(run_dir)
     (run_dir / "viewpoint").mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {"width": width, "height": height, "sources": {}, "plots": {}}
@@ -93,7 +94,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
     result["split"] = used_split
     index = RunIndex(ckpt_root, dataset)
     tests: dict[tuple[int, int], W.ViewpointData] = {}
-    specs = viewpoint_specs(int(seeds), random_root)
+    specs = viewpoint_specs(int(seeds), random_root, train_root)
     for src in SOURCES:
         per_seed = []
         for spec in (s for s in specs if s.source == src):
@@ -114,7 +115,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size, random_root: str | Non
         if not per_seed:
             continue
         agg = M.aggregate_seeds([{k2: s[k2] for k2 in ("screen_px", "position_m")} for s in per_seed])
-        root = dataset["root"] if src == "professional" else random_root
+        root = (train_root or dataset["root"]) if src == "professional" else random_root
         result["sources"][src] = {"label": SOURCES[src], "root": root, "per_seed": per_seed, "mean_std": agg}
         log.log_scalar(f"eval/viewpoint/{src}/screen_px", agg["screen_px"]["mean"])
         log.log_scalar(f"eval/viewpoint/{src}/position_m", agg["position_m"]["mean"])

@@ -6,6 +6,7 @@
 #   mimicam-build dataset.source=data/synthetic_random build_root=data/built_random  (-> data/built_random/lerobot)
 _target_: mimicam.eval.viewpoint.run
 random_root: null
+train_root: null    # the professional runs' training dataset, when the test clips are another dataset's (split=all on unseen clips); null: dataset.root
 seeds: ${size.eval_seeds}
 split: test
 width: ${size.width}     # frame size of the dataset, for the pixel error

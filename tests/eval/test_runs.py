@@ -115,6 +115,10 @@ def test_index_matches_on_identity_only(eval_datasets, tmp_path):
     assert index.find(RunSpec("style", "fg_only", 0)) is None
     assert index.find(RunSpec("viewpoint", "default", 0, source="random", data_root=rnd))["path"] == str(root / "c")
     assert index.find(RunSpec("viewpoint", "default", 0, source="professional")) is None   # trained on rnd
+    # tested on other clips: the professional runs are the ones trained on train_root
+    prof = R.viewpoint_specs([0], train_root=rnd)[0]
+    assert prof.source == "professional" and index.find(prof)["path"] == str(root / "c")
+    assert index.find(R.viewpoint_specs([0])[0]) is None
     assert index.find(SPECS["planner/M3_N2/seed_1"])["path"] == str(root / "d")
     assert index.find(RunSpec("planner", "default", 1, mn=(3, 3))) is None
     # a moved dataset is the same dataset: matched by its content hash
