@@ -61,6 +61,8 @@ from mimicam.models.style_extractor import SNIPPET_LENGTH, SNIPPET_STRIDE
 
 MOTION_DIM = 7
 LOSSES = ("proposed", "duan")
+#: units of the loss: the motions' training std (the thesis) or their one-step changes' ("delta"; README, session 36)
+LOSS_UNITS = ("motion", "delta")
 
 
 def _context_offsets() -> dict[str, list[int]]:
@@ -68,7 +70,8 @@ def _context_offsets() -> dict[str, list[int]]:
     return {"observation.fg": snippet, "observation.bg_motion": snippet, "action.camera_motion": [-1, 0, 1]}
 
 
-def motion_loss_terms(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0) -> tuple[Tensor, Tensor]:
+def motion_loss_terms(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float | Tensor = 1.0
+                      ) -> tuple[Tensor, Tensor]:
     """Per-pair error of predicted vs true motions (B, 7) in the loss' units (B,): the mean squared ω error
     per training std + dir_weight · (1 - cos) of the directions + the squared scale error per std; and the cos."""
     d_omega = (pred[:, :3] - target[:, :3]) / std[:3]  # (B, 3)
@@ -78,7 +81,7 @@ def motion_loss_terms(pred: Tensor, target: Tensor, std: Tensor, dir_weight: flo
     return d_omega.pow(2).mean(1) + dir_weight * (1.0 - cos) + d_scale.pow(2), cos
 
 
-def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float = 1.0
+def motion_errors(pred: Tensor, target: Tensor, std: Tensor, dir_weight: float | Tensor = 1.0
                   ) -> tuple[Tensor, dict[str, Tensor]]:
     """Angle-aware error of predicted vs true motions (B, 7); returns (loss, metrics in physical units)."""
     terms, cos = motion_loss_terms(pred, target, std, dir_weight)
@@ -107,8 +110,11 @@ class MotionPredictor(nn.Module):
                  style_weight: float = 0.7, style_context: str = "content", dir_weight: float = 1.0,
                  residual: bool = True, motion_history: int = 2, context_dropout: float = 0.5,
                  history_noise: float = 0.0, history_dropout: float = 0.0, demo_motion: bool = False,
-                 unroll: int = 1):
+                 unroll: int = 1, loss_units: str = "motion"):
         super().__init__()
+        if loss_units not in LOSS_UNITS:
+            raise ValueError(f"MotionPredictor: loss_units must be one of {LOSS_UNITS}, got {loss_units!r}")
+        self.loss_units = loss_units
         if int(unroll) < 1:
             raise ValueError(f"MotionPredictor: unroll must be >= 1 (decisions per training sample), got {unroll!r}")
         self.unroll = int(unroll)
@@ -222,6 +228,14 @@ class MotionPredictor(nn.Module):
             motion_prev = drop * rest + (1 - drop) * motion_prev
         return motion, motion_prev
 
+    def loss_scale(self) -> tuple[Tensor, Tensor]:
+        """(std (7,), direction weight) of the loss: the training std of the motions (the thesis), or with
+        ``loss_units="delta"`` of their one-step changes, the direction term then per half the mean squared
+        one-step change of the direction, so one typical change costs about 1 in every dimension."""
+        if self.loss_units == "delta":
+            return self.delta_std, self.dir_weight * 2.0 / self.delta_std[3:6].pow(2).mean()
+        return self.motion_std, torch.tensor(self.dir_weight)
+
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
         ctx = self.context(batch["style_feature"], batch["fg_embed"], batch["bg_embed"])  # (B, 64)
@@ -230,7 +244,8 @@ class MotionPredictor(nn.Module):
             motion, motion_prev = self.perturb_history(motion, motion_prev)
         demo = batch["style_motion"] if self.demo_motion else None
         pred = self.act(ctx, motion, motion_prev, demo)
-        loss_c, metrics = motion_errors(pred, batch["motion_next"], self.motion_std, self.dir_weight)
+        std, dir_weight = self.loss_scale()
+        loss_c, metrics = motion_errors(pred, batch["motion_next"], std, dir_weight)
         metrics["loss_content"] = loss_c.detach()
         if "unroll_target" in batch:  # the next decisions on the predictor's own fed-back history
             loss_c = loss_c + self.unrolled_loss(batch, pred, motion)
@@ -240,7 +255,7 @@ class MotionPredictor(nn.Module):
             if self.style_context == "style":
                 ctx = self.context(batch["style_feature"], batch["style_fg_embed"], batch["style_bg_embed"])
             pred_s = self.act(ctx, batch["style_motion"], batch["style_motion_prev"], demo)
-            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], self.motion_std, self.dir_weight)
+            loss_s, _ = motion_errors(pred_s, batch["style_motion_next"], std, dir_weight)
             loss = loss_c + self.style_weight * loss_s
             metrics["loss_style"] = loss_s.detach()
         metrics["loss"] = loss.detach()
@@ -256,7 +271,7 @@ class MotionPredictor(nn.Module):
             fed = torch.cat([pred[:, :6], batch["unroll_size"][:, j:j + 1]], dim=1)
             ctx = self.context(batch["style_feature"], batch["unroll_fg_embed"][:, j], batch["unroll_bg_embed"][:, j])
             pred = self.act(ctx, fed, prev, batch["unroll_demo_motion"][:, j] if self.demo_motion else None)
-            total = total + motion_errors(pred, batch["unroll_target"][:, j], self.motion_std, self.dir_weight)[0]
+            total = total + motion_errors(pred, batch["unroll_target"][:, j], *self.loss_scale())[0]
             prev = fed
         return total
 

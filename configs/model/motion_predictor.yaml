@@ -22,3 +22,5 @@ demo_motion: true       # the action network also reads the DTW-matched demo sni
                         # demo's 28 flight scenes, 3 seeds, proposed 0.48 -> 0.54, higher beyond the interval
 unroll: 1               # decisions per training sample: > 1 adds the next ones on the predictor's own fed-back history
                         # (ω and direction; the measured size), a frame apart as onboard (README, session 35)
+loss_units: motion      # the loss per the motions' training std (the thesis); delta: per their one-step changes' std
+                        # (README, session 36)

@@ -78,6 +78,30 @@ def test_loss_terms():
     assert not torch.allclose(own.compute_loss(b2)[0], own.compute_loss(b)[0])
     with pytest.raises(ValueError, match="loss must be one of"):
         MotionPredictor(loss="bc")
+
+
+def test_loss_in_units_of_the_one_step_change():
+    """loss_units="delta": the content error per the one-step changes' std, the direction term per half their
+    mean square; the thesis' units otherwise. Known answer on one pair, the prediction being the same."""
+    b = {k: v[:1] for k, v in make_batch().items()}
+    torch.manual_seed(0)
+    thesis = MotionPredictor(loss="duan").eval()
+    delta = MotionPredictor(loss="duan", loss_units="delta").eval()
+    delta.load_state_dict(thesis.state_dict())
+    stats = {"motion_mean": torch.zeros(7), "motion_std": torch.full((7,), 2.0),
+             "delta_std": torch.tensor([0.1, 0.1, 0.1, 0.2, 0.2, 0.2, 0.05])}
+    thesis.set_normalization(stats)
+    delta.set_normalization(stats)
+    pred = thesis(*thesis.forward_inputs(b))
+    assert torch.allclose(pred, delta(*delta.forward_inputs(b)))
+    err, target = pred - b["motion_next"], b["motion_next"]
+    cos = F.cosine_similarity(pred[:, 3:6], target[:, 3:6]).item()
+    expect = (err[0, :3] / 0.1).pow(2).mean() + (1 - cos) * 2 / 0.04 + (err[0, 6] / 0.05) ** 2
+    assert delta.compute_loss(b)[0].item() == pytest.approx(expect.item(), rel=1e-4)
+    expect_thesis = (err[0, :3] / 2).pow(2).mean() + (1 - cos) + (err[0, 6] / 2) ** 2
+    assert thesis.compute_loss(b)[0].item() == pytest.approx(expect_thesis.item(), rel=1e-4)
+    with pytest.raises(ValueError, match="loss_units"):
+        MotionPredictor(loss_units="metres")
     with pytest.raises(ValueError, match="motion_history"):
         MotionPredictor(motion_history=3)
 
