@@ -8,7 +8,8 @@ trains nothing) → fly the closed-loop test → report; with `demo.dagger.per_s
 before the evaluation (the proposed policy's labelled rollouts, the predictor retrained on them: the
 flight's `dagger` policy). Each step is the same console command a user would
 type (its log goes to `<run>/logs/<step>.log`), and each one skips work already done, so a rerun after
-an interruption continues instead of starting over. `demo=full` sizes the run like the thesis;
+an interruption continues instead of starting over. `demo=full` evaluates at a size that decides (3 seeds,
+a held-out set rendered apart, 40 flight demos), `demo=thesis` sizes the training data like the thesis;
 `debug=default` shrinks it to a smoke run.
 """
 
@@ -122,6 +123,10 @@ def eval_runs(eval_overrides: list[str]) -> tuple[list[Any], DictConfig]:
     return required_runs(tasks, [t for t in ORDER if t in tasks]), ecfg
 
 
+#: the tasks that test on every clip of `demo.eval_set` (the flight flies its own scenes)
+EVAL_SET_TASKS = ("style", "motion", "heldout", "viewpoint", "planner")
+
+
 def demo_jobs(d: DictConfig) -> int:
     """`demo.jobs`: steps side by side (at least 1)."""
     return int(d.get("jobs", 1) or 1)
@@ -177,12 +182,28 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
                            "dataset.stages.camera.pose_source=sfm"]
              + [o for o in no_n if not o.startswith("size.clip_seconds=")] + sfm_size + seed + hyd("build_sfm")),
         ]
+    # the clips the evaluation tests on: the dataset's test split, or a held-out set rendered apart (demo.eval_set)
+    eval_data = ds
+    es = d.get("eval_set")
+    if es:
+        synth_eval, built_eval = data / "synthetic_eval", data / "built_eval"
+        es_size = no_n + [f"size.n_clips={int(es.n_clips)}"]
+        es_seed = [f"seed={int(cfg.seed) + int(es.seed_offset)}"]  # other renders than any training clip's
+        steps += [
+            ("synth_eval", [_bin("mimicam-synth"), f"out_dir={synth_eval}", f"dataset.mixed_fraction={float(es.mixed_fraction)}"]
+             + fps + es_size + es_seed + hyd("synth_eval")),
+            ("build_eval", [_bin("mimicam-build"), f"paths.synthetic={synth_eval}", f"build_root={built_eval}", pose]
+             + es_size + es_seed + hyd("build_eval")),
+        ]
+        eval_data = ([f"dataset.root={built_eval / 'lerobot'}", f"tasks.viewpoint.train_root={lerobot}"]
+                     + [f"tasks.{t}.split=all" for t in EVAL_SET_TASKS])
     common = size + seed + ds
     main = main_runs(cfg)
     eval_over = (["task=all", f"ckpt={ckpts}", f"tasks.viewpoint.random_root={built_rand / 'lerobot'}",
                   f"style_ckpt={ckpts / main['train_style'].ckpt_dir}",
                   f"motion_ckpt={ckpts / main['train_motion'].ckpt_dir}",
-                  f"duan_ckpt={ckpts / main['train_motion_duan'].ckpt_dir}"] + list(d.eval_overrides) + common)
+                  f"duan_ckpt={ckpts / main['train_motion_duan'].ckpt_dir}"] + list(d.eval_overrides)
+                 + size + seed + eval_data)
     needed, ecfg = eval_runs(eval_over)
     repo_id = str(ecfg.dataset.repo_id)
     # the pipeline's models (sizes of demo.train), then every other run the evaluation needs (demo.train_extra)

@@ -33,6 +33,7 @@ demo:
   clip_curve: []            # training-clip counts of the learning curve against data (task=curves): the pipeline's
                             # extractor and predictor on that many clips each (off here: 1-2 min per point)
   only: null                # a list of step names to run only those (e.g. [eval])
+  eval_set: null            # {n_clips, seed_offset, mixed_fraction}: test on a held-out set rendered apart (demo=full)
   jobs: 2                   # training / export steps side by side, one thread each, once what they read
                             # is done (eval/demo.py run_steps); 1 = one step at a time with torch's threads
   build_overrides: [dataset.splits.test_fraction=0.3]   # >= 2 test clips per style for one-shot pairs

@@ -125,3 +125,25 @@ def test_run_steps_in_parallel_keeps_the_order_that_matters(tmp_path):
     assert time.time() - t0 < sum(times.values()) - 0.3  # a and c overlapped
     with pytest.raises(DemoError, match="train_bad"):
         run_steps([("train_bad", _py("raise SystemExit(3)")), c], tmp_path / "logs", {}, jobs=2)
+
+
+def test_an_evaluation_set_is_rendered_apart_and_every_test_task_reads_all_of_it(tmp_path):
+    """demo.eval_set (demo=full): a held-out set of another seed is rendered and built; the evaluation tests
+    on all its clips, while every run still trains on the demo's own clips (the viewpoint's by train_root)."""
+    assert not any(n.endswith("_eval") for n, _ in _steps(tmp_path, []))  # off in the default demo
+    steps = _steps(tmp_path, ["demo=full"])
+    argv, deps = dict(steps), step_dependencies(steps)
+    assert "size.n_clips=125" in argv["synth_eval"] and "seed=100" in argv["synth_eval"]
+    assert "dataset.mixed_fraction=0.2" in argv["synth_eval"] and deps["build_eval"] == {"synth_eval"}
+    built = str(Path("data/demo_full/built_eval/lerobot"))
+    ev = argv["eval"]
+    assert f"dataset.root={built}" in ev and "build_eval" in deps["eval"]
+    assert [a for a in ev if a.startswith("dataset.root=")] == [f"dataset.root={built}"]  # once
+    assert {f"tasks.{t}.split=all" for t in ("style", "motion", "heldout", "viewpoint", "planner")} <= set(ev)
+    assert f"tasks.viewpoint.train_root={Path('data/demo_full/built/lerobot')}" in ev
+    assert "size.eval_seeds=3" in ev
+    for name, a in steps:
+        if name.startswith("train_"):
+            assert not any(x.startswith("dataset.root=") and "built_eval" in x for x in a), name
+    # 3 seeds of every evaluated run, e.g. the random-camera viewpoint runs
+    assert {f"train_viewpoint_random_seed_{s}" for s in range(3)} <= set(argv)
