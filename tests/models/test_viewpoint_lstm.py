@@ -107,7 +107,7 @@ def test_step_scale_is_the_rms_change_per_frame():
         ViewpointLSTM(step_norm=True, residual=False)
 
 
-def test_step_norm_learns_the_shot_change_the_thesis_units_hide():
+def test_step_norm_learns_the_shot_change_the_thesis_units_hide(overfit):
     """On shots moving at constant rates, the same short training (150 steps) takes the step_norm predictor
     to a tenth of "keep the shot"'s camera-position error on new tuples, half the Eq. 4.3 one's."""
     train, test = _moving_shots(seed=0), _moving_shots(seed=1)
@@ -117,12 +117,7 @@ def test_step_norm_learns_the_shot_change_the_thesis_units_hide():
         torch.manual_seed(0)
         m = ViewpointLSTM(hidden_size=32, step_norm=step_norm)
         m.set_normalization(ViewpointLSTM.compute_normalization([train]))
-        opt = torch.optim.Adamax(m.parameters(), lr=1e-3)
-        for _ in range(150):
-            loss, _ = m.compute_loss(train)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+        overfit(m, train, steps=150, lr=1e-3, optim="adamax")
         with torch.no_grad():
             pred = m(test["shot_past"], test["shot_desired"])
         errs[step_norm] = float((pred[:, 2:] - test["shot_next"][:, 2:]).norm(dim=1).mean() / keep)
