@@ -49,7 +49,8 @@ LOSS_UNITS = "loss_units"
 
 
 def loss_unit(model) -> tuple[torch.Tensor, float] | None:
-    """(training std (7,), direction weight) of a learned predictor's loss; None without them."""
+    """(training std (7,), direction weight) of a learned predictor: the units of the thesis' loss (Eq. 4.15's
+    content term; `model.loss_units=delta` trains in other units, scored in these all the same); None without them."""
     std = getattr(model, "motion_std", None)
     return None if std is None else (std.detach().clone(), float(getattr(model, "dir_weight", 1.0)))
 

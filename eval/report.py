@@ -292,8 +292,8 @@ def section_motion(r: dict[str, Any], run_dir: Path) -> str:
             crow.append([meth[m]["label"]] + [fmt_compare(compare(meth[m].get("per_clip"), meth["constant"].get("per_clip"), k))
                                               if k in rel else "n/a" for _, k in MOTION_COLUMNS] + [fmt_budgets(budgets.get(m))])
         out.append("Against the constant-motion baseline (all styles, relative to its error, negative = lower "
-                   "error; 7-dim: the error in the loss' units, the proposed run's training std and direction "
-                   "weight for every row): " + "; ".join(verdicts) + ".")
+                   "error; 7-dim: the error in the thesis loss' units, the first learned run's training std and "
+                   "direction weight for every row): " + "; ".join(verdicts) + ".")
         if crow:
             out.append(_table(["method vs constant motion"] + [q for q, _ in MOTION_COLUMNS] + ["budget"], crow))
         out.append("**Gap:** synthetic clips with motion labels from the builder, short trainings; the thesis "
