@@ -285,7 +285,7 @@ def section_motion(r: dict[str, Any], run_dir: Path) -> str:
             if m == "constant":
                 continue
             mine = meth[m]["mean_std"]["all"]
-            keys = [k for k in ("omega", "direction", "scale", "loss_units") if k in mine and k in const]
+            keys = [k for _, k in MOTION_COLUMNS if k in mine and k in const]
             rel = {k: mine[k]["mean"] / max(const[k]["mean"], 1e-12) - 1 for k in keys}
             verdicts.append(f"{meth[m]['label']}: " + ", ".join(
                 f"{q} {100 * rel[k]:+.0f} %" for q, k in MOTION_COLUMNS if k in rel))

@@ -228,13 +228,13 @@ class MotionPredictor(nn.Module):
             motion_prev = drop * rest + (1 - drop) * motion_prev
         return motion, motion_prev
 
-    def loss_scale(self) -> tuple[Tensor, Tensor]:
+    def loss_scale(self) -> tuple[Tensor, float | Tensor]:
         """(std (7,), direction weight) of the loss: the training std of the motions (the thesis), or with
         ``loss_units="delta"`` of their one-step changes, the direction term then per half the mean squared
         one-step change of the direction, so one typical change costs about 1 in every dimension."""
         if self.loss_units == "delta":
             return self.delta_std, self.dir_weight * 2.0 / self.delta_std[3:6].pow(2).mean()
-        return self.motion_std, torch.tensor(self.dir_weight)
+        return self.motion_std, self.dir_weight
 
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 4.15 (``proposed``) or the content term alone (``duan``); metrics on the content term."""
@@ -266,12 +266,12 @@ class MotionPredictor(nn.Module):
         (`onboard.motion_feedback=predicted`): its own last ω and direction with the measured size. A drift
         that one-step training never sees (the true history is always given) costs here what it costs in flight."""
         total = pred.new_zeros(())
-        prev = motion
+        prev, scale = motion, self.loss_scale()
         for j in range(batch["unroll_target"].shape[1]):
             fed = torch.cat([pred[:, :6], batch["unroll_size"][:, j:j + 1]], dim=1)
             ctx = self.context(batch["style_feature"], batch["unroll_fg_embed"][:, j], batch["unroll_bg_embed"][:, j])
             pred = self.act(ctx, fed, prev, batch["unroll_demo_motion"][:, j] if self.demo_motion else None)
-            total = total + motion_errors(pred, batch["unroll_target"][:, j], *self.loss_scale())[0]
+            total = total + motion_errors(pred, batch["unroll_target"][:, j], *scale)[0]
             prev = fed
         return total
 
