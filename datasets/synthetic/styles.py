@@ -24,7 +24,7 @@ import numpy as np
 from mimicam.datasets.geometry import STYLE_IDS, look_at, rotation_exp, rotation_log
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
-from mimicam.datasets.synthetic.style_tests import style_passes, subject_frame_path
+from mimicam.datasets.synthetic.style_tests import segment_frames, style_passes, subject_frame_path
 
 RANDOM_STYLE = "random"
 RANDOM_STYLE_ID = -1
@@ -448,7 +448,11 @@ def camera_yaw(R: np.ndarray) -> np.ndarray:
 def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
     """Shape requirements of single-style clips: fly-by yaws >= 35°, orbiting sweeps >= 95°, and the
     style's own geometric test (style_tests.py, the flight score's) passes: a clip labelled with a
-    style is one by its definition (README: 9 of 110 clips were not before)."""
+    style is one by its definition (README: 9 of 110 clips were not before). A mixed clip: each segment
+    passes its style's test as the flight score judges a segment (`segment_frames`, amounts scaled by
+    its share); before, 0.46-0.92 of the segments of a 6 s flight demo did, by combination (README)."""
+    if len(traj.segments) > 1:
+        return _mixed_segment_problems(traj, ref)
     if len(traj.segments) != 1:
         return []
     name = traj.segments[0]["style"]
@@ -474,6 +478,19 @@ def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
         if sweep < np.deg2rad(95):
             return [f"orbit sweeps only {np.rad2deg(sweep):.0f}°"]
     return []
+
+
+def _mixed_segment_problems(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
+    path = subject_frame_path(ref.times, traj.positions, traj.R_c2w, ref)
+    out = []
+    for k, seg in enumerate(traj.segments):
+        if seg["style"] not in STYLE_IDS:
+            continue
+        passed, details = style_passes(seg["style"], path, segment_frames(traj.segments, k), len(path))
+        if not passed:
+            out.append(f"segment {k} ({seg['style']}) fails its geometric test "
+                       f"({', '.join(c for c, d in details.items() if not d['ok'])})")
+    return out
 
 
 def check_limits(traj: CameraTrajectory, ref: SubjectRef, limits: Limits) -> list[str]:

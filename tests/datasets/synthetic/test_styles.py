@@ -165,6 +165,25 @@ def test_a_clip_that_fails_its_styles_test_is_redrawn():
     assert check_style_shape(replace(orbit, segments=[dict(orbit.segments[0], style="random")]), ref) == []
 
 
+def test_a_mixed_clip_whose_segment_fails_its_test_is_redrawn():
+    """check_style_shape judges each segment of a mix as the flight score does (segment_frames, amounts
+    scaled by its share): a 6 s follow+orbiting flight demo passes, and names its orbit segment once it is
+    labelled fly-through."""
+    from dataclasses import replace
+
+    from mimicam.datasets.synthetic.styles import check_style_shape
+
+    t = np.arange(round(6.0 * FPS) + 1) / FPS
+    rng = np.random.default_rng(3)
+    m = procedural_motion(rng, t, 1.75, "walk", speed=1.0)
+    ref = subject_ref(m)
+    mix = make_trajectory(rng, ref, ["follow", "orbiting"], LIM, tries=20)
+    assert check_style_shape(mix, ref) == []
+    wrong = replace(mix, segments=[mix.segments[0], dict(mix.segments[1], style="fly-through")])
+    problems = check_style_shape(wrong, ref)
+    assert len(problems) == 1 and problems[0].startswith("segment 1 (fly-through) fails its geometric test"), problems
+
+
 def test_style_tests_reject_a_hover_and_know_their_thresholds():
     """A camera that hovers where the scripted one starts fails every style (a walking subject passes it
     by, a standing one is never circled); the thresholds sit under the renderer's own guarantees."""
@@ -176,14 +195,8 @@ def test_style_tests_reject_a_hover_and_know_their_thresholds():
     assert THRESHOLDS.orbit_sweep_deg < 95 and THRESHOLDS.fly_by_yaw_deg < 35  # check_style_shape's limits
 
 
-#: segment styles whose renderer segments always pass their test (fly-by / super-dolly segments in a mix
-#: may hold only the start or the end of the style: a pass before the segment, a swing to the front)
-SEGMENT_CHECKED = ("fly-through", "orbiting", "follow")
-
-
 def test_mixed_clips_switch_at_labelled_frames():
     t = np.arange(12 * FPS) / FPS
-    checked = 0
     for seed, styles in enumerate([["orbiting", "fly-through"], ["follow", "orbiting"], ["fly-through", "follow"],
                                    ["follow", "super-dolly", "orbiting"], ["orbiting", "follow", "fly-by"]] * 3):
         rng = np.random.default_rng(seed)
@@ -210,15 +223,13 @@ def test_mixed_clips_switch_at_labelled_frames():
             idx = pure_frames(traj, k)
             assert np.array_equal(segment_frames(traj.segments, k), idx if len(idx) >= 6 else
                                   np.arange(seg["start"], seg["end"]))
-            if styles[k] in SEGMENT_CHECKED and len(idx) >= 6:  # judged per segment as the flight score does
-                ok, det = style_passes(styles[k], path, idx, len(t))
-                assert ok, (styles, k, det)
-                if styles[k] == "follow":  # (a short orbit segment may look like a follow: not the converse)
-                    assert not style_passes("orbiting", path, idx, len(t))[0], (styles, k)
-                checked += 1
+            # judged per segment as the flight score does: the generator redraws a mix that fails
+            ok, det = style_passes(styles[k], path, segment_frames(traj.segments, k), len(t))
+            assert ok, (styles, k, det)
+            if styles[k] == "follow" and len(idx) >= 6:  # (a short orbit segment may look like a follow: not the converse)
+                assert not style_passes("orbiting", path, idx, len(t))[0], (styles, k)
         # continuous position and velocity: bounded acceleration, no jumps
         _assert_limits(m, traj)
-    assert checked >= 15
 
 
 def test_random_camera_motion_and_errors():
