@@ -55,7 +55,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--root", required=True)
     ap.add_argument("--repo-id", default="mimicam/synthetic")
-    ap.add_argument("--ckpt", nargs="+", required=True)
+    ap.add_argument("--ckpt", nargs="+", action="extend", required=True)  # repeated: every one kept
     ap.add_argument("--json", default=None, help="write the per-clip scores here")
     args = ap.parse_args()
     import torch
