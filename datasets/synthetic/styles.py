@@ -446,14 +446,15 @@ def camera_yaw(R: np.ndarray) -> np.ndarray:
 
 
 def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
-    """Shape requirements of single-style clips: fly-by yaws >= 35°, orbiting sweeps >= 95°, and the
-    style's own geometric test (style_tests.py, the flight score's) passes: a clip labelled with a
-    style is one by its definition (README: 9 of 110 clips were not before). A mixed clip: each segment
-    passes its style's test as the flight score judges a segment (`segment_frames`, amounts scaled by
-    its share); before, 0.46-0.92 of the segments of a 6 s flight demo did, by combination (README)."""
+    """What a path labelled with styles must show (empty list = fine). A single-style clip: fly-by yaws
+    >= 35°, orbiting sweeps >= 95°, and the style's own geometric test (style_tests.py, the flight
+    score's) passes, so a clip labelled with a style is one by its definition (README: 9 of 110 clips
+    were not before). A mixed clip: each segment passes its style's test as the flight score judges a
+    segment (`segment_frames`, amounts scaled by its share); before, 0.46-0.92 of the segments of a 6 s
+    flight demo did, by combination (README)."""
     if len(traj.segments) > 1:
         return _mixed_segment_problems(traj, ref)
-    if len(traj.segments) != 1:
+    if not traj.segments:
         return []
     name = traj.segments[0]["style"]
     if name not in STYLE_IDS:  # the random camera of the random-camera clips has no definition to meet
@@ -481,6 +482,7 @@ def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
 
 
 def _mixed_segment_problems(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
+    """One line per segment of a mixed path that fails its style's test (check_style_shape)."""
     path = subject_frame_path(ref.times, traj.positions, traj.R_c2w, ref)
     out = []
     for k, seg in enumerate(traj.segments):
