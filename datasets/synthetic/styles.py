@@ -11,8 +11,8 @@ the subject, never through it) with a smoothstep weight: position and velocity s
 The geometric test of each style, restating the parameters below with the slack a flown camera needs,
 lives in `style_tests.py` (shared with the flight score, eval/flight/score.py); change a style's
 parameters here and its thresholds there together (tests/datasets/synthetic/test_styles.py checks that
-every style's clips pass their own test and fail the others'). A single-style path that fails its own
-test is drawn again (`check_style_shape`), so a label always meets its style's definition.
+every style's clips pass their own test and fail the others'). A path that fails its own test (a
+mixed one: any segment's) is drawn again (`check_style_shape`), so a label always meets its style's definition.
 """
 
 from __future__ import annotations
@@ -461,7 +461,7 @@ def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
         return []
     passed, details = style_passes(name, subject_frame_path(ref.times, traj.positions, traj.R_c2w, ref))
     if not passed:
-        return [f"{name} fails its geometric test ({', '.join(k for k, d in details.items() if not d['ok'])})"]
+        return [f"{name} fails its geometric test ({_failed(details)})"]
     if name == "fly-by":
         yaw = np.ptp(camera_yaw(traj.R_c2w))
         if yaw < np.deg2rad(35):
@@ -490,9 +490,13 @@ def _mixed_segment_problems(traj: CameraTrajectory, ref: SubjectRef) -> list[str
             continue
         passed, details = style_passes(seg["style"], path, segment_frames(traj.segments, k), len(path))
         if not passed:
-            out.append(f"segment {k} ({seg['style']}) fails its geometric test "
-                       f"({', '.join(c for c, d in details.items() if not d['ok'])})")
+            out.append(f"segment {k} ({seg['style']}) fails its geometric test ({_failed(details)})")
     return out
+
+
+def _failed(details: dict) -> str:
+    """The failed criteria of `style_tests.style_passes` details, comma-separated."""
+    return ", ".join(k for k, d in details.items() if not d["ok"])
 
 
 def check_limits(traj: CameraTrajectory, ref: SubjectRef, limits: Limits) -> list[str]:
