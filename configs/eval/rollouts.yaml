@@ -16,6 +16,8 @@ mixed_seconds: ${oc.select:tasks.flight.mixed_seconds,4.0}
 horizon: 0             # 0: the scripted camera's own next motion at that time, a_t as given onboard (README:
                        # two rounds 0.33 -> 0.50 style success); N >= 1: the motion that rejoins the scripted
                        # path in N decisions (8 = 2 s; one round did not help; see rollouts.py)
+labels: scripted       # scripted: the scripted camera's path (horizon); teacher: the style re-planned from each flown
+                       # state (eval/flight/teacher.py: what the style's camera does from where the drone is)
 policy: proposed
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}

@@ -49,7 +49,11 @@ from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
+from mimicam.eval.flight.teacher import orbit_rate, teacher_labels
 from mimicam.models.style_extractor import SNIPPET_LENGTH
+
+#: what labels a visited state: the scripted camera's path (`horizon`) or the style re-planned from it
+LABELS = ("scripted", "teacher")
 
 #: seeds of rollout scenes start here (× 1000 + the run seed): never the flight evaluation's scenes
 SEED_OFFSET = 500
@@ -112,16 +116,21 @@ def relabel(flown: FlightRecord, expert: FlightRecord, stride: int, fps: float, 
 
 
 def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, perception: dict | None,
-                    onboard: dict | None, horizon: int = 1, raw: Path | None = None
+                    onboard: dict | None, horizon: int = 1, raw: Path | None = None, labels: str = "scripted"
                     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Fly `policy` in `scene` shown `demo_scene`'s demo; (per-decision arrays, summary). `raw`: an .npz
-    to keep both flights' poses and box heights in (relabelling without flying again)."""
+    to keep both flights' poses and box heights in (relabelling without flying again). `labels`
+    "scripted": the scripted camera's (`relabel`, `horizon`); "teacher": the style re-planned from each
+    flown state (eval/flight/teacher.py), with the a_t the predictor was given onboard."""
     dt = stride / scene.fps
     demo_rec = fly(demo_scene, None, stride, perception, keep_frames=False)
     expert_rec = fly(scene, None, stride, perception, keep_frames=False, features=False)  # labels only
     pol = make_policy(policy, scene, demo_rec, models, dt, demo_segments_gt(demo_scene, stride), {}, {}, onboard)
     rec = fly(scene, pol, stride, perception, keep_frames=False)
-    arrays = relabel(rec, expert_rec, stride, scene.fps, scene.size[1], horizon)
+    arrays = relabel(rec, expert_rec, stride, scene.fps, scene.size[1], 0 if labels == "teacher" else horizon)
+    if labels == "teacher":
+        arrays[EXPERT_KEY] = teacher_labels(scene, np.asarray(rec.positions), np.asarray(rec.R_c2w), rec.sampled,
+                                            stride, orbit_rate(demo_scene), seed=scene.seed)
     if raw is not None:
         raw.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(raw, **{f"{who}_{k}": np.asarray(getattr(r, k)) for who, r in (("flown", rec),
@@ -183,7 +192,8 @@ def _rollout_job(job: tuple[int, tuple[str, ...], int], ctx: dict[str, Any]):
     except FlightError as e:  # a scene the scripted camera cannot fly: reported and skipped
         return [], clip_id, {"skipped": str(e)}
     data, summ = rollout_episode(scene, demo_scene, ctx["models"], ctx["policy"], ctx["stride"], ctx["perception"],
-                                 ctx["onboard"], ctx["horizon"], raw=Path(ctx["raw_dir"]) / f"{clip_id}.npz")
+                                 ctx["onboard"], ctx["horizon"], raw=Path(ctx["raw_dir"]) / f"{clip_id}.npz",
+                                 labels=ctx["labels"])
     parts = split_by_style(data) if len(styles) > 1 else [data]
     eps = [(clip_id if len(parts) == 1 else f"{clip_id}_seg{k}", str(STYLE_NAMES[int(p["style"][0])]), p)
            for k, p in enumerate(parts)]
@@ -228,7 +238,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
         seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
         seed: int = 0, perception: dict | None = None, onboard: dict | None = None, horizon: int = 4,
-        repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1) -> dict[str, Any]:
+        labels: str = "scripted", repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1) -> dict[str, Any]:
     """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
     to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`).
     `mixed`: style combinations flown `per_style` times each as well (mixed demos, one episode per segment).
@@ -247,6 +257,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     out_dir = run_dir / "rollouts"
     out_dir.mkdir(parents=True, exist_ok=True)
     stride = decision_stride(fps, dataset_fps)
+    if labels not in LABELS:
+        raise FlightError(f"rollouts: labels must be one of {LABELS}, got {labels!r}")
     if policy not in ("proposed", "duan"):
         raise FlightError(f"rollouts fly a learned policy (proposed or duan), not {policy!r}")
     models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,
@@ -256,7 +268,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
     ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(),
            "models": models, "policy": policy, "stride": stride, "perception": perception, "onboard": onboard,
-           "horizon": horizon, "raw_dir": str(out_dir / "raw"), "mixed_seconds": mixed_seconds}
+           "horizon": horizon, "labels": labels, "raw_dir": str(out_dir / "raw"), "mixed_seconds": mixed_seconds}
     kinds = [(s,) for s in styles] + [tuple(m) for m in mixed]
     jobs = [(n, k, i) for n, (k, i) in enumerate((k, i) for k in kinds for i in range(int(per_style)))]
     episodes, summaries = [], {}

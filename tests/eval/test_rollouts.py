@@ -178,3 +178,36 @@ def test_rollouts_task_writes_a_mixed_flight_as_one_episode_per_segment(flight_m
     orbit = eps[2]
     assert not orbit.data["frame_valid"][:7].any() and orbit.data["frame_valid"][7:-1].all()
     assert eps[1].length + orbit.length - 7 == 21  # 5 s at 12 Hz: 61 frames, a decision every 3rd
+
+
+def test_teacher_labels_on_the_scripted_path_are_its_labels_and_off_it_turn_back_to_the_orbit():
+    from mimicam.datasets.synthetic.styles import subject_ref
+    from mimicam.eval.flight.fly import fly
+    from mimicam.eval.flight.scene import make_scene
+    from mimicam.eval.flight.teacher import orbit_rate, teacher_label, teacher_labels
+
+    for style in ("orbiting", "follow"):
+        scene = make_scene([style], 501, 3.0, 160, 120, FPS)
+        rec = fly(scene, None, STRIDE, None, keep_frames=False, features=False)
+        P, R = np.asarray(rec.positions), np.asarray(rec.R_c2w)
+        lab = teacher_labels(scene, P, R, rec.sampled, STRIDE, orbit_rate(scene), seed=scene.seed)
+        scripted = relabel(rec, rec, STRIDE, FPS, 120.0, horizon=0)[EXPERT_KEY]
+        assert np.isnan(lab[-2:]).all()  # no re-planned decision after next at the end
+        ok = np.isfinite(lab).all(1)
+        assert ok.sum() == len(lab) - 2
+        # the style re-planned from its own path is that path: the same motion (an orbit at the demo's rate)
+        np.testing.assert_allclose(lab[ok], scripted[ok], atol=1e-6)
+    # the drone 2 m outside the orbit and still: the label heads inwards and turns the orbit's way
+    scene = make_scene(["orbiting"], 501, 3.0, 160, 120, FPS)
+    ref = subject_ref(scene.motion)
+    rec = fly(scene, None, STRIDE, None, keep_frames=False, features=False)
+    k = 6
+    p, R = np.asarray(rec.positions[k]), np.asarray(rec.R_c2w[k])
+    rel = p - ref.smooth[k]
+    r = float(np.hypot(rel[0], rel[1]))
+    out = p + 2.0 * np.array([rel[0], rel[1], 0.0]) / r
+    rate = orbit_rate(scene)
+    a = teacher_label(scene, ref, k, out, R, np.zeros(3), STRIDE, rate, orbit_radius=r)
+    d_world = R @ a[3:6]
+    assert float(d_world[:2] @ rel[:2]) < 0  # towards the subject: back to the orbit's radius
+    assert np.sign((R @ a[:3])[2]) == np.sign(rate)  # yaw the way the demo's orbit turns
