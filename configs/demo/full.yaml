@@ -1,7 +1,6 @@
 # @package _global_
-# Issue 15's evaluation at a size that decides, for about an hour on 2 CPU cores: twice the default demo's
-# clips in each rendered world, 75 % of them for training (test 10 %: it is not tested on, the held-out set
-# below is), the default demo's budgets (configs/demo/default.yaml), every evaluated run over 3 seeds, a held-out evaluation set
+# Issue 15's evaluation at a size that decides, for about an hour on 2 CPU cores: the default demo's training
+# clips and budgets (configs/demo/default.yaml), every evaluated run over 3 seeds, a held-out evaluation set
 # rendered apart (125 clips of another seed: >= 100 single-style, >= 20 mixed; every test task reads all of
 # them) and issue 17's 40 flight demos (4 per style, 5 mixed combinations x 4) with the expert-labels yardstick.
 # demo=thesis sizes the training data like the thesis instead (hours on a CPU).
@@ -9,13 +8,11 @@ defaults:
   - default
   - _self_
 size:
-  n_clips: 100
   eval_seeds: 3
 demo:
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
-  build_overrides: [dataset.splits.test_fraction=0.1]   # every test task reads eval_set, not this split
-  clip_curve: [12, 25, 50]  # the learning curve against training clips (the training split holds ~75)
+  clip_curve: [12, 25]      # the learning curve against training clips (the default's training split holds ~30)
   eval_set:                 # null in the default demo: its own test split
     n_clips: 125
     seed_offset: 100        # rendered with seed + this: no clip of it is a training clip's draw
