@@ -49,7 +49,7 @@ from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
 from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
-from mimicam.eval.flight.teacher import orbit_rate, teacher_labels
+from mimicam.eval.flight.teacher import orbit_rate, segment_style, teacher_labels
 from mimicam.models.style_extractor import SNIPPET_LENGTH
 
 #: what labels a visited state: the scripted camera's path (`horizon`) or the style re-planned from it
@@ -151,14 +151,7 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
 
 def segment_styles(scene, sampled: Sequence[int]) -> np.ndarray:
     """Style id (D,) of each decision frame: that of the scripted camera's segment holding it."""
-    segs = scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
-    out = np.full(len(sampled), STYLE_IDS[segs[-1]["style"]], np.int64)
-    for j, k in enumerate(sampled):
-        for sg in segs:
-            if sg["start"] <= k < sg["end"]:
-                out[j] = STYLE_IDS[sg["style"]]
-                break
-    return out
+    return np.array([STYLE_IDS[segment_style(scene, int(k))] for k in sampled], np.int64)
 
 
 def split_by_style(data: dict[str, np.ndarray], history: int = SNIPPET_LENGTH - 1) -> list[dict[str, np.ndarray]]:

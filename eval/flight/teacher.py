@@ -5,11 +5,12 @@ The scene's scripted camera flies one path; once a policy has left it, that path
 to a place the style does not need. The teacher re-plans the style from the drone's state at each
 decision, as the renderer re-plans the next style of a mixed clip from where the previous one left the
 camera (`styles.STYLE_FUNCTIONS` with a start and a velocity): a follow holds the drone's current offset
-behind the subject, a super-dolly swings to the front and leads, a fly-by or fly-through picks the
-straight pass closest to the drone's velocity. An orbit keeps the drone's radius and height and turns at
-the DEMO's rate and sense (an orbit's sense is drawn at random, so the scene's own would contradict the
-demo; session 35). The label is the 7-dim motion the chain would fly towards the re-planned path's next
-two decisions: ω and direction from the drone's pose, size from the re-planned pose's view.
+behind the subject, a super-dolly swings to the front and leads, a fly-by or fly-through takes the
+straight pass closest to the drone's velocity and, once past the subject, goes on along it (a fly-through
+holds its view). An orbit turns at the DEMO's rate, in the sense the drone already turns in (else the
+demo's: an orbit's sense is drawn at random, README session 35), at its height, back to the radius where
+its orbit began. The label is the 7-dim motion towards the re-planned path's next two decisions: ω and
+direction from the drone's pose, size from the re-planned pose's view. README session 38: not kept.
 """
 
 from __future__ import annotations
@@ -29,17 +30,21 @@ ORBIT_SETTLE_S = 1.0
 ORBIT_SENSE_SPEED = 0.5
 
 
+def _segments(scene) -> list[dict]:
+    """The scripted camera's segments (one covering the scene for a single style)."""
+    return scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
+
+
 def segment_style(scene, k: int) -> str:
-    """The style of the scripted camera's segment holding frame k."""
-    segs = scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
+    """The style of the scripted camera's segment holding frame k (the last one's after the end)."""
+    segs = _segments(scene)
     return next((s["style"] for s in segs if s["start"] <= k < s["end"]), segs[-1]["style"])
 
 
 def orbit_rate(scene) -> float:
     """Signed azimuth rate (rad/s) of the scene's scripted orbit (its orbiting segment; 0 without one)."""
     ref = subject_ref(scene.motion)
-    segs = scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
-    seg = next((s for s in segs if s["style"] == "orbiting"), None)
+    seg = next((s for s in _segments(scene) if s["style"] == "orbiting"), None)
     if seg is None:
         return 0.0
     a, b = int(seg["start"]), int(seg["end"])
@@ -124,8 +129,7 @@ def teacher_label(scene, ref, k: int, p: np.ndarray, R: np.ndarray, v0: np.ndarr
 
 def orbit_start_radius(scene, ref, positions: np.ndarray, k: int) -> float | None:
     """The drone's horizontal distance to the subject where the orbit segment holding frame k began."""
-    segs = scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
-    seg = next((s for s in segs if s["start"] <= k < s["end"] and s["style"] == "orbiting"), None)
+    seg = next((s for s in _segments(scene) if s["start"] <= k < s["end"] and s["style"] == "orbiting"), None)
     if seg is None:
         return None
     a = int(seg["start"])
