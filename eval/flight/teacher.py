@@ -30,6 +30,12 @@ ORBIT_SETTLE_S = 1.0
 ORBIT_SENSE_SPEED = 0.5
 
 
+def _velocity_at(X: np.ndarray, k: int, dt: float) -> np.ndarray:
+    """d X / dt at sample k of X (N, 3): central difference, one-sided at the ends (`np.gradient`'s, at one k)."""
+    a, b = max(k - 1, 0), min(k + 1, len(X) - 1)
+    return (X[b] - X[a]) / (max(b - a, 1) * dt)
+
+
 def _segments(scene) -> list[dict]:
     """The scripted camera's segments (one covering the scene for a single style)."""
     return scene.expert.segments or [{"style": scene.styles[0], "start": 0, "end": scene.n_frames}]
@@ -68,7 +74,7 @@ def _orbit_path(ref, k: int, start: np.ndarray, v0: np.ndarray, rate: float, lim
     v_room = max(limits.v_max * 0.8 - float(ref.speed.max()), 0.5)
     # the sense the drone already turns in (as the renderer re-plans an orbit), else the demo's
     tang = np.array([-rel[1], rel[0], 0.0]) / max(r_now, 1e-9)
-    vt = float(np.dot(np.asarray(v0, float) - np.gradient(c, ref.dt, axis=0)[k], tang))
+    vt = float(np.dot(np.asarray(v0, float) - _velocity_at(c, k, ref.dt), tang))
     sense = np.sign(vt) if abs(vt) > ORBIT_SENSE_SPEED else np.sign(rate)
     w = float(sense * min(abs(rate), v_room / r, np.sqrt(limits.a_max * 0.5 / r)))
     phi = np.arctan2(rel[1], rel[0]) + w * t
@@ -86,7 +92,7 @@ PASSES = ("fly-by", "fly-through")
 def _passed(ref, k: int, start: np.ndarray, v0: np.ndarray) -> bool:
     """Whether the closest approach of the straight line at v0 (relative to the subject) is behind."""
     rel = (start - ref.smooth[k])[:2]
-    vr = (v0 - np.gradient(ref.smooth, ref.dt, axis=0)[k])[:2]
+    vr = (v0 - _velocity_at(ref.smooth, k, ref.dt))[:2]
     return float(rel @ vr) >= 0.0
 
 
@@ -144,11 +150,8 @@ def teacher_labels(scene, positions: np.ndarray, R_c2w: np.ndarray, sampled, str
     `demo_rate`: the demo's signed orbit rate (rad/s, `orbit_rate` of the demo scene)."""
     ref = subject_ref(scene.motion)
     P, R = np.asarray(positions, float), np.asarray(R_c2w, float)
-    N, fps = len(P), float(scene.fps)
     out = np.full((len(sampled), 7), np.nan)
     for j, k in enumerate(np.asarray(sampled, int)):
-        a, b = max(k - 1, 0), min(k + 1, N - 1)
-        v0 = (P[b] - P[a]) * fps / max(b - a, 1)
-        out[j] = teacher_label(scene, ref, int(k), P[k], R[k], v0, stride, demo_rate, seed,
-                               orbit_start_radius(scene, ref, P, k))
+        out[j] = teacher_label(scene, ref, int(k), P[k], R[k], _velocity_at(P, int(k), 1.0 / scene.fps), stride,
+                               demo_rate, seed, orbit_start_radius(scene, ref, P, k))
     return out
