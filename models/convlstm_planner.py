@@ -31,6 +31,11 @@ Choices where the thesis is silent or inconsistent:
   better than the last frame alone (the fitted filter alone: 4-6 % lower EPE than copy-last at every step
   on the 8a15a1b demo's test windows; the trained planner on the 4 fps renders of b90641d: 1-3 %); the
   network then learns what is left. ``"copy_last"`` keeps the kernel at the copy-last filter.
+- ``flow_base="fitted_epe"`` (the config's default; session 39): the same filter fitted to the error it is judged
+  by, the end-point error (the length of each cell's (u, v) error, not its square), by iteratively reweighted
+  least squares from the least-squares solution. Flow errors are heavy-tailed, so the squared fit shrinks
+  every prediction towards zero (its taps sum to 0.79-0.94) where copy-last does not; on the demo's windows
+  the EPE fit is 6-7 % below copy-last at every step against the squared fit's 3-5 % (README, session 39).
 - Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
   ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
   symmetric). Flow is divided by ``flow_scale`` on input and the predicted flow is multiplied back,
@@ -52,7 +57,10 @@ from torch import Tensor, nn
 from mimicam.models.layers import ConvLSTMCell, Moments, set_buffers
 
 N_KEYPOINTS, N_BACKGROUND, N_FLOW = 13, 3, 2
-FLOW_BASES = ("fitted", "copy_last")
+FLOW_BASES = ("fitted", "fitted_epe", "copy_last")
+#: fitted_epe: reweighted least-squares passes (weights 1 / the cell's residual length, at least this share of
+#: the flow RMS), windows kept for the fit (halved by stride when exceeded: the fit has 9 M N weights)
+EPE_PASSES, EPE_FLOOR, EPE_MAX_WINDOWS = 4, 0.01, 1024
 
 
 class BackgroundEncoder(nn.Module):
@@ -133,7 +141,9 @@ class ConvLSTMPlanner(nn.Module):
         either windows ("flow" (B, M, ...) with "future_flow" (B, N, ...)) or whole episodes ("flow"
         (B, T, ...), optional "frame_valid" (B, T)), whose windows are cut here."""
         img, flow = Moments(3), Moments(N_FLOW)
-        fit = self.residual and self.flow_base == "fitted"
+        fit = self.residual and self.flow_base in ("fitted", "fitted_epe")
+        kept: list[tuple[Tensor, Tensor]] = []  # fitted_epe: the windows, for its reweighted passes
+        stride = 1
         m, n = self.n_input, self.n_output
         xtx = torch.zeros(9 * m, 9 * m, dtype=torch.float64)
         xty = torch.zeros(9 * m, n, dtype=torch.float64)
@@ -144,6 +154,11 @@ class ConvLSTMPlanner(nn.Module):
                 flow.update(b["future_flow"], dim=-3)
             if fit:
                 for past, future in _flow_windows(b, m, n):
+                    if self.flow_base == "fitted_epe":
+                        kept.append((past[::stride], future[::stride]))
+                        if sum(len(p) for p, _ in kept) > EPE_MAX_WINDOWS:
+                            stride *= 2
+                            kept = [(p[::2], f[::2]) for p, f in kept]
                     X = _taps(past).double()  # (cells, 9 M)
                     Y = future.permute(0, 2, 3, 4, 1).reshape(-1, n).double()  # (cells, N), rows as X's
                     xtx += X.T @ X
@@ -157,6 +172,8 @@ class ConvLSTMPlanner(nn.Module):
             xty = xty + xty[mirror]
             ridge = 1e-6 * xtx.diagonal().mean() * torch.eye(9 * m, dtype=torch.float64)
             w = torch.linalg.solve(xtx + ridge, xty)  # (9 M, N)
+            if kept:
+                w = _epe_fit(w, kept, float(stats["flow_scale"].mean()) * EPE_FLOOR)
             stats["flow_kernel"] = w.T.reshape(n, m, 3, 3).float()
         return stats
 
@@ -259,6 +276,36 @@ def _flow_windows(b: dict[str, Tensor], m: int, n: int):
             idx = torch.tensor(starts)[:, None] + torch.arange(m + n)[None]
             win = fl[i][idx]  # (W, M + N, 2, h, w)
             yield win[:, :m], win[:, m:]
+
+
+def _epe_fit(w: Tensor, kept: list[tuple[Tensor, Tensor]], floor: float) -> Tensor:
+    """The flow kernel (9 M, N) minimising the mean end-point error over the kept windows (and their mirror
+    images), by reweighted least squares from the least-squares `w`: each pass weighs every cell by 1 / its
+    (u, v) residual's length (at least `floor`), per horizon step."""
+    windows = [(p, f) for p, f in kept if len(p)]
+    windows += [(_mirror(p), _mirror(f)) for p, f in windows]
+    for _ in range(EPE_PASSES):
+        xtx = torch.zeros(w.shape[1], w.shape[0], w.shape[0], dtype=torch.float64)
+        xty = torch.zeros(w.shape[0], w.shape[1], dtype=torch.float64)
+        for past, future in windows:
+            X = _taps(past).double()  # (W 2 h w, 9 M)
+            Y = future.permute(0, 2, 3, 4, 1).reshape(-1, w.shape[1]).double()  # (W 2 h w, N)
+            W, _, C, h, wd = past.shape
+            r = (X @ w - Y).view(W, C, h * wd, -1)
+            wt = 1.0 / r.norm(dim=1, keepdim=True).clamp_min(floor).expand(-1, C, -1, -1).reshape(-1, w.shape[1])
+            for k in range(w.shape[1]):
+                xtx[k] += (X * wt[:, k:k + 1]).T @ X
+            xty += X.T @ (wt * Y)
+        ridge = 1e-6 * xtx.diagonal(dim1=1, dim2=2).mean() * torch.eye(w.shape[0], dtype=torch.float64)
+        w = torch.stack([torch.linalg.solve(xtx[k] + ridge, xty[:, k]) for k in range(w.shape[1])], dim=1)
+    return w
+
+
+def _mirror(x: Tensor) -> Tensor:
+    """Flow windows (W, T, 2, h, w) flipped left-right: columns reversed, u negated."""
+    y = x.flip(-1).clone()
+    y[:, :, 0] = -y[:, :, 0]
+    return y
 
 
 def _taps(x: Tensor) -> Tensor:

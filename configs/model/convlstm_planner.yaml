@@ -8,4 +8,5 @@ background_channels: [32, 64]   # Table 4.4 F-conv1 / F-conv2
 alpha: 1.0               # flow MSE weight (Eq. 4.9)
 beta: 0.3                # keypoint MSE weight
 residual: true           # last observed maps + a correction (starts as copy-last); false: the thesis' absolute output
-flow_base: fitted         # the residual's flow start: a least-squares filter of the M observed frames; copy_last: the last frame
+flow_base: fitted_epe     # the residual's flow start: a filter of the M observed frames fitted to the end-point error
+                          # (fitted: least squares, before session 39; copy_last: the last frame). README, session 39

@@ -139,3 +139,20 @@ def test_fitted_flow_base_known_answer():
     with torch.no_grad():
         _, cf = c(*inputs(b))
     assert torch.allclose(cf, f[:, -1:].expand_as(cf), atol=1e-6)
+
+
+def test_epe_fitted_flow_base_ignores_outlier_cells():
+    """Targets that are the mean of the last two frames except in 5 % of the cells, where they are large
+    random flow: least squares lets those cells pull the kernel off; the end-point-error fit recovers the filter."""
+    torch.manual_seed(0)
+    b = make_batch(B=6, M=3, N=1)
+    f = b["flow"]
+    target = 0.5 * f[:, -1] + 0.5 * f[:, -2]  # (B, 2, h, w)
+    wild = torch.rand(target.shape[0], 1, *target.shape[2:]) < 0.05
+    b["future_flow"] = torch.where(wild, 20 * torch.randn_like(target), target)[:, None]
+    expect = torch.zeros(1, 3, 3, 3)
+    expect[0, 1, 1, 1] = expect[0, 2, 1, 1] = 0.5
+    ls = ConvLSTMPlanner(n_input=3, n_output=1, flow_base="fitted").compute_normalization([b])["flow_kernel"]
+    epe = ConvLSTMPlanner(n_input=3, n_output=1, flow_base="fitted_epe").compute_normalization([b])["flow_kernel"]
+    assert (ls - expect).abs().max() > 0.05  # the outliers' pull
+    assert torch.allclose(epe, expect, atol=0.02), epe
