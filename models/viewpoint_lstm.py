@@ -56,8 +56,11 @@ class ViewpointLSTM(nn.Module):
     __jit_unused_properties__ = ["temporal_context", "desired_offset_min", "window_spec"]
 
     def __init__(self, hidden_size: int = 512, history: int = 5, num_layers: int = 1,
-                 min_window: int = 20, residual: bool = True, step_norm: bool = False):
+                 min_window: int = 20, residual: bool = True, step_norm: bool = False, loss: str = "mse"):
         super().__init__()
+        if loss not in ("mse", "norm"):
+            raise ValueError(f"ViewpointLSTM: loss must be mse or norm, got {loss!r}")
+        self.loss = loss
         if step_norm and not residual:
             raise ValueError("ViewpointLSTM: step_norm=True needs residual=True (it scales the change of the shot)")
         self.hidden_size = hidden_size
@@ -157,12 +160,17 @@ class ViewpointLSTM(nn.Module):
         return batch["shot_past"], batch["shot_desired"]
 
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
-        """MSE of the normalised next shot (with step_norm: per RMS per-frame change); metrics: screen
+        """MSE of the normalised next shot (with step_norm: per RMS per-frame change), or with loss="norm"
+        the mean length of its screen error plus that of its T_s error in those units; metrics: screen
         error (normalised) and T_s error (metres)."""
         pred = self(*self.forward_inputs(batch))  # (B, 5)
         target = batch["shot_next"]
         unit = self.step_scale if self.step_norm else self.shot_scale
-        loss = F.mse_loss(pred / unit, target / unit)
+        if self.loss == "norm":  # the errors as they are scored: the length of the screen and position errors
+            e = (pred - target) / unit
+            loss = ((e[:, :2].square().sum(1) + 1e-6).sqrt() + (e[:, 2:].square().sum(1) + 1e-6).sqrt()).mean()
+        else:
+            loss = F.mse_loss(pred / unit, target / unit)
         with torch.no_grad():
             err = pred - target
             metrics = {

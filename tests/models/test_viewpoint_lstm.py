@@ -129,3 +129,21 @@ def test_step_norm_scripts(check_script, tmp_path):
     m = ViewpointLSTM(hidden_size=16, step_norm=True)
     m.set_normalization(ViewpointLSTM.compute_normalization([b]))
     check_script(m, (b["shot_past"], b["shot_desired"]), tmp_path)
+
+
+def test_norm_loss_is_the_mean_length_of_the_scored_errors():
+    """loss=norm: the screen and position errors' lengths (in the step units), summed and averaged over the
+    batch, as the evaluation scores them; mse is the thesis' squared error."""
+    b = _moving_shots(B=6)
+    stats = ViewpointLSTM.compute_normalization([b])
+    torch.manual_seed(0)
+    m = ViewpointLSTM(hidden_size=8, step_norm=True, loss="norm")
+    m.set_normalization(stats)
+    loss, _ = m.compute_loss(b)
+    with torch.no_grad():
+        e = (m(b["shot_past"], b["shot_desired"]) - b["shot_next"]) / m.step_scale
+    assert torch.allclose(loss, (e[:, :2].norm(dim=1) + e[:, 2:].norm(dim=1)).mean(), rtol=1e-4)
+    m.loss = "mse"
+    assert torch.allclose(m.compute_loss(b)[0], e.square().mean(), rtol=1e-4)
+    with pytest.raises(ValueError, match="loss"):
+        ViewpointLSTM(loss="l1")
