@@ -34,8 +34,8 @@ Choices where the thesis is silent or inconsistent:
 - ``flow_base="fitted_epe"`` (the config's default; session 39): the same filter fitted to the error it is judged
   by, the end-point error (the length of each cell's (u, v) error, not its square), by iteratively reweighted
   least squares from the least-squares solution. Flow errors are heavy-tailed, so the squared fit shrinks
-  every prediction towards zero (its taps sum to 0.79-0.94) where copy-last does not; on the demo's windows
-  the EPE fit is 6-7 % below copy-last at every step against the squared fit's 3-5 % (README, session 39).
+  every prediction towards zero (its taps sum to 0.79-0.94) where copy-last does not; on the windows of 110
+  unseen clips the EPE fit alone is 6-7 % below copy-last at every step, the squared fit 3-5 % (README, session 39).
 - Normalisation inside the module: buffers ``image_mean``/``image_std`` (3,) for RGB in [0, 1] and
   ``flow_scale`` (2,) (RMS of u and v over the training split; zero mean keeps the horizontal flip
   symmetric). Flow is divided by ``flow_scale`` on input and the predicted flow is multiplied back,
@@ -137,7 +137,8 @@ class ConvLSTMPlanner(nn.Module):
 
     def compute_normalization(self, batches: Iterable[dict[str, Tensor]]) -> dict[str, Tensor]:
         """Per-channel RGB mean/std and flow RMS (u, v) over the training batches, and with
-        `flow_base="fitted"` (and `residual`) the least-squares flow kernel (N, M, 3, 3). A batch is
+        `flow_base="fitted"` (and `residual`) the least-squares flow kernel (N, M, 3, 3), with "fitted_epe" that
+        kernel refitted to the end-point error on at most EPE_MAX_WINDOWS of the windows. A batch is
         either windows ("flow" (B, M, ...) with "future_flow" (B, N, ...)) or whole episodes ("flow"
         (B, T, ...), optional "frame_valid" (B, T)), whose windows are cut here."""
         img, flow = Moments(3), Moments(N_FLOW)
