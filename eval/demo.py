@@ -283,9 +283,28 @@ def _get(d: Any, *path: str) -> Any:
     return d
 
 
-def headline(report_dir: Path, sfm_root: Path | None = None) -> dict[str, Any]:
-    """The numbers worth printing, read from the evaluation's metrics files (whatever exists)."""
+def motion_source(synth_root: Path) -> str | None:
+    """Where the subject motions of a rendered dataset came from (its manifest's `subject_motions`):
+    the same seed renders other clips without the BVH files, so the numbers depend on it."""
+    m = _load(synth_root / "manifest.json")
+    sm = (m or {}).get("subject_motions")
+    if not sm:
+        return None
+    n = sm["bvh_clips"] + sm["procedural_clips"]
+    if not sm["bvh_files"]:
+        return f"procedural only ({n} clips): no BVH files in {sm['bvh_dir']}"
+    return (f"{sm['bvh_clips']} of {n} clips from the BVH files {', '.join(sm['bvh_files'])}"
+            f" ({sm['bvh_dir'] or 'motions.bvh_files'}), {sm['procedural_clips']} procedural")
+
+
+def headline(report_dir: Path, sfm_root: Path | None = None,
+             synth_roots: dict[str, Path] | None = None) -> dict[str, Any]:
+    """The numbers worth printing, read from the evaluation's metrics files (whatever exists), and the
+    subject motions' source of each rendered dataset in `synth_roots` (name: folder)."""
     out: dict[str, Any] = {}
+    sources = {k: motion_source(p) for k, p in (synth_roots or {}).items()}
+    if any(sources.values()):
+        out["subject motions of the rendered clips"] = {k: v for k, v in sources.items() if v}
     if sfm_root is not None and (sfm_root / "label_accuracy.json").exists():
         acc = json.loads((sfm_root / "label_accuracy.json").read_text())
         out["sfm_label_error (median ω rad/s, direction °)"] = {
@@ -427,10 +446,12 @@ def run_demo(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     steps = [(n, a) for n, a in plan(cfg, run_dir) if not only or n in only]
     t0 = time.time()
     times = run_steps(steps, run_dir / "logs", env, demo_jobs(cfg.demo))
-    report_dir = run_dir / "report"
+    report_dir, data = run_dir / "report", Path(str(cfg.demo.data_dir))
     summary = {"run_dir": str(run_dir), "report": str(report_dir / "report.md"), "seconds": times,
                "total_seconds": time.time() - t0,
-               "headline": headline(report_dir, Path(str(cfg.demo.data_dir)) / "built_sfm")}
+               "headline": headline(report_dir, data / "built_sfm", {
+                   "training": data / "synthetic", "style training": data / "synthetic_style",
+                   "evaluation set": data / "synthetic_eval"})}
     (run_dir / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
 

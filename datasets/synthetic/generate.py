@@ -586,6 +586,18 @@ def _worker(spec_dict, clip, out_dir):
     return clip["clip_id"]
 
 
+def subject_motions(spec: SyntheticDataset, kinds: list[str | None]) -> dict[str, Any]:
+    """Where the clips' subject motions came from: the BVH files found (`motions.bvh_dir`, by default
+    `../shared/data/mocap` beside the repository) and how many clips drew one. The same seed gives other
+    clips with and without those files (the draw of a BVH motion comes first), so a dataset's numbers
+    compare only with another's of the same source."""
+    listed = spec.motions.get("bvh_files")
+    folder = None if listed else str(Path(spec.motions.get("bvh_dir") or default_bvh_dir()).resolve())
+    n_bvh = sum(str(k).startswith("bvh:") for k in kinds)
+    return {"bvh_dir": folder, "bvh_files": [Path(f).name for f in spec.bvh_files()],
+            "bvh_clips": n_bvh, "procedural_clips": len(kinds) - n_bvh}
+
+
 def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0, workers: int | None = None,
                      progress: bool = True) -> Path:
     """Generate all planned clips (skipping finished ones) with `workers` processes and a tqdm bar,
@@ -632,7 +644,8 @@ def generate_dataset(spec: SyntheticDataset, out_dir: str | Path, seed: int = 0,
     for c in [c for c in plan if c["clip_id"] not in failed]:
         meta = json.loads((out / "clips" / c["clip_id"] / "meta.json").read_text())
         manifest["clips"].append({"clip_id": c["clip_id"], "styles": meta["styles"], "n_frames": meta["n_frames"],
-                                  "fps": meta["fps"], "seed": c["seed"]})
+                                  "fps": meta["fps"], "seed": c["seed"], "motion": meta.get("motion")})
+    manifest["subject_motions"] = subject_motions(spec, [c["motion"] for c in manifest["clips"]])
     tmp = out / "manifest.json.tmp"
     tmp.write_text(json.dumps(manifest, indent=1))
     os.replace(tmp, out / "manifest.json")

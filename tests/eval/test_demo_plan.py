@@ -147,3 +147,19 @@ def test_an_evaluation_set_is_rendered_apart_and_every_test_task_reads_all_of_it
             assert not any(x.startswith("dataset.root=") and "built_eval" in x for x in a), name
     # 3 seeds of every evaluated run, e.g. the random-camera viewpoint runs
     assert {f"train_viewpoint_random_seed_{s}" for s in range(3)} <= set(argv)
+
+
+def test_the_headline_names_where_the_subject_motions_came_from(tmp_path):
+    import json
+
+    from mimicam.eval.demo import headline
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "manifest.json").write_text(json.dumps({"subject_motions": {
+        "bvh_dir": "/m", "bvh_files": ["w.bvh"], "bvh_clips": 3, "procedural_clips": 7}}))
+    (b / "manifest.json").write_text(json.dumps({"subject_motions": {
+        "bvh_dir": "/none", "bvh_files": [], "bvh_clips": 0, "procedural_clips": 5}}))
+    out = headline(tmp_path / "report", None, {"training": a, "evaluation set": b, "absent": tmp_path / "c"})
+    assert out["subject motions of the rendered clips"] == {
+        "training": "3 of 10 clips from the BVH files w.bvh (/m), 7 procedural",
+        "evaluation set": "procedural only (5 clips): no BVH files in /none"}

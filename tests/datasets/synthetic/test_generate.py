@@ -171,3 +171,21 @@ def test_a_clip_that_cannot_be_drawn_is_reported_and_left_out(tmp_path, tiny_spe
     impossible = tiny_spec(n_clips=2, framing={"screen_height": [0.1, 0.1], "min_screen_height": 0.95})
     with pytest.raises(TrajectoryError, match="no clip of .* could be drawn"):
         impossible.generate(tmp_path / "b", seed=5, progress=False)
+
+
+def test_manifest_names_the_subject_motions_source(tmp_path, tiny_spec):
+    """Without BVH files every motion is procedural, and the manifest says so (the same seed renders
+    other clips with them); a clip that drew a BVH motion is counted as one."""
+    empty = tmp_path / "no_mocap"
+    empty.mkdir()
+    spec = tiny_spec(n_clips=2, motions={"bvh_dir": str(empty)})
+    with pytest.warns(UserWarning, match="no BVH files found"):
+        spec.generate(tmp_path / "a", seed=1, progress=False)
+    sm = json.loads((tmp_path / "a" / "manifest.json").read_text())["subject_motions"]
+    assert sm == {"bvh_dir": str(empty.resolve()), "bvh_files": [], "bvh_clips": 0, "procedural_clips": 2}
+    from types import SimpleNamespace
+
+    from mimicam.datasets.synthetic.generate import subject_motions
+    listed = SimpleNamespace(motions={"bvh_files": ["/x/cmu_1.bvh"]}, bvh_files=lambda: ["/x/cmu_1.bvh"])
+    got = subject_motions(listed, ["bvh:cmu_1/straight", "walk", None])
+    assert got == {"bvh_dir": None, "bvh_files": ["cmu_1.bvh"], "bvh_clips": 1, "procedural_clips": 2}
