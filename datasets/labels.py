@@ -129,8 +129,10 @@ def place_camera_frame_pose(keypoints2d: np.ndarray, keypoints3d_cam: np.ndarray
 
 def shot_features(keypoints2d: np.ndarray, keypoints3d: np.ndarray, keypoints3d_frame: str,
                   R_c2w: np.ndarray, t_c2w: np.ndarray, K: np.ndarray, size: tuple[int, int],
-                  height_prior: float = 1.8) -> np.ndarray:
-    """The raw 5-dim shot (T, 5): (x̂_v, ŷ_v) and the camera position T_s in the subject frame.
+                  height_prior: float = 1.8, fps: float | None = None) -> np.ndarray:
+    """The raw 5-dim shot (T, 5): (x̂_v, ŷ_v) and the camera position T_s in the subject frame, whose
+    heading is smoothed over time when `fps` is given (`geometry.smoothed_subject_frame`; the builder
+    gives it: docs/interface.md), else each frame's own.
 
     `keypoints3d_frame` "world": GT world keypoints, T_s = camera_in_subject_frame(kp3, t_c2w) directly.
     "camera": a root-relative pose in camera axes (mediapipe); it is placed in the camera frame with
@@ -141,11 +143,11 @@ def shot_features(keypoints2d: np.ndarray, keypoints3d: np.ndarray, keypoints3d_
     screen = screen_position(keypoints2d, size)  # (T, 2)
     R = np.asarray(R_c2w, float)
     if str(keypoints3d_frame) == "world":
-        Ts = camera_in_subject_frame(np.asarray(keypoints3d, float), np.asarray(t_c2w, float))
+        Ts = camera_in_subject_frame(np.asarray(keypoints3d, float), np.asarray(t_c2w, float), fps)
     elif str(keypoints3d_frame) == "camera":
         Xc = place_camera_frame_pose(keypoints2d, keypoints3d, K, height_prior)  # (T, 13, 3)
         Xw = np.einsum("tij,tkj->tki", R, Xc)  # rotate into the gravity-aligned frame, camera at 0
-        Ts = camera_in_subject_frame(Xw, np.zeros((len(Xw), 3)))
+        Ts = camera_in_subject_frame(Xw, np.zeros((len(Xw), 3)), fps)
     else:
         raise ValueError(f"keypoints3d_frame must be 'world' or 'camera', got {keypoints3d_frame!r}")
     return np.concatenate([screen, Ts], axis=1)

@@ -579,15 +579,16 @@ class CameraStage(Stage):
         shot_gt = np.full((T, 5), np.nan)
         gt_speed = np.full(T, np.nan)
         frame3d = str(per["keypoints3d_frame"])
+        fps = 1.0 / float(np.median(np.diff(ts))) if T > 1 else None  # the shot's heading is smoothed in time
         shot[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R[sl], t_shot[sl], K,
-                                 (W, H), self.height_prior)
+                                 (W, H), self.height_prior, fps)
         if gt is not None:
             gi = ing["gt_index"]
             R_gt, t_gt = gt["R_c2w"][gi].astype(float), gt["t_c2w"][gi].astype(float)
             motion_gt[sl] = camera_motion_labels(R_gt[sl], t_gt[sl], ts[sl], height_px[sl], H, self.rest_eps)
             _, gt_speed[sl] = velocity_direction(R_gt[sl], t_gt[sl], ts[sl], self.rest_eps)
             shot_gt[sl] = shot_features(per["keypoints2d"][sl], per["keypoints3d"][sl], frame3d, R_gt[sl],
-                                        t_gt[sl], K, (W, H), self.height_prior)
+                                        t_gt[sl], K, (W, H), self.height_prior, fps)
         extra = dict(extra or {})
         n = max(T - 1, 0)
         atomic_save_npz(

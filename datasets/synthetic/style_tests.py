@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.geometry import HEADING_SMOOTH_S, STYLE_NAMES
 
 #: the subject's speed (m/s) above which it walks (styles.subject_ref blends the heading from the
 #: velocity above 0.3 m/s)
@@ -172,7 +172,7 @@ def travel_heading(velocity: np.ndarray, dt: float) -> np.ndarray:
     v = np.asarray(velocity, float)[:, :2]
     speed = np.linalg.norm(v, axis=1)
     w = np.clip((speed - MOVING_SPEED) / 0.4, 0, 1)[:, None]
-    f = smooth(w * v / np.maximum(speed[:, None], 1e-9), 0.8 / dt)
+    f = smooth(w * v / np.maximum(speed[:, None], 1e-9), HEADING_SMOOTH_S / dt)
     n = np.linalg.norm(f, axis=1)
     ok = n > 0.2
     if not ok.any():

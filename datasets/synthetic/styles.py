@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mimicam.datasets.geometry import STYLE_IDS, look_at, rotation_exp, rotation_log
+from mimicam.datasets.geometry import HEADING_SMOOTH_S, STYLE_IDS, look_at, rotation_exp, rotation_log
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
 from mimicam.datasets.synthetic.style_tests import segment_frames, style_passes, subject_frame_path
@@ -114,7 +114,7 @@ def subject_ref(motion: SubjectMotion) -> SubjectRef:
     body_fwd /= np.maximum(np.linalg.norm(body_fwd, axis=1, keepdims=True), 1e-9)
     vdir = vel[:, :2] / np.maximum(speed[:, None], 1e-9)
     w = np.clip((speed - 0.3) / 0.4, 0, 1)[:, None]
-    f = smooth(w * vdir + (1 - w) * body_fwd, 0.8 / dt)
+    f = smooth(w * vdir + (1 - w) * body_fwd, HEADING_SMOOTH_S / dt)
     heading = np.unwrap(np.arctan2(f[:, 1], f[:, 0]))
     return SubjectRef(t, c, cs, heading, speed)
 

@@ -173,3 +173,31 @@ def test_accuracy_report_relative_omega_error_and_pose_path():
     assert "| r | follow | 20 | 0.0300 | – | 7.5% | rotation_only |" in md
     assert "| follow | 2 | 1 | 40 | 0.0200 | 0.00 | no | 5.0% |" in md
     assert "Pose paths: rotation_only 1, sfm 2" in md
+
+
+def test_the_shot_heading_is_smoothed_over_the_strides(skeleton):
+    """A walker whose shoulder line swings +-9 degrees with each stride (1.1 s), filmed from 6 m to its left
+    by a camera that travels with it: each frame's own Eq. 4.1 frame swings T_s by about a metre, the
+    smoothed heading (the builder's, `fps` given) holds it where the camera is; a frame without keypoints
+    stays NaN."""
+    from mimicam.datasets.geometry import HEADING_SMOOTH_S, camera_in_subject_frame
+
+    fps, T = 4.0, 48
+    ts = np.arange(T) / fps
+    root = np.stack([1.2 * ts, np.zeros(T)], -1)
+    sway = np.radians(9.0) * np.sin(2 * np.pi * ts / 1.1)
+    kp = skeleton(root, sway, 1.75)
+    eye = kp.mean(1) + np.array([0.0, 6.0, 3.0])
+    raw = camera_in_subject_frame(kp, eye)
+    smoothed = camera_in_subject_frame(kp, eye, fps)
+    assert np.abs(raw[:, 0]).max() > 0.8                                     # the stride's swing, as is
+    inner = slice(int(3 * HEADING_SMOOTH_S * fps), T - int(3 * HEADING_SMOOTH_S * fps))
+    np.testing.assert_allclose(smoothed[inner], np.tile([0.0, 6.0, 3.0], (len(ts[inner]), 1)), atol=0.05)
+    assert np.abs(smoothed[:, 0]).max() < 0.3                                # the clip ends too
+    kp[10] = np.nan
+    holed = camera_in_subject_frame(kp, eye, fps)
+    assert np.isnan(holed[10]).all() and np.isfinite(np.delete(holed, 10, axis=0)).all()
+    keep = np.zeros(T, bool)
+    keep[inner] = True
+    keep[10] = False
+    np.testing.assert_allclose(holed[keep], smoothed[keep], atol=0.2)  # one stride sample fewer near 10
