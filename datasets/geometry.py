@@ -106,6 +106,12 @@ def subject_frame(keypoints3d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([x, y, z], axis=-1), skeleton_centre(kp)
 
 
+#: the subject's heading is smoothed over this Gaussian sigma (s): the rendered operators frame against it
+#: (`styles.subject_ref`, `style_tests.travel_heading`), and the shot's subject frame uses it (a walker's
+#: shoulder line swings 4-13 degrees a frame at 4 fps with each stride; README, session 40)
+HEADING_SMOOTH_S = 0.8
+
+
 def camera_in_subject_frame(keypoints3d: np.ndarray, t_c2w: np.ndarray, fps: float | None = None) -> np.ndarray:
     """Camera position T_s (..., 3) in the subject-oriented frame (the viewpoint part of the shot). With
     `fps` (keypoints (T, 13, 3) of consecutive frames) the frame's heading is smoothed over time
@@ -124,24 +130,18 @@ def smoothed_subject_frame(keypoints3d: np.ndarray, fps: float) -> tuple[np.ndar
     ok = np.isfinite(fwd).all(axis=1)
     if ok.sum() < 2:
         return R, origin
-    # a Gaussian over the frames there are (weights renormalised), not a padded one: a reflection at the
-    # clip's ends would repeat the last stride's swing there
-    sigma = HEADING_SMOOTH_S * float(fps)
-    idx = np.arange(len(fwd))
-    w = np.exp(-0.5 * ((idx[:, None] - idx[None, :]) / max(sigma, 1e-9)) ** 2) * ok[None, :]  # (T, T)
-    f = w @ np.where(ok[:, None], fwd, 0.0)
+    # a Gaussian over the frames there are, not a padded one (a reflection at the clip's ends would repeat
+    # the last stride's swing there); the sum's direction is all that is kept, so it needs no normalising
+    sigma = max(HEADING_SMOOTH_S * float(fps), 1e-9)
+    r = int(4 * sigma) + 1
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    f = np.stack([np.convolve(np.where(ok, fwd[:, c], 0.0), k)[r:r + len(fwd)] for c in range(2)], axis=1)
     f /= np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
     x = np.concatenate([f, np.zeros((len(f), 1))], axis=1)
     z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), x.shape)
     R_s = np.stack([x, np.cross(z, x), z], axis=-1)
     R_s[~ok] = np.nan
     return R_s, origin
-
-
-#: the subject's heading is smoothed over this Gaussian sigma (s): the rendered operators frame against it
-#: (`styles.subject_ref`, `style_tests.travel_heading`), and the shot's subject frame uses it (a walker's
-#: shoulder line swings 4-13 degrees a frame at 4 fps with each stride; README, session 40)
-HEADING_SMOOTH_S = 0.8
 
 
 def upper_body_orientation(keypoints3d: np.ndarray, R_c2w: np.ndarray) -> np.ndarray:
