@@ -100,10 +100,14 @@ def subject_frame(keypoints3d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), kp.shape[:-2] + (3,))
     shoulder = kp[..., L_SHOULDER, :] - kp[..., R_SHOULDER, :]
     shoulder = shoulder / np.maximum(np.linalg.norm(shoulder, axis=-1, keepdims=True), 1e-12)
-    x = np.cross(shoulder, z)
-    x = x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
-    y = np.cross(z, x)
-    return np.stack([x, y, z], axis=-1), skeleton_centre(kp)
+    return _upright_frame(np.cross(shoulder, z)), skeleton_centre(kp)
+
+
+def _upright_frame(forward: np.ndarray) -> np.ndarray:
+    """Columns x_s (the horizontal `forward` (..., 3), normalised), y_s = z_s × x_s, z_s = world up."""
+    x = forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-12)
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), x.shape)
+    return np.stack([x, np.cross(z, x), z], axis=-1)
 
 
 #: the subject's heading is smoothed over this Gaussian sigma (s): the rendered operators frame against it
@@ -131,15 +135,12 @@ def smoothed_subject_frame(keypoints3d: np.ndarray, fps: float) -> tuple[np.ndar
     if ok.sum() < 2:
         return R, origin
     # a Gaussian over the frames there are, not a padded one (a reflection at the clip's ends would repeat
-    # the last stride's swing there); the sum's direction is all that is kept, so it needs no normalising
+    # the last stride's swing there); only the sum's direction is kept, so the weights need no normalising
     sigma = max(HEADING_SMOOTH_S * float(fps), 1e-9)
     r = int(4 * sigma) + 1
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     f = np.stack([np.convolve(np.where(ok, fwd[:, c], 0.0), k)[r:r + len(fwd)] for c in range(2)], axis=1)
-    f /= np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
-    x = np.concatenate([f, np.zeros((len(f), 1))], axis=1)
-    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), x.shape)
-    R_s = np.stack([x, np.cross(z, x), z], axis=-1)
+    R_s = _upright_frame(np.concatenate([f, np.zeros((len(f), 1))], axis=1))
     R_s[~ok] = np.nan
     return R_s, origin
 
