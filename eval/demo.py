@@ -335,6 +335,12 @@ def headline(report_dir: Path, sfm_root: Path | None = None,
         out["flight imitation (style success, subject-frame path error, lost vs demo)"] = {
             k: [round(r[key], 2) if key in r else None for key in ("style_success", "path_error", "lost_vs_demo")]
             for k, r in (m.get("summary") or {}).items()}
+        sm = _get(m, "config", "subject_motions")
+        if sm:
+            n = sm["bvh_scenes"] + sm["procedural_scenes"]
+            out["subject motions of the flight scenes"] = (
+                f"{sm['bvh_scenes']} of {n} demo and flight scenes from the BVH files {', '.join(sm['bvh_files'])}, "
+                f"{sm['procedural_scenes']} procedural" if sm["bvh_files"] else f"procedural only ({n} scenes): no BVH files")
     return out
 
 

@@ -29,5 +29,6 @@ dataset_fps: ${oc.select:tasks.flight.dataset_fps,${size.dataset_fps}}
 seed: ${seed}
 perception: ${oc.select:tasks.flight.perception,null}
 onboard: ${oc.select:tasks.flight.onboard,null}
+scene: ${oc.select:tasks.flight.scene,null}
 workers: ${oc.select:tasks.flight.workers,1}  # rollouts flown side by side, one process each
 progress: true

@@ -77,6 +77,17 @@ def default_bvh_dir() -> Path:
     return Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap"
 
 
+def bvh_files(motions: dict) -> list[str]:
+    """The BVH files of a `motions` config: `bvh_files`, else the *.bvh in `bvh_dir` (default
+    `default_bvh_dir()`), sorted; [] when there are none."""
+    files = motions.get("bvh_files")
+    if files:
+        return [str(f) for f in files]
+    d = motions.get("bvh_dir")
+    d = Path(d) if d else default_bvh_dir()
+    return sorted(str(p.resolve()) for p in d.glob("*.bvh")) if d.is_dir() else []
+
+
 @dataclass
 class SyntheticDataset:
     """Configuration of a synthetic dataset (built by Hydra from configs/dataset/synthetic*.yaml)."""
@@ -183,12 +194,7 @@ class SyntheticDataset:
         rng_(comp, "h264_crf", 0, 51)
 
     def bvh_files(self) -> list[str]:
-        files = self.motions.get("bvh_files")
-        if files:
-            return [str(f) for f in files]
-        d = self.motions.get("bvh_dir")
-        d = Path(d) if d else default_bvh_dir()
-        return sorted(str(p.resolve()) for p in d.glob("*.bvh")) if d.is_dir() else []
+        return bvh_files(self.motions)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -246,15 +252,15 @@ def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 def _subject_motion(spec: SyntheticDataset, rng, times, height, styles, material=None):
     procedural = list(spec.motions.get("procedural", PROCEDURAL_MOTIONS))
-    bvh_files = spec.bvh_files()
+    files = spec.bvh_files()
     speeds = spec.motions.get("speeds") or None
     if material == "water":  # a person on water is towed (no walking BVH)
         return procedural_motion(rng, times, height, str(rng.choice(spec.motions.get("on_water") or ["ride"])),
                                  speeds=speeds)
     need_moving = any(s in MOVING_STYLES for s in styles)
     bvh_fraction = float(spec.motions.get("bvh_fraction", 0.4))
-    if bvh_files and rng.uniform() < bvh_fraction:
-        f = str(rng.choice(bvh_files))
+    if files and rng.uniform() < bvh_fraction:
+        f = str(rng.choice(files))
         return bvh_motion(rng, times, height, f, aliases=spec.motions.get("aliases") or None,
                           up_axis=spec.motions.get("up_axis", "auto"))
     pool = [k for k in procedural if k in MOVING_MOTIONS] if need_moving else procedural

@@ -231,12 +231,13 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         policy: str = "proposed", style_ckpt: str | None = None, motion_ckpt: str | None = None,
         seconds: float = 6.0, width: int = 160, height: int = 120, fps: float = 12.0, dataset_fps: float = 4.0,
         seed: int = 0, perception: dict | None = None, onboard: dict | None = None, horizon: int = 4,
-        labels: str = "scripted", repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1) -> dict[str, Any]:
+        labels: str = "scripted", repo_id: str = "mimicam/rollouts", progress: bool = True, workers: int = 1,
+        scene: dict | None = None) -> dict[str, Any]:
     """Task `rollouts`: fly `policy` in `per_style` new scenes per style and write the labelled rollouts
     to `out_root` (default `<run>/rollouts/lerobot`); returns the summary (also `rollouts/metrics.json`).
     `mixed`: style combinations flown `per_style` times each as well (mixed demos, one episode per segment).
     `styles`, `mixed`, `perception`, `onboard` None: those of configs/eval/flight.yaml; `workers` > 1: rollouts
-    flown in that many processes (eval/flight/parallel.py), the same episodes."""
+    flown in that many processes (eval/flight/parallel.py), the same episodes; `scene`: as the flight task's."""
     from omegaconf import OmegaConf
 
     from mimicam.eval.flight.task import FLIGHT_CONFIG
@@ -259,7 +260,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
                             export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
     if not isinstance(models.get(policy), tuple):
         raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
-    ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(),
+    ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(scene),
            "models": models, "policy": policy, "stride": stride, "perception": perception, "onboard": onboard,
            "horizon": horizon, "labels": labels, "raw_dir": str(out_dir / "raw"), "mixed_seconds": mixed_seconds}
     kinds = [(s,) for s in styles] + [tuple(m) for m in mixed]

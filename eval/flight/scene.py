@@ -3,9 +3,11 @@
 A scene is made the way the synthetic dataset makes a clip, from the same config
 (configs/dataset/synthetic.yaml, read by `scene_spec`): subject height range, the scripted camera's
 drone limits (speed, acceleration, safety distance, minimum height), the style transition time, the
-field of view and the world's objects. What stays the flight's own: a clip of `seconds` at the render
-rate, the choice of subject motion (a moving subject for follow / super-dolly, another kind than the
-demo's, optionally slower), no camera shake or pixel effects, no objects placed near the camera path.
+field of view, the world's objects and the share of subjects animated from BVH files (`motions`, so a
+clone beside ../shared flies the CMU walkers it trains on). What stays the flight's own: a clip of
+`seconds` at the render rate, the choice of procedural motion (a moving subject for follow /
+super-dolly, another kind or file than the demo's, optionally slower), no camera shake or pixel effects,
+no objects placed near the camera path.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from omegaconf import OmegaConf
 
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
 from mimicam.datasets.synthetic.errors import TrajectoryError
-from mimicam.datasets.synthetic.motion import SubjectMotion, procedural_motion
+from mimicam.datasets.synthetic.generate import bvh_files
+from mimicam.datasets.synthetic.motion import SubjectMotion, bvh_motion, procedural_motion
 from mimicam.datasets.synthetic.render import random_look
 from mimicam.datasets.synthetic.styles import CameraTrajectory, Limits, make_trajectory, subject_ref
 from mimicam.datasets.synthetic.world import make_world
@@ -41,6 +44,7 @@ class SceneSpec:
     transition_seconds: float  # shortest style transition of a mixed demo
     hfov_deg: float
     world: dict = field(default_factory=dict)  # make_world keywords (n_objects, texture_size, texel), area, materials
+    motions: dict = field(default_factory=dict)  # bvh_fraction, aliases, up_axis and the BVH files found (bvh_files)
 
 
 def scene_spec(overrides: dict | None = None) -> SceneSpec:
@@ -49,8 +53,11 @@ def scene_spec(overrides: dict | None = None) -> SceneSpec:
     if overrides:
         cfg = OmegaConf.merge(cfg, overrides)
     lo, hi = (float(x) for x in cfg.subject_height)
+    motions = dict(OmegaConf.to_container(cfg.motions))
+    motions = {"bvh_fraction": float(motions.get("bvh_fraction", 0.4)), "aliases": motions.get("aliases") or None,
+               "up_axis": motions.get("up_axis", "auto"), "bvh_files": bvh_files(motions)}
     return SceneSpec((lo, hi), Limits(**OmegaConf.to_container(cfg.limits)), float(cfg.transition_seconds),
-                     float(cfg.hfov_deg), dict(OmegaConf.to_container(cfg.world)))
+                     float(cfg.hfov_deg), dict(OmegaConf.to_container(cfg.world)), motions)
 
 
 @dataclass
@@ -78,9 +85,11 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
                hfov_deg: float | None = None, avoid_motion: str | None = None, speed_max: float | None = None,
                name: str = "", spec: SceneSpec | None = None) -> Scene:
     """A random scene for `styles` (a moving subject for follow / super-dolly); `avoid_motion` (a
-    procedural kind) is not used, so the flight's subject moves differently from the demo's;
-    `speed_max` (m/s) caps the subject's speed (the onboard planner flies at most 1.5 m/s).
-    `spec` (default: `scene_spec()`) and `hfov_deg` (default: the spec's) as the synthetic dataset."""
+    procedural kind or a `bvh:<file>`) is not used, so the flight's subject moves differently from the
+    demo's; `speed_max` (m/s) caps the subject's speed (the onboard planner flies at most 1.5 m/s; a BVH
+    motion faster than it is not drawn). `spec` (default: `scene_spec()`) and `hfov_deg` (default: the
+    spec's) as the synthetic dataset. The BVH draw has its own random stream, so without BVH files a
+    seed gives the scene it gave before flight scenes drew them."""
     spec = spec or scene_spec()
     for s in styles:
         if s not in STYLE_NAMES:
@@ -92,11 +101,14 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
     look = random_look(rng, height_m)
     pool = ["walk", "run"] if any(s in MOVING for s in styles) else ["walk", "stand_turn", "gesture", "jump"]
     pool = [k for k in pool if k != avoid_motion] or pool
+    brng = np.random.default_rng([int(seed), 11])
     err = None
-    for _ in range(8):
-        kind = str(rng.choice(pool))
-        speed = None if speed_max is None or kind not in ("walk", "run") else float(rng.uniform(0.5, 1.0) * speed_max)
-        motion = procedural_motion(rng, times, height_m, kind, speed=speed)
+    for _ in range(16):  # a motion that admits no trajectory is redrawn (BVH or not too, as the dataset's)
+        motion = _bvh_subject(brng, spec.motions, avoid_motion, times, height_m, speed_max)
+        if motion is None:
+            kind = str(rng.choice(pool))
+            speed = None if speed_max is None or kind not in ("walk", "run") else float(rng.uniform(0.5, 1.0) * speed_max)
+            motion = procedural_motion(rng, times, height_m, kind, speed=speed)
         try:
             traj = make_trajectory(rng, subject_ref(motion), list(styles), spec.limits, spec.transition_seconds,
                                    tries=6)
@@ -109,6 +121,20 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
     K = intrinsics(width, height, spec.hfov_deg if hfov_deg is None else hfov_deg)
     return Scene(name or "+".join(styles), list(styles), int(seed), world, motion, look, K, (int(width), int(height)),
                  float(fps), traj, spec)
+
+
+def _bvh_subject(brng: np.random.Generator, motions: dict, avoid_motion: str | None, times: np.ndarray,
+                 height: float, speed_max: float | None) -> SubjectMotion | None:
+    """With probability `bvh_fraction` (as the synthetic dataset's clips), one of `motions["bvh_files"]`
+    other than `avoid_motion`'s on a new root path; None: a procedural subject (also when the BVH's walk
+    is faster than `speed_max`)."""
+    files = [f for f in motions.get("bvh_files") or [] if f"bvh:{Path(f).stem}" != avoid_motion]
+    if not files or brng.uniform() >= float(motions.get("bvh_fraction", 0.0)):
+        return None
+    m = bvh_motion(brng, times, height, str(brng.choice(files)), aliases=motions.get("aliases"),
+                   up_axis=motions.get("up_axis", "auto"))
+    speed = float(np.linalg.norm(np.diff(m.root[:, :2], axis=0), axis=1).mean() / np.diff(times).mean())
+    return None if speed_max is not None and speed > speed_max else m
 
 
 def _world(rng: np.random.Generator, spec: SceneSpec, motion: SubjectMotion, traj: CameraTrajectory):

@@ -79,7 +79,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         width: int = 640, height: int = 480, fps: float = 12.0, dataset_fps: float = 4.0, seed: int = 0,
         perception: dict | None = None, follow: dict | None = None, best_view: dict | None = None,
         subject_speed_max: float | None = 1.4, onboard: dict | None = None, repeats: int = 1, video: bool = True,
-        progress: bool = True, workers: int = 1, demo_segments: str = "found") -> dict[str, Any]:
+        progress: bool = True, workers: int = 1, demo_segments: str = "found",
+        scene: dict | None = None) -> dict[str, Any]:
     """Task `flight`: fly every demo with every policy; writes `<run>/flight/` and returns the metrics.
     `dataset` / `size` (passed to every eval task) are not used: the scenes are made from
     configs/dataset/synthetic.yaml, the models come from the given paths or `ckpt_root`. `onboard` None:
@@ -87,7 +88,8 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     `workers` > 1: demos flown in that many processes (one torch thread each), the same numbers.
     `demo_segments`: where a mixed demo's style changes for the learned policies: "found" by the style
     extractor's segmentation of the demo (what a user's clip gets), "gt" the demo scene's labelled
-    segments (a yardstick: the policy with a perfect segmentation)."""
+    segments (a yardstick: the policy with a perfect segmentation). `scene`: overrides of
+    configs/dataset/synthetic.yaml for the demo and flight scenes (e.g. {motions: {bvh_fraction: 0}})."""
     if demo_segments not in DEMO_SEGMENTS:
         raise FlightError(f"demo_segments must be one of {DEMO_SEGMENTS}, got {demo_segments!r}")
     run_dir = Path(run_dir)
@@ -98,7 +100,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     unknown = [p for p in policies if p not in ALL_POLICIES]
     if unknown:
         raise FlightError(f"unknown policies {unknown}; known: {', '.join(ALL_POLICIES)}")
-    spec = scene_spec()
+    spec = scene_spec(scene)
     radius = spec.limits.safety_distance
     models = {}
     if any(p in CHAIN for p in policies):
@@ -150,6 +152,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
                "judge": judge_info, "style_thresholds": thresholds_dict(),
                "config": {"seconds": seconds, "size": [width, height], "fps": fps, "dataset_fps": dataset_fps,
                           "repeats": int(repeats), "n_demos": len(demos),
+                          "subject_motions": scene_motions(results, spec),
                           "policies": list(policies),
                           "models": {k: v if isinstance(v, str) else list(v) for k, v in models.items()}},
                "table_md": table}  # eval/report.py puts this markdown in the report (also flight/table.md)
@@ -157,6 +160,16 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     tmp.write_text(json.dumps(metrics, indent=1, default=json_default))
     tmp.replace(out_dir / "metrics.json")
     return metrics
+
+
+def scene_motions(results: dict[str, dict[str, Any]], spec) -> dict[str, Any]:
+    """Where the demo and flight scenes' subjects came from (as a synthetic manifest's `subject_motions`):
+    the BVH files the scenes could draw, their share, and how many scenes drew one."""
+    kinds = [str(per["_scene"][k]) for per in results.values() if "_scene" in per for k in ("demo_motion", "flight_motion")]
+    n_bvh = sum(k.startswith("bvh:") for k in kinds)
+    return {"bvh_files": [Path(f).name for f in spec.motions.get("bvh_files") or []],
+            "bvh_fraction": float(spec.motions.get("bvh_fraction", 0.0)), "bvh_scenes": n_bvh,
+            "procedural_scenes": len(kinds) - n_bvh}
 
 
 _JUDGES: dict[str, Any] = {}

@@ -163,3 +163,8 @@ def test_the_headline_names_where_the_subject_motions_came_from(tmp_path):
     assert out["subject motions of the rendered clips"] == {
         "training": "3 of 10 clips from the BVH files w.bvh (/m), 7 procedural",
         "evaluation set": "procedural only (5 clips): no BVH files in /none"}
+    (tmp_path / "report" / "flight").mkdir(parents=True)
+    (tmp_path / "report" / "flight" / "metrics.json").write_text(json.dumps({"summary": {}, "config": {"subject_motions": {
+        "bvh_files": ["w.bvh", "h.bvh"], "bvh_fraction": 0.4, "bvh_scenes": 21, "procedural_scenes": 35}}}))
+    assert headline(tmp_path / "report")["subject motions of the flight scenes"] == (
+        "21 of 56 demo and flight scenes from the BVH files w.bvh, h.bvh, 35 procedural")

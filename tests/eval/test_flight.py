@@ -29,6 +29,8 @@ from mimicam.export.runtime.policy import OneShotPolicy
 
 W, H = 160, 120
 SECONDS = 3.0  # the shortest clip an orbit of >= 95° fits in within the drone limits
+#: procedural subjects, so the known answers do not depend on whether ../shared's BVH files sit beside the clone
+PROCEDURAL = {"motions": {"bvh_fraction": 0.0}}
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +46,8 @@ def flown(models, tmp_path_factory):
     with RunLogger(run_dir, name="eval_flight") as log:
         metrics = run(run_dir=run_dir, log=log, styles=STYLE_NAMES, mixed=[["follow", "orbiting"]],
                       policies=["proposed", "duan", "follow"], style_ckpt=models["style"],
-                      motion_ckpt=models["motion"], seconds=SECONDS, width=W, height=H, progress=False)
+                      motion_ckpt=models["motion"], seconds=SECONDS, width=W, height=H, progress=False,
+                      scene=PROCEDURAL)
     return run_dir, metrics
 
 
@@ -136,7 +139,7 @@ def test_imitation_score_in_metrics_table_and_plots(flown, models):
 
 
 def _scene(style="follow", seed=11):
-    return make_scene([style], seed, SECONDS, W, H)
+    return make_scene([style], seed, SECONDS, W, H, spec=scene_spec(PROCEDURAL))
 
 
 def test_nan_model_output_hovers(models):
@@ -315,7 +318,8 @@ def test_scenes_use_the_synthetic_dataset_config():
     assert (lim.v_max, lim.a_max) == (cfg.limits.v_max, cfg.limits.a_max)
     scene = _scene("follow", seed=5)
     assert cfg.subject_height[0] <= scene.motion.height <= cfg.subject_height[1]
-    assert scene.spec == spec and np.allclose(scene.K, intrinsics(W, H, cfg.hfov_deg))
+    assert spec.motions["bvh_fraction"] == cfg.motions.bvh_fraction
+    assert scene.spec == scene_spec(PROCEDURAL) and np.allclose(scene.K, intrinsics(W, H, cfg.hfov_deg))
     # the safety sphere follows the config: a 10 m sphere counts every frame of a 5 m path
     wide = scene_spec({"limits": {"safety_distance": 10.0}})
     assert wide.limits.safety_distance == 10.0 and spec.limits.safety_distance == cfg.limits.safety_distance
@@ -396,7 +400,7 @@ def test_missing_models_are_skipped_with_the_command_that_makes_them(fake_root, 
 
 def test_repeats_fly_new_scenes_per_demo(tmp_path):
     m = run(run_dir=tmp_path, styles=["follow"], mixed=[], policies=["expert"], seconds=3.0, width=160, height=120,
-            repeats=2, video=False, progress=False)
+            repeats=2, video=False, progress=False, scene=PROCEDURAL)
     assert list(m["demos"]) == ["follow", "follow #1"] and m["config"]["n_demos"] == 2
     seeds = [m["demos"][d]["_scene"]["flight_seed"] for d in m["demos"]]
     assert len(set(seeds)) == 2
@@ -407,7 +411,7 @@ def test_repeats_fly_new_scenes_per_demo(tmp_path):
 
 def test_workers_fly_the_same_demos_in_processes(tmp_path):
     kw = dict(styles=["follow", "super-dolly"], mixed=[], policies=["expert", "follow"], seconds=3.0, width=160,
-              height=120, video=False, progress=False)
+              height=120, video=False, progress=False, scene=PROCEDURAL)
     one = run(run_dir=tmp_path / "one", **kw)
     two = run(run_dir=tmp_path / "two", workers=2, **kw)
     assert list(two["demos"]) == list(one["demos"]) == ["follow", "super-dolly"]  # demo order, not finish order

@@ -29,7 +29,8 @@ from mimicam.export.runtime.policy import Command
 W, H = 160, 120
 SECONDS = 4.0  # long enough for the held criteria to see 2 s after the settling time
 FOLLOW = {"distance": 6.0, "height": 1.5}
-SPEC = scene_spec({"world": {"texture_size": 256, "n_objects": 12}})  # a small world: scenes in well under a second
+# a small world (scenes in well under a second) with procedural subjects, whether or not ../shared's BVH files are there
+SPEC = scene_spec({"world": {"texture_size": 256, "n_objects": 12}, "motions": {"bvh_fraction": 0.0}})
 
 
 class Hover:
@@ -243,3 +244,54 @@ def test_compare_policies_pairs_demos_and_reads_the_verdict_from_the_interval():
     assert by["style_success"]["diff"] == 1.0 and by["style_success"]["verdict"] == "higher"
     assert by["path_error"]["diff"] == 0.0 and by["path_error"]["verdict"] == "not separable"
     assert by["style_success"]["n_clips"] == 8
+
+
+# ------------------------------------------------------------- subjects drawn like the training clips
+def test_without_bvh_files_a_seed_gives_the_procedural_scene(tmp_path):
+    """The BVH draw has its own random stream: no files, or a share of 0, leave every other draw as it was."""
+    world = {"texture_size": 256, "n_objects": 12}
+    none = scene_spec({"world": world, "motions": {"bvh_dir": str(tmp_path)}})
+    zero = scene_spec({"world": world, "motions": {"bvh_files": [str(tmp_path / "never_read.bvh")], "bvh_fraction": 0.0}})
+    assert none.motions["bvh_files"] == [] and none.motions["bvh_fraction"] == 0.4
+    for style in ("orbiting", "follow"):
+        a = make_scene([style], 4, SECONDS, W, H, speed_max=1.4, spec=none)
+        b = make_scene([style], 4, SECONDS, W, H, speed_max=1.4, spec=zero)
+        assert a.motion.kind == b.motion.kind and not a.motion.kind.startswith("bvh:")
+        np.testing.assert_array_equal(a.motion.body, b.motion.body)
+        np.testing.assert_array_equal(a.expert.positions, b.expert.positions)
+
+
+@pytest.fixture(scope="module")
+def mocap():
+    from mimicam.datasets.synthetic.generate import default_bvh_dir
+
+    if not any(default_bvh_dir().glob("*.bvh")):
+        pytest.skip(f"no BVH files in {default_bvh_dir()} (../shared/data/mocap beside the clone)")
+    return default_bvh_dir()
+
+
+def test_flight_scenes_draw_bvh_subjects_and_the_score_still_calibrates(mocap):
+    """With BVH files every scene may animate a CMU walker (here all do): the flight scene avoids the demo's
+    file, the scripted expert passes every style's demo and the follow controller fails the orbit."""
+    spec = scene_spec({"world": {"texture_size": 256, "n_objects": 12},
+                       "motions": {"bvh_dir": str(mocap), "bvh_fraction": 1.0}})
+    default = scene_spec({"motions": {"bvh_dir": str(mocap)}})
+    assert default.motions["bvh_fraction"] == 0.4 and len(default.motions["bvh_files"]) >= 2
+    for style in STYLE_NAMES:
+        drawn = []
+        for seed in range(6):  # a walker too slow for a follow or a dolly is redrawn, procedural or not
+            demo = make_scene([style], 20 + 2 * seed, 6.0, W, H, name=f"demo {style}", spec=spec)
+            if demo.motion.kind.startswith("bvh:"):
+                drawn.append(demo)
+        assert drawn, style
+        for demo in drawn[:1]:
+            scene = make_scene([style], demo.seed + 1, 6.0, W, H, avoid_motion=demo.motion.kind.split("/")[0],
+                               speed_max=1.4, name=style, spec=spec)
+            assert scene.motion.kind.split("/")[0] != demo.motion.kind.split("/")[0]
+            demo_rec = fly(demo, None, keep_frames=False)
+            expert, _ = _score(None, demo, scene, demo_rec)
+            assert expert["style_success"] == 1.0, (style, demo.motion.kind, scene.motion.kind, expert["style_segments"])
+            if style == "orbiting":
+                follow, _ = _score(make_policy("follow", scene, demo_rec, {}, 0.25, None, FOLLOW, {}), demo, scene,
+                                   demo_rec)
+                assert follow["style_success"] == 0.0

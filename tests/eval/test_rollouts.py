@@ -14,6 +14,8 @@ from mimicam.eval.flight.sim import FlightError, FlightRecord
 from mimicam.train.data import rollouts
 
 FPS, STRIDE, H = 12.0, 3, 120.0
+#: procedural subjects, so the known answers do not depend on whether ../shared's BVH files sit beside the clone
+PROCEDURAL = {"motions": {"bvh_fraction": 0.0}}
 DT = STRIDE / FPS
 
 
@@ -129,7 +131,7 @@ def test_motion_pairs_take_rollout_targets_and_never_use_rollouts_as_demos():
 def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp_path):
     out = rollouts_run(run_dir=tmp_path, styles=["follow", "orbiting"], per_style=1, horizon=4,
                        style_ckpt=flight_models["style"], motion_ckpt=flight_models["motion"], seconds=3.0,
-                       width=160, height=120, progress=False)
+                       width=160, height=120, progress=False, scene=PROCEDURAL)
     assert out["episodes"] == 2 and (tmp_path / "rollouts" / "metrics.json").is_file()
     eps = rollouts([out["root"]])
     assert [e.clip_id for e in eps] == ["rollout_follow_0_0@0", "rollout_orbiting_0_0@0"]
@@ -169,7 +171,7 @@ def test_a_mixed_rollout_splits_into_single_style_episodes_with_unlabelled_histo
 def test_rollouts_task_writes_a_mixed_flight_as_one_episode_per_segment(flight_models, tmp_path):
     out = rollouts_run(run_dir=tmp_path, styles=["follow"], mixed=[["follow", "orbiting"]], per_style=1, horizon=0,
                        style_ckpt=flight_models["style"], motion_ckpt=flight_models["motion"], seconds=5.0,
-                       width=160, height=120, progress=False)
+                       width=160, height=120, progress=False, scene=PROCEDURAL)
     assert out["flights"] == 2 and out["episodes"] == 3 and not out["skipped"]
     eps = rollouts([out["root"]])
     assert [e.clip_id.split("@")[0] for e in eps] == ["rollout_follow_0_0", "rollout_follow+orbiting_0_0_seg0",
@@ -183,11 +185,11 @@ def test_rollouts_task_writes_a_mixed_flight_as_one_episode_per_segment(flight_m
 def test_teacher_labels_on_the_scripted_path_are_its_labels_and_off_it_turn_back_to_the_orbit():
     from mimicam.datasets.synthetic.styles import subject_ref
     from mimicam.eval.flight.fly import fly
-    from mimicam.eval.flight.scene import make_scene
+    from mimicam.eval.flight.scene import make_scene, scene_spec
     from mimicam.eval.flight.teacher import orbit_rate, teacher_label, teacher_labels
 
     for style in ("orbiting", "follow"):
-        scene = make_scene([style], 501, 3.0, 160, 120, FPS)
+        scene = make_scene([style], 501, 3.0, 160, 120, FPS, spec=scene_spec(PROCEDURAL))
         rec = fly(scene, None, STRIDE, None, keep_frames=False, features=False)
         P, R = np.asarray(rec.positions), np.asarray(rec.R_c2w)
         lab = teacher_labels(scene, P, R, rec.sampled, STRIDE, orbit_rate(scene), seed=scene.seed)
@@ -198,7 +200,7 @@ def test_teacher_labels_on_the_scripted_path_are_its_labels_and_off_it_turn_back
         # the style re-planned from its own path is that path: the same motion (an orbit at the demo's rate)
         np.testing.assert_allclose(lab[ok], scripted[ok], atol=1e-6)
     # the drone 2 m outside the orbit and still: the label heads inwards and turns the orbit's way
-    scene = make_scene(["orbiting"], 501, 3.0, 160, 120, FPS)
+    scene = make_scene(["orbiting"], 501, 3.0, 160, 120, FPS, spec=scene_spec(PROCEDURAL))
     ref = subject_ref(scene.motion)
     rec = fly(scene, None, STRIDE, None, keep_frames=False, features=False)
     k = 6
