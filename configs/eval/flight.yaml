@@ -70,7 +70,7 @@ onboard:               # the learned policy's camera-motion estimation (export/r
     dv_share: 0.6      # velocity change per segment <= dv_share a_max dt (rest: 0.4, its bump peaks at ~2x)
 scene: {}              # overrides of configs/dataset/synthetic.yaml for the demo and flight scenes; its motions share
                        # of BVH subjects (CMU walkers when ../shared/data/mocap is beside the clone) is what the training
-                       # clips drew: e.g. {motions: {bvh_fraction: 0}} flies procedural subjects only
+                       # clips drew: `+tasks.flight.scene.motions.bvh_fraction=0` flies procedural subjects only
 subject_speed_max: 1.4 # m/s, the flight's subject (walk/run) is slower than the planner's 1.5 m/s; null: any
 video: true
 progress: true

@@ -272,6 +272,11 @@ def test_config_composes_with_debug_sizes():
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=["task=flight", "+style_ckpt=/m/style.pt", "+motion_ckpt=/m/mp.pt"])
     assert (cfg.tasks.flight.style_ckpt, cfg.tasks.flight.motion_ckpt) == ("/m/style.pt", "/m/mp.pt")
+    # the scenes' synthetic config overridden from the command line, the rollouts' too (they read the flight's)
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=["task=flight", "+tasks.flight.scene.motions.bvh_fraction=0"])
+    assert cfg.tasks.flight.scene.motions.bvh_fraction == 0
+    assert scene_spec(cfg.tasks.flight.scene).motions["bvh_fraction"] == 0.0 and f.scene == {}
 
 
 # ----------------------------------------------------------------------------------- known answers
