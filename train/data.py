@@ -7,6 +7,8 @@ shape (K / min_window, M / N, snippet length / stride) is the model's: the loop 
 
 from __future__ import annotations
 
+import dataclasses
+
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -97,12 +99,17 @@ def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = T
 
 def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
           min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = (),
-          mixed_segments: bool = False, max_train_clips: int | None = None) -> dict[str, Any]:
+          mixed_segments: bool = False, max_train_clips: int | None = None,
+          extra_roots: Sequence[str] = ()) -> dict[str, Any]:
     """Snippet sequences of single-style clips for the style extractor (thesis §4.4); `exclude_styles`:
     the held-out styles, never seen; `mixed_segments`: the training split's mixed clips' labelled
-    segments as samples too (`W.StyleData`)."""
+    segments as samples too (`W.StyleData`); `extra_roots`: built datasets (of `repo_id`) whose training
+    clips are trained on as well (another rendered world), validation staying `root`'s."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
     train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
+    for i, extra in enumerate(extra_roots):
+        more = _episodes(str(extra), repo_id, keys, exclude_styles, max_train_clips, seed)[0]
+        train = train + [dataclasses.replace(e, clip_id=f"extra{i}/{e.clip_id}") for e in more]
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
                                            min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
             "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,

@@ -16,6 +16,8 @@ recipe:
     seed: ${seed}
     max_train_clips: null   # train on this many of the training clips, each style its share (null: all; the
                             # learning curve against the number of clips, mimicam-eval task=curves)
+    extra_roots: []         # more built datasets whose training clips are trained on too (another rendered world;
+                            # validation stays dataset.root's)
 train:
   optimizer:
     lr: 1.0e-3

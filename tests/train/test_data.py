@@ -35,3 +35,25 @@ def test_a_subset_of_none_or_more_than_there_are_is_every_clip_and_below_one_is_
     assert clip_subset(eps, None) == eps and clip_subset(eps, 50) == eps
     with pytest.raises(W.DatasetError, match="max_train_clips"):
         clip_subset(eps, 0)
+
+
+def test_style_data_trains_on_the_extra_roots_training_clips_and_validates_on_roots(monkeypatch):
+    """recipe.data.extra_roots: another rendered world's training clips join the training set (their ids
+    kept apart), its validation and test clips do not."""
+    from mimicam.models.style_extractor import StyleExtractor
+    from mimicam.train import data as D
+
+    def episodes(root, repo_id, keys=None):
+        rng = np.random.default_rng(len(str(root)))
+        return [W.Episode(i, f"clip_{i:04d}", split, [], {
+            "observation.fg": rng.uniform(0.2, 0.8, (20, 6)).astype(np.float32),
+            "observation.bg_motion": rng.normal(0, 1, (20, 2, 8, 8)).astype(np.float32),
+            "style": np.full(20, i % 5)}) for i, split in enumerate(["train"] * 5 + ["val"] * 2 + ["test"])]
+
+    monkeypatch.setattr(W, "load_episodes", episodes)
+    spec = StyleExtractor.window_spec
+    one = D.style("/a", "r", spec, crops_per_clip=0)
+    two = D.style("/a", "r", spec, crops_per_clip=0, extra_roots=["/world/b"])
+    assert one["clips"]["train"] == 5 and two["clips"]["train"] == 10
+    assert two["clips"]["val"] == one["clips"]["val"] == 2
+    assert len(two["train"]) == 2 * len(one["train"]) and len(two["val"]) == len(one["val"])
