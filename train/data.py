@@ -8,7 +8,6 @@ shape (K / min_window, M / N, snippet length / stride) is the model's: the loop 
 from __future__ import annotations
 
 import dataclasses
-
 import warnings
 from collections.abc import Sequence
 from pathlib import Path

@@ -1,10 +1,10 @@
-"""Issue 16's bar, measured by the commands a user runs (slow: 21 min on 2 cores before the session-33
-style recipe, whose mixed-clip segments add a third of the training steps): the style extractor
-of the default config, trained only on rendered clips of the default world, names the dev clips of
+"""Issue 16's bar, measured by the commands a user runs (slow: about 40 min on 2 cores): the style
+extractor of the default config, trained only on rendered clips of both worlds, names the dev clips of
 ../shared/data/real and keeps its accuracy on unseen rendered clips. The sets and sizes are the
-README's (200 clips of seed 5, 148 of them for training, 30 epochs; 110 unseen single-style clips of
-seed 7; the dev clips built with the default yolo backend). Trained on the wider world
-(`dataset=synthetic_real`, as `make demo`'s style runs are) it names 6 of 7 at 0.89 rendered (README)."""
+README's session-41 recipe: 200 clips of the wider world (`dataset=synthetic_real`, seed 5) plus 200 of
+the default world (seed 6, `recipe.data.extra_roots`), 30 epochs; 110 unseen single-style default-world
+clips of seed 7; the dev clips built with the default yolo backend. Beside ../shared its clips hold
+CMU walkers (README: two rendered worlds)."""
 
 import json
 import os
@@ -38,9 +38,9 @@ def _rendered(tmp: Path, name: str, n: int, seed: int, *extra: str, test: bool =
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 16 not met (README): the `other` clip is called follow at >= 0.99. With the "
-                          "session-33 style recipe, seed 0 trained by the same commands outside this test: 6 of 7, "
-                          "bike1 both, 0.955 rendered (before: 7 of 7, 0.936)", raises=AssertionError, strict=True)
+@pytest.mark.xfail(reason="issue 16 not met (README, session 41): the `other` clip is called follow at 1.00. "
+                          "Seeds 0-2 trained by the same commands outside this test: 6 of 7, bike1 both, rendered "
+                          "1.000 / 0.964 / 0.945", raises=AssertionError, strict=True)
 def test_rendered_training_names_the_real_dev_clips(tmp_path):
     if not (REAL / "styles.csv").is_file():
         pytest.skip(f"the real dev clips are not at {REAL}")
@@ -49,11 +49,12 @@ def test_rendered_training_names_the_real_dev_clips(tmp_path):
     from mimicam.datasets.geometry import STYLE_NAMES
     from mimicam.eval.real import classify
 
-    train = _rendered(tmp_path, "train", 200, 5)
+    train = _rendered(tmp_path, "train", 200, 5, "dataset=synthetic_real")
+    default_world = _rendered(tmp_path, "default_world", 200, 6)
     unseen = _rendered(tmp_path, "unseen", 110, 7, "dataset.mixed_fraction=0", test=True)
     ckpt = tmp_path / "style"
-    _run("mimicam-train", "recipe=style", f"dataset.root={train}", "seed=0", "train.epochs=30", "train.progress=false",
-         f"ckpt_dir={ckpt}", f"hydra.run.dir={tmp_path / 'runs' / 'train'}")
+    _run("mimicam-train", "recipe=style", f"dataset.root={train}", f"recipe.data.extra_roots=[{default_world}]", "seed=0",
+         "train.epochs=30", "train.progress=false", f"ckpt_dir={ckpt}", f"hydra.run.dir={tmp_path / 'runs' / 'train'}")
     real = tmp_path / "real"
     _run("mimicam-build", "dataset=build_folder", f"source={REAL}", f"build_root={real}",
          f"hydra.run.dir={tmp_path / 'runs' / 'build_real'}")
