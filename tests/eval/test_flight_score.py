@@ -271,27 +271,21 @@ def mocap():
 
 
 def test_flight_scenes_draw_bvh_subjects_and_the_score_still_calibrates(mocap):
-    """With BVH files every scene may animate a CMU walker (here all do): the flight scene avoids the demo's
+    """With BVH files a scene may animate a CMU walker (here every one does): the flight scene avoids the demo's
     file, the scripted expert passes every style's demo and the follow controller fails the orbit."""
     spec = scene_spec({"world": {"texture_size": 256, "n_objects": 12},
                        "motions": {"bvh_dir": str(mocap), "bvh_fraction": 1.0}})
     default = scene_spec({"motions": {"bvh_dir": str(mocap)}})
     assert default.motions["bvh_fraction"] == 0.4 and len(default.motions["bvh_files"]) >= 2
     for style in STYLE_NAMES:
-        drawn = []
-        for seed in range(6):  # a walker too slow for a follow or a dolly is redrawn, procedural or not
-            demo = make_scene([style], 20 + 2 * seed, 6.0, W, H, name=f"demo {style}", spec=spec)
-            if demo.motion.kind.startswith("bvh:"):
-                drawn.append(demo)
-        assert drawn, style
-        for demo in drawn[:1]:
-            scene = make_scene([style], demo.seed + 1, 6.0, W, H, avoid_motion=demo.motion.kind.split("/")[0],
-                               speed_max=1.4, name=style, spec=spec)
-            assert scene.motion.kind.split("/")[0] != demo.motion.kind.split("/")[0]
-            demo_rec = fly(demo, None, keep_frames=False)
-            expert, _ = _score(None, demo, scene, demo_rec)
-            assert expert["style_success"] == 1.0, (style, demo.motion.kind, scene.motion.kind, expert["style_segments"])
-            if style == "orbiting":
-                follow, _ = _score(make_policy("follow", scene, demo_rec, {}, 0.25, None, FOLLOW, {}), demo, scene,
-                                   demo_rec)
-                assert follow["style_success"] == 0.0
+        demo = make_scene([style], 20, 6.0, W, H, name=f"demo {style}", spec=spec)
+        scene = make_scene([style], 21, 6.0, W, H, avoid_motion=demo.motion.kind.split("/")[0], speed_max=1.4,
+                           name=style, spec=spec)
+        assert demo.motion.kind.startswith("bvh:") and scene.motion.kind.startswith("bvh:"), style
+        assert scene.motion.kind.split("/")[0] != demo.motion.kind.split("/")[0]
+        demo_rec = fly(demo, None, keep_frames=False)
+        expert, _ = _score(None, demo, scene, demo_rec)
+        assert expert["style_success"] == 1.0, (style, demo.motion.kind, scene.motion.kind, expert["style_segments"])
+        if style == "orbiting":
+            follow, _ = _score(make_policy("follow", scene, demo_rec, {}, 0.25, None, FOLLOW, {}), demo, scene, demo_rec)
+            assert follow["style_success"] == 0.0
