@@ -45,11 +45,12 @@ def clip_subset(episodes: Sequence[W.Episode], n: int | None, seed: int = 0) -> 
 
 
 def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: Sequence[int] = (),
-              max_train_clips: int | None = None, seed: int = 0):
+              max_train_clips: int | None = None, seed: int = 0, extra: bool = False):
     """Training and validation clips; `exclude_styles`: drop every clip with a frame of those styles
     (held-out-style runs: the style is never seen, mixed clips included); `max_train_clips`: train on
     that many of the training clips (`clip_subset`; validation keeps all of its clips). Returns (train,
-    val, the whole training split)."""
+    val, the whole training split); `extra`: a dataset trained on besides the run's own (no warning when it
+    has no validation clips: they are not used)."""
     eps = W.load_episodes(Path(root), repo_id, keys=keys)
     ex = sorted({int(s) for s in exclude_styles})
     if ex:
@@ -60,7 +61,7 @@ def _episodes(root: str, repo_id: str, keys: list[str] | None, exclude_styles: S
     if not train:
         raise W.DatasetError(f"dataset {root} has no training clips"
                              + (f" outside the held-out styles {ex}" if ex else ""))
-    if not val:
+    if not val and not extra:
         warnings.warn(f"dataset {root} has no validation clips; validating on the training clips")
         val = train
     return train, val, every
@@ -107,7 +108,7 @@ def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = Tru
     keys = ["observation.fg", "observation.bg_motion", "style"]
     train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     for i, extra in enumerate(extra_roots):
-        more = _episodes(str(extra), repo_id, keys, exclude_styles, max_train_clips, seed)[0]
+        more = _episodes(str(extra), repo_id, keys, exclude_styles, max_train_clips, seed, extra=True)[0]
         train = train + [dataclasses.replace(e, clip_id=f"extra{i}/{e.clip_id}") for e in more]
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
                                            min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
