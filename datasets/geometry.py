@@ -13,6 +13,15 @@ STYLE_IDS: dict[str, int] = {name: i for i, name in enumerate(STYLE_NAMES)}
 #: styles whose sense of turning is the operator's free choice (the renderer draws it: an orbit's direction, the
 #: side a fly-by passes on), so that a one-shot policy must take it from the demo (recipe.data.turn_aligned)
 FREE_TURN_STYLES: tuple[str, ...] = ("fly-by", "orbiting")
+#: rendered cameras of no style (style id -1): random waypoints (thesis Table 4.2's baseline) and a hovering
+#: drone; `dataset.camera: other` keeps those that pass none of the five geometric tests
+RANDOM_STYLE, HOVER_STYLE = "random", "hover"
+NON_STYLES: tuple[str, ...] = (RANDOM_STYLE, HOVER_STYLE)
+#: the style extractor's sixth class when trained with clips of no style (`recipe.data.other_roots`): real
+#: footage holds clips of none of the five (issue #16), which a five-way classifier can only force
+OTHER = "other"
+STYLE_CLASSES: tuple[str, ...] = STYLE_NAMES + (OTHER,)
+OTHER_ID = STYLE_CLASSES.index(OTHER)
 
 KEYPOINT_NAMES: tuple[str, ...] = (
     "head", "nose", "hip",

@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mimicam.core.jsonio import atomic_write_json
-from mimicam.datasets.geometry import STYLE_IDS, STYLE_NAMES
+from mimicam.datasets.geometry import NON_STYLES, RANDOM_STYLE, STYLE_IDS, STYLE_NAMES
 from mimicam.datasets.pipeline import ClipRef, load_npz
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never touch the hub: local roots only
@@ -53,8 +53,6 @@ def lerobot_features() -> dict[str, dict[str, Any]]:
 
 # ------------------------------------------------------------------------------------------ styles
 
-#: style name of synthetic clips filmed with random camera motion (style id -1; thesis Table 4.2 baseline)
-RANDOM_STYLE = "random"
 
 
 def clip_styles(clip: ClipRef, default_styles: list[str] | None = None) -> list[str]:
@@ -66,7 +64,7 @@ def clip_styles(clip: ClipRef, default_styles: list[str] | None = None) -> list[
         styles = list(default_styles or [])
     out: list[str] = []
     for s in styles:
-        if s not in STYLE_IDS and s != RANDOM_STYLE:
+        if s not in STYLE_IDS and s not in NON_STYLES:
             raise ValueError(f"clip {clip.clip_id!r} ({clip.path}): unknown style {s!r}; "
                              f"known: {', '.join(STYLE_NAMES)}")
         if not out or out[-1] != s:
@@ -118,7 +116,7 @@ def assign_splits(clip_tasks: dict[str, str], val_fraction: float = 0.15, test_f
     """
     held = set(held_out_styles or [])
     for s in held:
-        if s not in STYLE_IDS and s != RANDOM_STYLE:
+        if s not in STYLE_IDS and s not in NON_STYLES:
             raise ValueError(f"held_out_styles: unknown style {s!r}; known: {', '.join(STYLE_NAMES)}")
     if val_fraction < 0 or test_fraction < 0 or val_fraction + test_fraction > 1:
         raise ValueError(f"bad split fractions val={val_fraction} test={test_fraction}")

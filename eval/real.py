@@ -15,13 +15,13 @@ matched as written, else as the builder spells folder names (`safe_clip_id`).
 Honesty rules: a clip whose largest class probability is below `min_confidence` is reported
 `uncertain`, not forced to its arg-max. Accuracy over the single-style clips is given twice: over the
 confident clips (with their count) and over all of them (uncertain = wrong), next to the best constant
-guess (always the most frequent human label). `other` clips are right when uncertain and are reported
-apart; mixed clips are reported apart (whole-clip call, and the styles a sliding-window segmentation
+guess (always the most frequent human label). `other` clips are right when uncertain or, by an extractor
+trained with the class of no style (`recipe.data.other_roots`), called `other`, and are reported apart; mixed clips are reported apart (whole-clip call, and the styles a sliding-window segmentation
 finds, eval/style.py `segment_clip`). Clips without a label, labels without a clip and the clips the
 builder rejected (its `build_summary.json` next to the dataset) are listed, never fatal.
 
 Writes `<run>/real/metrics.json`, `<run>/real/predictions.csv` (every clip: label, call, confidence,
-the five probabilities) and `<run>/real/confusion.png` (counts: rows = human label, columns = call).
+the class probabilities) and `<run>/real/confusion.png` (counts: rows = human label, columns = call).
 """
 
 from __future__ import annotations
@@ -35,12 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from mimicam.datasets.geometry import STYLE_NAMES
+from mimicam.datasets.geometry import OTHER, STYLE_CLASSES, STYLE_NAMES
 
 UNCERTAIN = "uncertain"
-OTHER = "other"
-ROWS = list(STYLE_NAMES) + [OTHER]          # confusion rows: the human label
-COLUMNS = list(STYLE_NAMES) + [UNCERTAIN]   # confusion columns: the extractor's call
+ROWS = list(STYLE_NAMES) + [OTHER]            # confusion rows: the human label
+COLUMNS = list(STYLE_CLASSES) + [UNCERTAIN]   # confusion columns: the extractor's call (`other`: a 6-way extractor's)
 STYLE_VARIANT = "fg_bg_att"
 KEYS = ["observation.fg", "observation.bg_motion"]
 
@@ -140,7 +139,7 @@ def call_of(probabilities: Sequence[float] | None, min_confidence: float) -> tup
         return UNCERTAIN, None, None
     k = int(p.argmax())
     conf = float(p[k])
-    return (STYLE_NAMES[k] if conf >= min_confidence else UNCERTAIN), STYLE_NAMES[k], conf
+    return (STYLE_CLASSES[k] if conf >= min_confidence else UNCERTAIN), STYLE_CLASSES[k], conf
 
 
 def classify(model, episodes, min_confidence: float) -> list[dict[str, Any]]:
@@ -152,7 +151,7 @@ def classify(model, episodes, min_confidence: float) -> list[dict[str, Any]]:
 
     ok = [e for e in episodes if e.length >= SNIPPET_LENGTH]
     items = [W.fg_bg_snippets(e) for e in ok]
-    probs = predict_snippet_sets(model, items)["probabilities"] if items else np.zeros((0, len(STYLE_NAMES)))
+    probs = predict_snippet_sets(model, items)["probabilities"] if items else np.zeros((0, len(STYLE_CLASSES)))
     by_id = {e.clip_id: (p, len(it[0])) for e, p, it in zip(ok, probs, items)}
     out = []
     for e in episodes:
@@ -162,7 +161,7 @@ def classify(model, episodes, min_confidence: float) -> list[dict[str, Any]]:
         if p is not None and top is None:
             note = "non-finite probabilities (features with NaN?)"
         out.append({"clip": e.clip_id, "frames": int(e.length), "snippets": int(n_snip),
-                    "probabilities": None if p is None else {n: float(v) for n, v in zip(STYLE_NAMES, p)},
+                    "probabilities": None if p is None else {n: float(v) for n, v in zip(STYLE_CLASSES, p)},
                     "top": top, "confidence": conf, "call": call, "note": note})
     return out
 
@@ -186,7 +185,7 @@ def score(per_clip: Sequence[dict[str, Any]], labels: dict[str, dict[str, Any]])
         c["label"] = lab["label"] if lab else ""
         c["kind"] = lab["kind"] if lab else "unlabelled"
         c["correct"] = (None if lab is None or lab["kind"] == "mixed"
-                        else c["call"] == UNCERTAIN if lab["kind"] == "other" else c["call"] == lab["label"])
+                        else c["call"] in (UNCERTAIN, OTHER) if lab["kind"] == "other" else c["call"] == lab["label"])
     single = [c for c in per_clip if c["kind"] == "single"]
     confident = [c for c in single if c["call"] != UNCERTAIN]
     n_right = sum(c["correct"] for c in single)
@@ -207,6 +206,8 @@ def score(per_clip: Sequence[dict[str, Any]], labels: dict[str, dict[str, Any]])
         "confusion": {"rows": ROWS, "columns": COLUMNS,
                       "counts": confusion([(c["label"], c["call"]) for c in single + other])},
         "other": {"n": len(other), "n_uncertain": sum(c["call"] == UNCERTAIN for c in other),
+                  "n_other": sum(c["call"] == OTHER for c in other),
+                  "n_right": sum(c["call"] in (UNCERTAIN, OTHER) for c in other),
                   "clips": [{"clip": c["clip"], "call": c["call"], "top": c["top"], "confidence": c["confidence"]}
                             for c in other]},
         "unlabelled_clips": sorted(c["clip"] for c in per_clip if c["kind"] == "unlabelled"),
@@ -271,7 +272,9 @@ def summary_text(r: dict[str, Any]) -> str:
                  f"{_fmt(s['accuracy_confident'])}; best constant guess {g['style']!r}: {_fmt(g['accuracy'])} "
                  f"({g['n_correct']}/{s['n']})")
     if r["other"]["n"]:
-        lines.append(f"other clips called uncertain: {r['other']['n_uncertain']}/{r['other']['n']}")
+        o = r["other"]
+        lines.append(f"other clips called uncertain or other (right): {o['n_right']}/{o['n']} "
+                     f"({o['n_uncertain']} uncertain, {o['n_other']} other)")
     for m in r["mixed"]["clips"]:
         lines.append(f"mixed {m['clip']} ({m['label']}): whole clip {m['call']}, segments "
                      f"{'+'.join(m['segment_styles']) or '-'}, both found: {m['found_all']}")
@@ -331,7 +334,7 @@ def run(*, run_dir: str | Path, log, dataset: dict, size=None, ckpt_root: str | 
         seg_styles: list[str] = []
         if c["probabilities"] is not None:
             seg = segment_clip(model, by_clip[c["clip"]], **dict(segmentation or {}))
-            seg_styles = list(dict.fromkeys(STYLE_NAMES[s] for _, _, s in seg["segments"]))
+            seg_styles = list(dict.fromkeys(STYLE_CLASSES[s] for _, _, s in seg["segments"]))
         mixed.append({"clip": c["clip"], "label": c["label"], "call": c["call"], "top": c["top"],
                       "confidence": c["confidence"], "segment_styles": seg_styles,
                       "found_all": set(want) <= set(seg_styles),
@@ -369,9 +372,9 @@ def run(*, run_dir: str | Path, log, dataset: dict, size=None, ckpt_root: str | 
 def _write_predictions(path: Path, per_clip: Sequence[dict[str, Any]]) -> None:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["clip", "label", "call", "top", "confidence"] + [f"p_{n}" for n in STYLE_NAMES] + ["note"])
+        w.writerow(["clip", "label", "call", "top", "confidence"] + [f"p_{n}" for n in STYLE_CLASSES] + ["note"])
         for c in per_clip:
             p = c["probabilities"] or {}
             w.writerow([c["clip"], c["label"], c["call"], c["top"] or "",
                         "" if c["confidence"] is None else f"{c['confidence']:.4f}"]
-                       + [f"{p[n]:.4f}" if n in p else "" for n in STYLE_NAMES] + [c["note"]])
+                       + [f"{p[n]:.4f}" if n in p else "" for n in STYLE_CLASSES] + [c["note"]])

@@ -499,8 +499,9 @@ def section_real(r: dict[str, Any], run_dir: Path) -> str:
            "Confusion (counts; rows = human label, columns = the extractor's call):\n\n"
            + _table(["human \\ call"] + cm["columns"], [[row] + c for row, c in zip(cm["rows"], cm["counts"])])]
     if r["other"]["n"]:
-        out.append(f"`other` clips (none of the five; right when uncertain): {r['other']['n_uncertain']} of "
-                   f"{r['other']['n']} called uncertain.")
+        o = r["other"]
+        out.append(f"`other` clips (none of the five; right when uncertain or called other): {o.get('n_right', o['n_uncertain'])} "
+                   f"of {o['n']} ({o['n_uncertain']} uncertain, {o.get('n_other', 0)} called other).")
     mixed = r.get("mixed", {}).get("clips", [])
     if mixed:
         out.append("Mixed clips (not in the accuracy): " + "; ".join(

@@ -122,7 +122,8 @@ class AttentionBranch(nn.Module):
 
 
 class StyleExtractor(nn.Module):
-    """Style feature extractor g_φ with the 5-way classifier; forward returns the style logits."""
+    """Style feature extractor g_φ with the 5-way classifier (6-way with `other`, clips of no style, a
+    departure for real footage: README); forward returns the style logits."""
 
     __constants__ = ["use_fg", "use_bg", "use_attention"]  # disabled branches are compiled out
     temporal_context = {"observation.fg": list(range(SNIPPET_LENGTH)),
@@ -157,6 +158,10 @@ class StyleExtractor(nn.Module):
         if use_bg:
             self.bg_snippet = SnippetAutoencoder(BG_DIM, bg_hidden)
             self.bg_video = AttentionBranch(bg_hidden, video_hidden, use_attention, pooling)
+        if n_styles not in (N_STYLES, N_STYLES + 1):
+            raise ValueError(f"StyleExtractor: n_styles {n_styles}; expected {N_STYLES} (the five styles) or "
+                             f"{N_STYLES + 1} (and `other`, clips of no style: recipe.data.other_roots)")
+        self.n_styles = n_styles
         self.classifier = nn.Linear(self.style_dim, n_styles)
         self.register_buffer("fg_mean", torch.zeros(FG_DIM))
         self.register_buffer("fg_std", torch.ones(FG_DIM))
@@ -288,6 +293,9 @@ class StyleExtractor(nn.Module):
         v, beta_fg, beta_bg, fg_embed, bg_embed = self.encode(fg_s, bg_s, snippet_mask)
         logits = self.classifier(v)  # (B, 5)
         target = batch["style"].long().view(-1)
+        if bool((target >= self.n_styles).any()):
+            raise ValueError(f"StyleExtractor: a sample of class {int(target.max())} (other: clips of no style) for a "
+                             f"{self.n_styles}-way classifier; train with model.n_styles={N_STYLES + 1}")
         loss_ce = F.cross_entropy(logits, target)
         mask = snippet_mask.to(v.dtype)  # (B, S)
         n = mask.sum(dim=1).clamp(min=1.0)  # (B,) T per video
@@ -333,7 +341,7 @@ class StyleExtractor(nn.Module):
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-        """Class probabilities (B, 5), predicted style (B,), style feature (B, 160), attention (B, S)."""
+        """Class probabilities (B, n_styles: `geometry.STYLE_CLASSES` order), predicted style (B,), style feature (B, 160), attention (B, S)."""
         v, beta_fg, beta_bg, fg_embed, bg_embed = self.encode(*self.forward_inputs(batch))
         prob = torch.softmax(self.classifier(v), dim=1)
         return {"probabilities": prob, "style": prob.argmax(dim=1), "style_feature": v,

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from mimicam.datasets import windows as W
-from mimicam.datasets.geometry import FREE_TURN_STYLES, STYLE_NAMES
+from mimicam.datasets.geometry import FREE_TURN_STYLES, OTHER, OTHER_ID, STYLE_NAMES
 from mimicam.models.style_extractor import clip_snippets
 
 
@@ -100,21 +100,40 @@ def planner(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = T
 def style(root: str, repo_id: str, window_spec: dict[str, Any], flip: bool = True, crops_per_clip: int = 4,
           min_snippets: int = 4, seed: int = 0, exclude_styles: Sequence[int] = (),
           mixed_segments: bool = False, max_train_clips: int | None = None,
-          extra_roots: Sequence[str] = ()) -> dict[str, Any]:
+          extra_roots: Sequence[str] = (), other_roots: Sequence[str] = ()) -> dict[str, Any]:
     """Snippet sequences of single-style clips for the style extractor (thesis §4.4); `exclude_styles`:
     the held-out styles, never seen; `mixed_segments`: the training split's mixed clips' labelled
     segments as samples too (`W.StyleData`); `extra_roots`: built datasets (of `repo_id`) whose training
-    clips are trained on as well (another rendered world), validation staying `root`'s."""
+    clips are trained on as well (another rendered world), validation staying `root`'s; `other_roots`:
+    built datasets of clips of no style (`dataset=synthetic_other`), trained and validated on as the sixth
+    class `geometry.OTHER` (the model needs `n_styles: 6`)."""
     keys = ["observation.fg", "observation.bg_motion", "style"]
     train, val, every = _episodes(root, repo_id, keys, exclude_styles, max_train_clips, seed)
     for i, extra in enumerate(extra_roots):
         more = _episodes(str(extra), repo_id, keys, exclude_styles, max_train_clips, seed, extra=True)[0]
         train = train + [dataclasses.replace(e, clip_id=f"extra{i}/{e.clip_id}") for e in more]
+    for i, other in enumerate(other_roots):
+        more_train, more_val, _ = _episodes(str(other), repo_id, keys, (), max_train_clips, seed, extra=True)
+        train = train + _as_other(more_train, other, f"other{i}")
+        val = val + _as_other(more_val, other, f"other{i}")
     return {"train": W.StyleData.from_spec(train, window_spec, flip=flip, crops_per_clip=crops_per_clip,
                                            min_snippets=min_snippets, seed=seed, mixed_segments=mixed_segments),
             "val": W.StyleData.from_spec(val, window_spec, flip=False, crops_per_clip=0,
                                          min_snippets=min_snippets, seed=seed),
             "clips": _clips(train, val, every)}
+
+
+def _as_other(episodes: Sequence[W.Episode], root: str, tag: str) -> list[W.Episode]:
+    """Clips of no style (style id -1 in every frame) relabelled `geometry.OTHER_ID`; a clip of a style
+    in an `other_roots` dataset is an error naming it (the root is not a dataset of no-style clips)."""
+    out = []
+    for e in episodes:
+        if (e.data["style"] >= 0).any():
+            raise W.DatasetError(f"recipe.data.other_roots: {root} clip {e.clip_id!r} ({'+'.join(e.styles)}) has "
+                                 f"style frames; other_roots takes clips of no style (dataset=synthetic_other)")
+        data = dict(e.data, style=np.full_like(e.data["style"], OTHER_ID))
+        out.append(dataclasses.replace(e, clip_id=f"{tag}/{e.clip_id}", styles=[OTHER], data=data))
+    return out
 
 
 def style_extractor(style_ckpt: str | Path) -> Any:

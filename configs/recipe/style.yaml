@@ -18,6 +18,8 @@ recipe:
                             # learning curve against the number of clips, mimicam-eval task=curves)
     extra_roots: []         # more built datasets whose training clips are trained on too (another rendered world;
                             # validation stays dataset.root's)
+    other_roots: []         # built datasets of clips of no style (dataset=synthetic_other), the sixth class `other`
+                            # (needs model.n_styles=6): a real clip of none of the five is named so, not forced
 train:
   optimizer:
     lr: 1.0e-3

@@ -54,6 +54,7 @@ from mimicam.datasets.synthetic.render import (
 from mimicam.datasets.synthetic.styles import (
     NO_FRAMING,
     NOMINAL_DISTANCE,
+    NON_STYLES,
     RANDOM_STYLE,
     STYLE_FUNCTIONS,
     Framing,
@@ -69,6 +70,7 @@ GT_FILES = ("gt.npz", "meta.json", "video.mp4")
 MOVING_STYLES = ("follow", "super-dolly")
 MOVING_MOTIONS = ("walk", "run", "ride")
 CODECS = ("none", "jpeg", "h264")
+CAMERAS = ("styles", "random", "other")
 MIN_MIXED_SECONDS = 4.0
 
 
@@ -99,7 +101,8 @@ class SyntheticDataset:
     height: int = 480
     hfov_deg: float | list = 70.0            # degrees, or [lo, hi]: uniform per clip
     workers: int = 1
-    camera: str = "styles"                   # "styles" (the five + mixes) or "random" (baseline)
+    camera: str = "styles"                   # "styles" (the five + mixes), "random" (baseline) or "other"
+                                             # (no style: hover or random cameras passing none of the five tests)
     styles: list = field(default_factory=lambda: list(STYLE_NAMES))
     style_weights: list | None = None        # relative frequency of each single style
     mixed_fraction: float = 0.2              # fraction of clips that mix 2-3 styles
@@ -119,10 +122,10 @@ class SyntheticDataset:
 
     # ------------------------------------------------------------ config checks
     def validate(self) -> None:
-        if self.camera not in ("styles", "random"):
-            raise SynthConfigError(f"dataset.camera must be 'styles' or 'random', got {self.camera!r}")
+        if self.camera not in CAMERAS:
+            raise SynthConfigError(f"dataset.camera must be one of {', '.join(CAMERAS)}, got {self.camera!r}")
         for s in self.styles:
-            if s not in STYLE_FUNCTIONS or s == RANDOM_STYLE:
+            if s not in STYLE_FUNCTIONS or s in NON_STYLES:
                 raise SynthConfigError(f"unknown style {s!r} in dataset.styles; known: {', '.join(STYLE_NAMES)}")
         if not self.styles and self.camera == "styles":
             raise SynthConfigError("dataset.styles is empty")
@@ -206,6 +209,8 @@ class SyntheticDataset:
         n = self.n_clips
         if self.camera == "random":
             style_lists = [[RANDOM_STYLE] for _ in range(n)]
+        elif self.camera == "other":  # half hovering, half random cameras, in a seeded order
+            style_lists = [[NON_STYLES[i % len(NON_STYLES)]] for i in rng.permutation(n)]
         else:
             n_mix = int(round(self.mixed_fraction * n)) if len(self.styles) > 1 else 0
             if n_mix and self.clip_seconds < MIN_MIXED_SECONDS:
@@ -439,12 +444,14 @@ def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool =
         ref = subject_ref(motion)
         try:
             traj = make_trajectory(rng, ref, clip["styles"], limits, spec.transition_seconds, tries=6,
-                                   framing=framing)
+                                   framing=framing, no_style=spec.camera == "other")
             # 9 frames in 10 show the subject at least min_screen of the frame height (at the closest framing
             # too: a subject seen steeply from above at 1 m, or crouching to jump, can fall below it)
             if min_screen and np.quantile(
                     np.append(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height)), 0.0), 0.1) < min_screen:
                 raise TrajectoryError(f"subject below {min_screen:.0%} of the frame height")
+            if spec.camera == "other" and len(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height))) < 0.8 * T:
+                raise TrajectoryError("subject out of view in more than 1 frame in 5")  # a hover's lagging pan
             break
         except TrajectoryError as e:
             err = e

@@ -21,13 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mimicam.datasets.geometry import HEADING_SMOOTH_S, STYLE_IDS, look_at, rotation_exp, rotation_log
+from mimicam.datasets.geometry import (HEADING_SMOOTH_S, HOVER_STYLE, NON_STYLES, RANDOM_STYLE, STYLE_IDS, look_at,
+                                       rotation_exp, rotation_log)
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
-from mimicam.datasets.synthetic.style_tests import segment_frames, style_passes, subject_frame_path
+from mimicam.datasets.synthetic.style_tests import segment_frames, style_passes, style_verdicts, subject_frame_path
 
-RANDOM_STYLE = "random"
-RANDOM_STYLE_ID = -1
+RANDOM_STYLE_ID = -1  # the style id of every camera of `geometry.NON_STYLES`
 
 
 @dataclass
@@ -78,7 +78,7 @@ NO_FRAMING = Framing()
 #: m: median camera-to-subject-centre distance of each style's clips at NO_FRAMING (measured over 30
 #: 12 s walks each; the passes are far at their ends)
 NOMINAL_DISTANCE = {"fly-by": 13.4, "fly-through": 13.3, "follow": 6.6, "orbiting": 6.7, "super-dolly": 6.2,
-                    "random": 7.7}
+                    "random": 7.7, "hover": 7.0}
 
 
 @dataclass
@@ -327,12 +327,41 @@ def random_motion(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None,
     return P, _look(P, _target(ref) + jitter)
 
 
+def hover(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
+    """No style: the drone hovers 4-10 m out, 2-8 m up, drifting slowly (0.1-0.5 m/s, a smooth random
+    walk) and trailing a fraction (0-0.4) of the subject's displacement (smoothed over ~3 s); it pans
+    after the subject late and only part of the way (a causal lag of 0.5-2 s, 30-90 % of the subject's
+    move from the middle of its path), so the subject wanders about the frame as in a hovering shot."""
+    t = ref.times
+    if start is None:
+        d, phi = fr.d(rng.uniform(4.0, 10.0)), rng.uniform(-np.pi, np.pi)
+        P0 = ref.smooth[i0] + np.array([d * np.cos(phi), d * np.sin(phi), 0.0])
+        P0[2] = fr.h(rng.uniform(2.0, 8.0))
+    else:
+        P0 = np.asarray(start, float)
+    drift = smooth(rng.normal(0, 1, (len(t), 3)), 2.0 / ref.dt)
+    drift[:, 2] *= 0.3
+    vel = np.gradient(drift, ref.dt, axis=0)
+    drift *= rng.uniform(0.1, 0.5) / max(float(np.linalg.norm(vel, axis=1).max()), 1e-9)
+    lagged = smooth(ref.smooth, 3.0 / ref.dt)
+    trail = rng.uniform(0.0, 0.4) * (lagged - lagged[i0])
+    trail[:, 2] = 0.0
+    P = P0 + drift - drift[i0] + trail
+    alpha = 1.0 - np.exp(-ref.dt / rng.uniform(0.5, 2.0))   # the pan's causal lag (first-order filter)
+    aim = ref.smooth.copy()
+    for i in range(i0 + 1, len(t)):
+        aim[i] = aim[i - 1] + alpha * (ref.smooth[i] - aim[i - 1])
+    mid = ref.smooth[i0:].mean(0)
+    aim = mid + rng.uniform(0.3, 0.9) * (aim - mid)
+    return P, _look(P, aim)
+
+
 STYLE_FUNCTIONS = {"fly-by": fly_by, "fly-through": fly_through, "follow": follow, "orbiting": orbiting,
-                   "super-dolly": super_dolly, RANDOM_STYLE: random_motion}
+                   "super-dolly": super_dolly, RANDOM_STYLE: random_motion, HOVER_STYLE: hover}
 
 
 def style_index(name: str) -> int:
-    if name == RANDOM_STYLE:
+    if name in NON_STYLES:
         return RANDOM_STYLE_ID
     if name not in STYLE_IDS:
         raise SynthConfigError(f"unknown style {name!r}; known styles: {', '.join(STYLE_FUNCTIONS)}")
@@ -372,9 +401,12 @@ def _blend(ref: SubjectRef, Pa, Ra, Pb, Rb, w, clearance: float):
 
 
 def make_trajectory(rng: np.random.Generator, ref: SubjectRef, styles: list[str], limits: Limits,
-                    transition: float = 1.5, tries: int = 12, framing: Framing = NO_FRAMING) -> CameraTrajectory:
+                    transition: float = 1.5, tries: int = 12, framing: Framing = NO_FRAMING,
+                    no_style: bool = False) -> CameraTrajectory:
     """Camera trajectory of one style or a mix of 2-3 styles (consecutive, random boundaries) at
-    `framing`, checked against the limits; raises `TrajectoryError` when no try satisfies them."""
+    `framing`, checked against the limits; raises `TrajectoryError` when no try satisfies them.
+    `no_style` (a camera of `NON_STYLES`): a path that passes any of the five geometric tests is drawn
+    again, so a clip of no style is none of the five by their definition."""
     for s in styles:
         style_index(s)
     if not styles:
@@ -383,6 +415,8 @@ def make_trajectory(rng: np.random.Generator, ref: SubjectRef, styles: list[str]
     for _ in range(tries):
         traj = _try_trajectory(rng, ref, styles, limits, transition, framing)
         problems = check_limits(traj, ref, limits) + check_style_shape(traj, ref)
+        if no_style and not problems:
+            problems = passes_a_style(traj, ref)
         if not problems:
             return traj
         last = problems
@@ -479,6 +513,12 @@ def check_style_shape(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
         if sweep < np.deg2rad(95):
             return [f"orbit sweeps only {np.rad2deg(sweep):.0f}°"]
     return []
+
+
+def passes_a_style(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:
+    """The styles whose geometric test the whole path passes, as problems of a path meant to have none."""
+    verdicts = style_verdicts(subject_frame_path(ref.times, traj.positions, traj.R_c2w, ref))
+    return [f"a {'+'.join(traj.styles)} path passes the {s} test" for s, ok in verdicts.items() if ok]
 
 
 def _mixed_segment_problems(traj: CameraTrajectory, ref: SubjectRef) -> list[str]:

@@ -356,7 +356,7 @@ def judge_clip(extractor, rec: FlightRecord, segments: Sequence[tuple[str, np.nd
     sampled frames inside the segment's frames, cut into snippets as the policy's demo): style names."""
     import torch
 
-    from mimicam.datasets.geometry import STYLE_NAMES
+    from mimicam.datasets.geometry import STYLE_CLASSES
     from mimicam.eval.flight.fly import demo_snippets
 
     sampled = np.asarray(rec.sampled)
@@ -370,7 +370,7 @@ def judge_clip(extractor, rec: FlightRecord, segments: Sequence[tuple[str, np.nd
         f, b = demo_snippets(fg[keep], bg[keep])
         with torch.no_grad():
             logits = extractor(torch.from_numpy(f)[None], torch.from_numpy(b)[None], torch.ones(1, len(f), dtype=torch.bool))
-        out.append(STYLE_NAMES[int(torch.as_tensor(logits).reshape(-1).argmax())])
+        out.append(STYLE_CLASSES[int(torch.as_tensor(logits).reshape(-1).argmax())])  # `other`: a six-way judge
     return out
 
 

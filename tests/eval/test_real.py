@@ -115,9 +115,10 @@ def test_confusion_and_accuracies_from_the_per_clip_predictions(result):
     run_dir, r = result
     rows = list(csv.DictReader((run_dir / "real" / "predictions.csv").open()))
     scored = [x for x in rows if x["label"] in STYLE_NAMES or x["label"] == "other"]
-    cm = np.zeros((6, 6), int)
+    cm = np.zeros((6, 7), int)  # columns: the five, other (a six-way extractor's call), uncertain
     for x in scored:
-        cm[(list(STYLE_NAMES) + ["other"]).index(x["label"]), (list(STYLE_NAMES) + ["uncertain"]).index(x["call"])] += 1
+        cm[(list(STYLE_NAMES) + ["other"]).index(x["label"]),
+           (list(STYLE_NAMES) + ["other", "uncertain"]).index(x["call"])] += 1
     assert r["confusion"]["counts"] == cm.tolist()
     single = [x for x in scored if x["label"] != "other"]
     assert sorted(x["clip"] for x in single) == sorted(SINGLE)
@@ -134,6 +135,29 @@ def test_confusion_and_accuracies_from_the_per_clip_predictions(result):
     assert r["constant_guess"] == {"style": "follow", "n_correct": 4, "accuracy": pytest.approx(4 / 6)}
     other = next(x for x in rows if x["clip"] == "uav_other")
     assert r["other"]["n"] == 1 and r["other"]["n_uncertain"] == int(other["call"] == "uncertain")
+
+
+def test_a_six_way_extractor_names_a_clip_of_no_style_other():
+    """Scoring the calls of an extractor trained with the class of no style: `other` on the `other` clip is
+    right (as uncertain is), on a single-style clip it is wrong; the probabilities carry the sixth class."""
+    from mimicam.eval.real import call_of, score
+
+    assert call_of([0.1, 0.0, 0.1, 0.0, 0.0, 0.8], 0.6) == ("other", "other", pytest.approx(0.8))
+    assert call_of([0.1, 0.0, 0.5, 0.0, 0.0, 0.4], 0.6)[0] == "uncertain"
+    labels = {"a": {"label": "follow", "styles": ["follow"], "kind": "single", "line": 2},
+              "b": {"label": "fly-by", "styles": ["fly-by"], "kind": "single", "line": 3},
+              "c": {"label": "other", "styles": [], "kind": "other", "line": 4},
+              "d": {"label": "other", "styles": [], "kind": "other", "line": 5}}
+    calls = [{"clip": "a", "call": "follow", "top": "follow", "confidence": 0.9},
+             {"clip": "b", "call": "other", "top": "other", "confidence": 0.9},
+             {"clip": "c", "call": "other", "top": "other", "confidence": 0.9},
+             {"clip": "d", "call": "follow", "top": "follow", "confidence": 0.9}]
+    r = score(calls, labels)
+    assert (r["single"]["n_correct"], r["single"]["n"]) == (1, 2)
+    assert (r["other"]["n_right"], r["other"]["n_other"], r["other"]["n_uncertain"]) == (1, 1, 0)
+    cols = r["confusion"]["columns"]
+    assert cols[-2:] == ["other", "uncertain"]
+    assert r["confusion"]["counts"][r["confusion"]["rows"].index("other")][cols.index("other")] == 1
 
 
 def test_mixed_unlabelled_missing_and_rejected_clips_are_listed(result):

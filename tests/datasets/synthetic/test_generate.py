@@ -100,6 +100,11 @@ def test_hydra_config_debug_generates(tmp_path):
         rnd = compose("synth", overrides=["dataset=synthetic_random", "debug=default"])
     spec = instantiate(rnd.dataset, _convert_="all")
     assert all(c["styles"] == ["random"] for c in spec.plan(0))
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        oth = compose("synth", overrides=["dataset=synthetic_other", "debug=default", "size.n_clips=4"])
+    spec = instantiate(oth.dataset, _convert_="all")
+    assert sorted(c["styles"][0] for c in spec.plan(0)) == ["hover", "hover", "random", "random"]
+    assert spec.hfov_deg == [50.0, 95.0]  # synthetic_real's world
 
 
 def test_console_entry_debug(tmp_path):
@@ -122,6 +127,8 @@ def test_bad_configuration_is_reported(tmp_path, tiny_spec):
         tiny_spec(limits={"a_max": -1.0})
     with pytest.raises(SynthConfigError, match="camera must be"):
         tiny_spec(camera="handheld")
+    with pytest.raises(SynthConfigError, match="unknown style 'hover'"):  # a camera of no style, not a style
+        tiny_spec(styles=["follow", "hover"])
     bad = tmp_path / "broken.bvh"
     bad.write_text("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Wrotation\n}\n")
     with pytest.raises(BvhError, match="broken.bvh"):

@@ -245,3 +245,34 @@ def test_random_camera_motion_and_errors():
         Limits(v_max=0.0)
     with pytest.raises(SynthConfigError, match="too tight"):
         Limits(v_max=0.5)
+
+
+def test_hover_camera_drifts_slowly_and_a_no_style_path_passes_none_of_the_five():
+    """The hovering camera (a camera of no style) stays within its 0.5 m/s drift plus the share of the
+    subject's motion it trails, keeps the drone limits, and with `no_style` every path it (or the random
+    camera) makes fails all five geometric tests. Without `no_style` some do not: 7 of 60 hovers, 3 of 60
+    random paths pass one, mostly fly-by (a runner passing the hovering drone is a fly-by relative to him)."""
+    from mimicam.datasets.synthetic.styles import passes_a_style
+
+    t = np.arange(12 * FPS) / FPS
+    rng = np.random.default_rng(15)  # a known answer: this walker passes the hovering drone as in a fly-by
+    ref = subject_ref(procedural_motion(rng, t, 1.75, "walk"))
+    state = rng.bit_generator.state
+    assert passes_a_style(make_trajectory(rng, ref, ["hover"], LIM, tries=30), ref) == \
+        ["a hover path passes the fly-by test"]
+    rng.bit_generator.state = state
+    assert passes_a_style(make_trajectory(rng, ref, ["hover"], LIM, tries=30, no_style=True), ref) == []
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        kind = MOTIONS[seed % len(MOTIONS)]
+        m = procedural_motion(rng, t, 1.75, kind)
+        ref = subject_ref(m)
+        for camera in ("hover", "random"):
+            traj = make_trajectory(rng, ref, [camera], LIM, tries=30, no_style=True)
+            assert (traj.style == -1).all()
+            _assert_limits(m, traj)
+            assert not any(style_verdicts(_path(m, ref, traj)).values()), (seed, camera)
+            assert passes_a_style(traj, ref) == []
+            if camera == "hover":
+                v = np.linalg.norm(np.gradient(traj.positions, 1 / FPS, axis=0), axis=1)
+                assert v.max() <= 0.5 + 0.4 * ref.speed.max() + 0.05, (seed, kind, v.max())
