@@ -136,11 +136,14 @@ class StyleExtractor(nn.Module):
                  fg_hidden: int = 64, bg_hidden: int = 128, video_hidden: int = 80,
                  n_styles: int = N_STYLES, lambda_fg: float = 0.01, lambda_bg: float = 0.01,
                  recon_weight: float = 1.0, pooling: str = "attention", fg_keep: list[int] | None = None,
-                 framing_jitter: float = 0.0, fg_frame: str = "screen"):
+                 framing_jitter: float = 0.0, fg_frame: str = "screen", bg_floor: float = 0.0):
         super().__init__()
         if fg_frame not in FG_FRAMES:
             raise ValueError(f"StyleExtractor: fg_frame {fg_frame!r}; expected one of {FG_FRAMES}")
         self.fg_frame = fg_frame
+        if not bg_floor >= 0.0:
+            raise ValueError(f"StyleExtractor: bg_floor {bg_floor}; expected >= 0 (0: off)")
+        self.bg_floor = float(bg_floor)  # > 0: each snippet's background motion over its RMS, at least this
         self.min_box = MIN_BOX
         self.framing_jitter = float(framing_jitter)  # training only: see jitter_framing
         if not (use_fg or use_bg):
@@ -216,7 +219,13 @@ class StyleExtractor(nn.Module):
     def _normalize(self, fg_snippets: Tensor, bg_snippets: Tensor) -> tuple[Tensor, Tensor]:
         fg = (self.fg_in_frame(fg_snippets) - self.fg_mean) / self.fg_std * self.fg_weight  # (B, S, 8, 6)
         bg_scale = self.bg_scale.repeat_interleave(64)  # (128,) u block (64) then v block (64)
-        return fg, bg_snippets / bg_scale
+        bg = bg_snippets / bg_scale
+        if self.bg_floor > 0.0:
+            # the flow's pattern, not its speed: how fast the background moves is the camera's distance and
+            # speed (high, far real drones are slow) more than its style; a snippet slower than the floor stays slow
+            rms = bg.pow(2).mean(dim=-1, keepdim=True).mean(dim=-2, keepdim=True).sqrt()  # (B, S, 1, 1)
+            bg = bg / rms.clamp(min=self.bg_floor)
+        return fg, bg
 
     # -- network ---------------------------------------------------------------------------------
     @torch.jit.export

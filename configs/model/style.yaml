@@ -25,3 +25,5 @@ fg_frame: snippet_turn  # snippet_turn (default): per snippet, the box's moves f
                         # log size ratio) and the orientation's turn from the snippet's mean direction | snippet: the
                         # box so, the orientation as given | screen (thesis): both as given. README: real operators do
                         # not centre the subject and a 2D lift confuses front and back; neither is the style
+bg_floor: 0.0        # > 0: each snippet's background motion divided by its RMS (in bg_scale units), at least this
+                     # much (slower snippets stay slow): the flow's pattern, not its speed. 0 (default): bg_scale only

@@ -38,6 +38,7 @@ from mimicam.datasets.synthetic.lens import render_frame_lens
 from mimicam.datasets.synthetic.motion import (
     EXTRA_MOTIONS,
     PROCEDURAL_MOTIONS,
+    WANDER,
     bvh_motion,
     procedural_motion,
     procedural_on_path,
@@ -53,6 +54,7 @@ from mimicam.datasets.synthetic.render import (
 )
 from mimicam.datasets.synthetic.styles import (
     NO_FRAMING,
+    HOVER_STYLE,
     NOMINAL_DISTANCE,
     NON_STYLES,
     RANDOM_STYLE,
@@ -262,6 +264,8 @@ def _subject_motion(spec: SyntheticDataset, rng, times, height, styles, material
     if material == "water":  # a person on water is towed (no walking BVH)
         return procedural_motion(rng, times, height, str(rng.choice(spec.motions.get("on_water") or ["ride"])),
                                  speeds=speeds)
+    if styles == [HOVER_STYLE] and rng.uniform() < 0.5:  # people at play in front of a hovering drone
+        return procedural_motion(rng, times, height, str(rng.choice(["walk", "run"])), path=WANDER, speeds=speeds)
     need_moving = any(s in MOVING_STYLES for s in styles)
     bvh_fraction = float(spec.motions.get("bvh_fraction", 0.4))
     if files and rng.uniform() < bvh_fraction:

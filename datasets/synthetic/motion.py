@@ -20,6 +20,9 @@ PROCEDURAL_MOTIONS = ("stand_turn", "walk", "run", "jump", "gesture")
 #: `motions.speeds.ride`
 EXTRA_MOTIONS = ("ride",)
 PATH_KINDS = ("straight", "curved", "turning")
+#: a path of play: a turn of 45-180° every 1-3 s (people running about in changing directions); drawn only
+#: when asked for (the hovering camera's clips, generate._subject_motion), never among PATH_KINDS
+WANDER = "wander"
 #: root speed (m/s, uniform) of the procedural motions that travel; the others stand
 SPEEDS = {"walk": (1.0, 1.8), "run": (2.5, 5.0), "jump": (0.0, 1.5)}
 
@@ -63,8 +66,8 @@ def smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 def root_path(rng: np.random.Generator, times: np.ndarray, speed: float, kind: str,
               start_heading: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal root path: positions (T, 2) and heading (T,) for a path kind at `speed` m/s."""
-    if kind not in PATH_KINDS:
-        raise SynthConfigError(f"unknown path kind {kind!r}; known: {', '.join(PATH_KINDS)}")
+    if kind not in PATH_KINDS + (WANDER,):
+        raise SynthConfigError(f"unknown path kind {kind!r}; known: {', '.join(PATH_KINDS + (WANDER,))}")
     h0 = rng.uniform(-np.pi, np.pi) if start_heading is None else start_heading
     T = times[-1] - times[0] if len(times) > 1 else 1.0
     if kind == "straight":
@@ -73,6 +76,14 @@ def root_path(rng: np.random.Generator, times: np.ndarray, speed: float, kind: s
         r_min = max(8.0, speed ** 2 / 1.5)
         radius = rng.uniform(r_min, max(25.0, 2 * r_min))
         rate = np.full_like(times, rng.choice([-1, 1]) * speed / radius)
+    elif kind == WANDER:  # turns of 45-180° (either way) every 1-3 s, each over 0.6 s
+        rate = np.zeros_like(times)
+        t_turn = times[0] + rng.uniform(0.5, 2.0)
+        while t_turn < times[-1]:
+            angle = rng.choice([-1, 1]) * np.deg2rad(rng.uniform(45, 180))
+            s = np.clip((times - t_turn) / 0.6, 0, 1)
+            rate += np.where((s > 0) & (s < 1), angle / 0.6 * 2 * np.sin(np.pi * s) ** 2, 0.0)
+            t_turn += rng.uniform(1.0, 3.0)
     else:  # one smooth turn of 60-120 degrees in the middle of the clip
         angle = rng.choice([-1, 1]) * np.deg2rad(rng.uniform(60, 120))
         t0, dur = times[0] + rng.uniform(0.3, 0.5) * T, max(3.0, 0.3 * T)

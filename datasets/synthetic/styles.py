@@ -330,8 +330,8 @@ def random_motion(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None,
 def hover(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Framing = NO_FRAMING):
     """No style: the drone hovers 4-10 m out, 2-8 m up, drifting slowly (0.1-0.5 m/s, a smooth random
     walk) and trailing a fraction (0-0.4) of the subject's displacement (smoothed over ~3 s); it pans
-    after the subject late and only part of the way (a causal lag of 0.5-2 s, 30-90 % of the subject's
-    move from the middle of its path), so the subject wanders about the frame as in a hovering shot."""
+    after the subject late and only part of the way (a causal lag of 1-3 s, 0-60 % of the subject's
+    move from the middle of its path), so the subject moves about the frame as in a hovering shot."""
     t = ref.times
     if start is None:
         d, phi = fr.d(rng.uniform(4.0, 10.0)), rng.uniform(-np.pi, np.pi)
@@ -347,12 +347,12 @@ def hover(rng, ref: SubjectRef, i0: int, start, limits: Limits, v0=None, fr: Fra
     trail = rng.uniform(0.0, 0.4) * (lagged - lagged[i0])
     trail[:, 2] = 0.0
     P = P0 + drift - drift[i0] + trail
-    alpha = 1.0 - np.exp(-ref.dt / rng.uniform(0.5, 2.0))   # the pan's causal lag (first-order filter)
+    alpha = 1.0 - np.exp(-ref.dt / rng.uniform(1.0, 3.0))   # the pan's causal lag (first-order filter)
     aim = ref.smooth.copy()
     for i in range(i0 + 1, len(t)):
         aim[i] = aim[i - 1] + alpha * (ref.smooth[i] - aim[i - 1])
     mid = ref.smooth[i0:].mean(0)
-    aim = mid + rng.uniform(0.3, 0.9) * (aim - mid)
+    aim = mid + rng.uniform(0.0, 0.6) * (aim - mid)
     return P, _look(P, aim)
 
 

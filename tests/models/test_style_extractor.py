@@ -312,3 +312,24 @@ def test_snippet_turn_frame_turns_the_orientation_to_the_snippets_mean_direction
     rel = torch.atan2(a[..., 5], a[..., 4])
     assert torch.allclose(rel - rel[..., :1], theta - theta[..., :1], atol=1e-5)
     assert torch.allclose(rel.mean(), torch.tensor(0.0), atol=1e-2)
+
+
+def test_bg_floor_keeps_the_flows_pattern_and_drops_its_speed_above_the_floor(check_script, tmp_path):
+    """bg_floor > 0: a snippet whose background moves twice as fast gives the same logits (the pattern,
+    not the speed), while a snippet slower than the floor stays slow; 0 (the default) keeps the speed.
+    The scripted module computes the same."""
+    b = make_batch()
+    for floor, same in ((0.2, True), (0.0, False)):
+        m = StyleExtractor(bg_floor=floor).eval()
+        m.set_normalization(m.compute_normalization([b]))
+        y = m(*inputs(b))
+        fast = m(b["fg_snippets"], b["bg_snippets"] * 2.0, b["snippet_mask"])
+        assert torch.allclose(y, fast, atol=1e-5) == same, floor
+    m = StyleExtractor(bg_floor=0.5)
+    m.set_normalization(m.compute_normalization([b]))
+    slow = b["bg_snippets"] * 1e-3  # RMS far under the floor: divided by the floor, not by its own RMS
+    _, bg = m._normalize(b["fg_snippets"], slow)
+    assert torch.allclose(bg, slow / m.bg_scale.repeat_interleave(64) / 0.5, atol=1e-7)
+    check_script(m, inputs(b), tmp_path)
+    with pytest.raises(ValueError, match="bg_floor"):
+        StyleExtractor(bg_floor=-1.0)

@@ -250,12 +250,12 @@ def test_random_camera_motion_and_errors():
 def test_hover_camera_drifts_slowly_and_a_no_style_path_passes_none_of_the_five():
     """The hovering camera (a camera of no style) stays within its 0.5 m/s drift plus the share of the
     subject's motion it trails, keeps the drone limits, and with `no_style` every path it (or the random
-    camera) makes fails all five geometric tests. Without `no_style` some do not: 7 of 60 hovers, 3 of 60
+    camera) makes fails all five geometric tests. Without `no_style` some do not: 4 of 60 hovers, 1 of 60
     random paths pass one, mostly fly-by (a runner passing the hovering drone is a fly-by relative to him)."""
     from mimicam.datasets.synthetic.styles import passes_a_style
 
     t = np.arange(12 * FPS) / FPS
-    rng = np.random.default_rng(15)  # a known answer: this walker passes the hovering drone as in a fly-by
+    rng = np.random.default_rng(20)  # a known answer: this walker passes the hovering drone as in a fly-by
     ref = subject_ref(procedural_motion(rng, t, 1.75, "walk"))
     state = rng.bit_generator.state
     assert passes_a_style(make_trajectory(rng, ref, ["hover"], LIM, tries=30), ref) == \
