@@ -1,8 +1,9 @@
 """Issue 16's bar, measured by the commands a user runs (slow: about 40 min on 2 cores): the style
 extractor of the default config, trained only on rendered clips of both worlds, names the dev clips of
 ../shared/data/real and keeps its accuracy on unseen rendered clips. The sets and sizes are the
-README's session-41 recipe: 200 clips of the wider world (`dataset=synthetic_real`, seed 5) plus 200 of
-the default world (seed 6, `recipe.data.extra_roots`), 30 epochs; 110 unseen single-style default-world
+README's session-42 recipe: 200 clips of the wider world (`dataset=synthetic_real`, seed 5) plus 200 of
+the default world (seed 6, `recipe.data.extra_roots`), 30 epochs, the background motion normalised per
+snippet (`model.bg_floor=0.2`); 110 unseen single-style default-world
 clips of seed 7; the dev clips built with the default yolo backend. Beside ../shared its clips hold
 CMU walkers (README: two rendered worlds)."""
 
@@ -38,9 +39,9 @@ def _rendered(tmp: Path, name: str, n: int, seed: int, *extra: str, test: bool =
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 16 not met (README, session 41): the `other` clip is called follow at 1.00. "
-                          "Seeds 0-2 trained by the same commands outside this test: 6 of 7, bike1 both, rendered "
-                          "1.000 / 0.964 / 0.945", raises=AssertionError, strict=True)
+@pytest.mark.xfail(reason="issue 16 not met (README, session 42): the `other` clip is called follow at 1.00. "
+                          "Seeds 0-4 trained by the same commands outside this test: 7 / 6 / 7 of 7, bike1 both, "
+                          "rendered 0.991 / 0.955 / 0.964", raises=AssertionError, strict=True)
 def test_rendered_training_names_the_real_dev_clips(tmp_path):
     if not (REAL / "styles.csv").is_file():
         pytest.skip(f"the real dev clips are not at {REAL}")
@@ -53,7 +54,8 @@ def test_rendered_training_names_the_real_dev_clips(tmp_path):
     default_world = _rendered(tmp_path, "default_world", 200, 6)
     unseen = _rendered(tmp_path, "unseen", 110, 7, "dataset.mixed_fraction=0", test=True)
     ckpt = tmp_path / "style"
-    _run("mimicam-train", "recipe=style", f"dataset.root={train}", f"recipe.data.extra_roots=[{default_world}]", "seed=0",
+    _run("mimicam-train", "recipe=style", f"dataset.root={train}", f"recipe.data.extra_roots=[{default_world}]",
+         "model.bg_floor=0.2", "seed=0",
          "train.epochs=30", "train.progress=false", f"ckpt_dir={ckpt}", f"hydra.run.dir={tmp_path / 'runs' / 'train'}")
     real = tmp_path / "real"
     _run("mimicam-build", "dataset=build_folder", f"source={REAL}", f"build_root={real}",
@@ -65,10 +67,10 @@ def test_rendered_training_names_the_real_dev_clips(tmp_path):
                                                                            "style"]) if e.single_style is not None]
     calls = classify(ck.load_model(ckpt), eps, 0.0)
     rendered = sum(STYLE_NAMES[e.single_style] == c["top"] for e, c in zip(eps, calls)) / len(eps)
-    print(f"real: {m['single']['n_correct']}/{m['single']['n']} single-style, other uncertain "
-          f"{m['other']['n_uncertain']}/{m['other']['n']}, mixed both found {m['mixed']['n_found_all']}/"
+    print(f"real: {m['single']['n_correct']}/{m['single']['n']} single-style, other right "
+          f"{m['other']['n_right']}/{m['other']['n']}, mixed both found {m['mixed']['n_found_all']}/"
           f"{m['mixed']['n']}; rendered {rendered:.3f} on {len(eps)} unseen clips")
     assert m["single"]["n_correct"] >= 6 and m["constant_guess"]["n_correct"] == 5
-    assert m["other"]["n_uncertain"] == m["other"]["n"] == 1
+    assert m["other"]["n_right"] == m["other"]["n"] == 1  # uncertain, or `other` by a six-way extractor
     assert m["mixed"]["n_found_all"] == m["mixed"]["n"] == 1
     assert rendered >= 0.95
