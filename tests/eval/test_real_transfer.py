@@ -40,8 +40,9 @@ def _rendered(tmp: Path, name: str, n: int, seed: int, *extra: str, test: bool =
 
 @pytest.mark.slow
 @pytest.mark.xfail(reason="issue 16 not met (README, session 42): the `other` clip is called follow at 1.00. "
-                          "Seeds 0-4 trained by the same commands outside this test: 7 / 6 / 7 of 7, bike1 both, "
-                          "rendered 0.991 / 0.955 / 0.964", raises=AssertionError, strict=True)
+                          "Seeds 0-4 trained by the same commands outside this test: 7 / 6 / 7 / 7 / 7 of 7, bike1 "
+                          "both in all, rendered 0.991 / 0.955 / 0.964 / 0.964 / 0.964", raises=AssertionError,
+                   strict=True)
 def test_rendered_training_names_the_real_dev_clips(tmp_path):
     if not (REAL / "styles.csv").is_file():
         pytest.skip(f"the real dev clips are not at {REAL}")
