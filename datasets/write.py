@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mimicam.core.jsonio import atomic_write_json
-from mimicam.datasets.geometry import NON_STYLES, RANDOM_STYLE, STYLE_IDS, STYLE_NAMES
+from mimicam.datasets.geometry import NON_STYLES, STYLE_IDS, STYLE_NAMES
 from mimicam.datasets.pipeline import ClipRef, load_npz
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never touch the hub: local roots only
@@ -52,8 +52,6 @@ def lerobot_features() -> dict[str, dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------------------ styles
-
-
 
 def clip_styles(clip: ClipRef, default_styles: list[str] | None = None) -> list[str]:
     """Style names of a clip in order: meta.json styles (synthetic) or a configured default."""

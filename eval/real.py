@@ -16,9 +16,10 @@ Honesty rules: a clip whose largest class probability is below `min_confidence` 
 `uncertain`, not forced to its arg-max. Accuracy over the single-style clips is given twice: over the
 confident clips (with their count) and over all of them (uncertain = wrong), next to the best constant
 guess (always the most frequent human label). `other` clips are right when uncertain or, by an extractor
-trained with the class of no style (`recipe.data.other_roots`), called `other`, and are reported apart; mixed clips are reported apart (whole-clip call, and the styles a sliding-window segmentation
-finds, eval/style.py `segment_clip`). Clips without a label, labels without a clip and the clips the
-builder rejected (its `build_summary.json` next to the dataset) are listed, never fatal.
+trained with the class of no style (`recipe.data.other_roots`), called `other`, and are reported apart;
+mixed clips are reported apart (whole-clip call, and the styles a sliding-window segmentation finds,
+eval/style.py `segment_clip`). Clips without a label, labels without a clip and the clips the builder
+rejected (its `build_summary.json` next to the dataset) are listed, never fatal.
 
 Writes `<run>/real/metrics.json`, `<run>/real/predictions.csv` (every clip: label, call, confidence,
 the class probabilities) and `<run>/real/confusion.png` (counts: rows = human label, columns = call).

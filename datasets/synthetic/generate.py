@@ -53,8 +53,8 @@ from mimicam.datasets.synthetic.render import (
     random_look,
 )
 from mimicam.datasets.synthetic.styles import (
-    NO_FRAMING,
     HOVER_STYLE,
+    NO_FRAMING,
     NOMINAL_DISTANCE,
     NON_STYLES,
     RANDOM_STYLE,

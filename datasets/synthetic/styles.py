@@ -21,11 +21,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mimicam.datasets.geometry import (HEADING_SMOOTH_S, HOVER_STYLE, NON_STYLES, RANDOM_STYLE, STYLE_IDS, look_at,
-                                       rotation_exp, rotation_log)
+from mimicam.datasets.geometry import (
+    HEADING_SMOOTH_S,
+    HOVER_STYLE,
+    NON_STYLES,
+    RANDOM_STYLE,
+    STYLE_IDS,
+    look_at,
+    rotation_exp,
+    rotation_log,
+)
 from mimicam.datasets.synthetic.errors import SynthConfigError, TrajectoryError
 from mimicam.datasets.synthetic.motion import SubjectMotion, smooth
-from mimicam.datasets.synthetic.style_tests import segment_frames, style_passes, style_verdicts, subject_frame_path
+from mimicam.datasets.synthetic.style_tests import (
+    segment_frames,
+    style_passes,
+    style_verdicts,
+    subject_frame_path,
+)
 
 RANDOM_STYLE_ID = -1  # the style id of every camera of `geometry.NON_STYLES`
 
