@@ -208,7 +208,7 @@ def score(per_clip: Sequence[dict[str, Any]], labels: dict[str, dict[str, Any]])
                       "counts": confusion([(c["label"], c["call"]) for c in single + other])},
         "other": {"n": len(other), "n_uncertain": sum(c["call"] == UNCERTAIN for c in other),
                   "n_other": sum(c["call"] == OTHER for c in other),
-                  "n_right": sum(c["call"] in (UNCERTAIN, OTHER) for c in other),
+                  "n_right": sum(c["correct"] for c in other),
                   "clips": [{"clip": c["clip"], "call": c["call"], "top": c["top"], "confidence": c["confidence"]}
                             for c in other]},
         "unlabelled_clips": sorted(c["clip"] for c in per_clip if c["kind"] == "unlabelled"),

@@ -451,11 +451,12 @@ def build_scene(spec: SyntheticDataset, clip: dict[str, Any], with_world: bool =
                                    framing=framing, no_style=spec.camera == "other")
             # 9 frames in 10 show the subject at least min_screen of the frame height (at the closest framing
             # too: a subject seen steeply from above at 1 m, or crouching to jump, can fall below it)
-            if min_screen and np.quantile(
-                    np.append(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height)), 0.0), 0.1) < min_screen:
-                raise TrajectoryError(f"subject below {min_screen:.0%} of the frame height")
-            if spec.camera == "other" and len(screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height))) < 0.8 * T:
-                raise TrajectoryError("subject out of view in more than 1 frame in 5")  # a hover's lagging pan
+            if min_screen or spec.camera == "other":
+                heights = screen_heights(motion.keypoints3d, traj, K, (spec.width, spec.height))  # frames in view
+                if min_screen and np.quantile(np.append(heights, 0.0), 0.1) < min_screen:
+                    raise TrajectoryError(f"subject below {min_screen:.0%} of the frame height")
+                if spec.camera == "other" and len(heights) < 0.8 * T:
+                    raise TrajectoryError("subject out of view in more than 1 frame in 5")  # a hover's lagging pan
             break
         except TrajectoryError as e:
             err = e
