@@ -406,7 +406,9 @@ def main() -> None:
 
         print(f"[build] run folder: {HydraConfig.get().runtime.output_dir}")
 
-    _main()
+    from mimicam.core.cli import run_command
+
+    run_command(_main)
 
 
 if __name__ == "__main__":

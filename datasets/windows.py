@@ -74,6 +74,21 @@ def _read_extra(root: Path) -> dict[int, dict[str, Any]]:
     return out
 
 
+def _root_cause(e: BaseException) -> str:
+    """The innermost error of a chain (`datasets` wraps e.g. a full disk in DatasetGenerationError), with
+    where `datasets` writes its cache, since that is where such a load fails."""
+    inner = e
+    while inner.__cause__ is not None or (inner.__context__ is not None and not inner.__suppress_context__):
+        inner = inner.__cause__ or inner.__context__
+    msg = f"{type(inner).__name__}: {inner}"
+    if inner is not e:
+        msg = f"{type(e).__name__} ({msg})"
+    if isinstance(inner, OSError):
+        cache = os.environ.get("HF_DATASETS_CACHE") or str(Path.home() / ".cache" / "huggingface" / "datasets")
+        msg += f"; the datasets cache is {cache} (HF_DATASETS_CACHE): check its free space"
+    return msg
+
+
 def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Sequence[str] | None = None,
                   splits: Sequence[str] | None = None) -> list[Episode]:
     """Load the episodes of the given splits from a LeRobot dataset into memory.
@@ -87,7 +102,10 @@ def load_episodes(root: str | Path, repo_id: str = "mimicam/synthetic", keys: Se
     root = Path(root)
     if not (root / "meta" / "info.json").exists():
         raise DatasetError(f"no LeRobot dataset at {root} (missing meta/info.json): build it with mimicam-build")
-    ds = LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    try:
+        ds = LeRobotDataset(repo_id, root=root, video_backend="pyav")
+    except Exception as e:
+        raise DatasetError(f"could not load the LeRobot dataset at {root}: {_root_cause(e)}") from e
     extra = _read_extra(root)
     hf = ds.hf_dataset
     available = set(hf.column_names)

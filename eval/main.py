@@ -154,7 +154,9 @@ def _main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    _main()
+    from mimicam.core.cli import run_command
+
+    run_command(_main)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ def export_checkpoint(ckpt: str | Path, exporter, out: str | Path | None = None,
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="export")
-def main(cfg: DictConfig) -> None:
+def _main(cfg: DictConfig) -> None:
     import sys
 
     from hydra.core.hydra_config import HydraConfig
@@ -51,6 +51,12 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     print(f"[export] run folder: {HydraConfig.get().runtime.output_dir}")
     print(path)
+
+
+def main() -> None:
+    from mimicam.core.cli import run_command
+
+    run_command(_main)
 
 
 if __name__ == "__main__":

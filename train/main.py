@@ -20,10 +20,18 @@ def _main(cfg: DictConfig) -> None:
     from mimicam.train.loop import TrainError, train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    from hydra.errors import InstantiationException
+
+    expected = (TrainError, DatasetError, CheckpointError)
     try:
         summary = train(cfg, run_dir)
-    except (TrainError, DatasetError, CheckpointError) as e:
+    except expected as e:
         print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except InstantiationException as e:  # a recipe's data or model target raised one of ours
+        if not isinstance(e.__cause__, expected):
+            raise
+        print(f"error: {e.__cause__}", file=sys.stderr)
         sys.exit(2)
     if summary.get("last"):
         print(json.dumps({k: summary[k] for k in ("recipe", "steps", "val", "last")}, indent=2))
@@ -32,7 +40,9 @@ def _main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    _main()
+    from mimicam.core.cli import run_command
+
+    run_command(_main)
 
 
 if __name__ == "__main__":

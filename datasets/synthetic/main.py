@@ -33,7 +33,7 @@ def run(cfg: DictConfig) -> Path:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="synth")
-def main(cfg: DictConfig) -> None:
+def _main(cfg: DictConfig) -> None:
     try:
         out = run(cfg)
     except SynthError as e:
@@ -43,6 +43,12 @@ def main(cfg: DictConfig) -> None:
 
     print(f"[synth] run folder: {HydraConfig.get().runtime.output_dir}")
     print(out.resolve())
+
+
+def main() -> None:
+    from mimicam.core.cli import run_command
+
+    run_command(_main)
 
 
 if __name__ == "__main__":

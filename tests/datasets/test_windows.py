@@ -67,6 +67,24 @@ def test_missing_dataset_and_feature_are_clear(tmp_path, dataset_root):
         W.load_episodes(dataset_root, "mimicam/test", keys=["observation.image"])
 
 
+def test_a_failed_load_names_the_dataset_and_the_full_disk(dataset_root, monkeypatch):
+    import lerobot.datasets.lerobot_dataset as lr
+
+    class FullDisk:
+        def __init__(self, *a, **k):
+            try:
+                raise OSError(28, "No space left on device")
+            except OSError as e:
+                raise RuntimeError("An error occurred while generating the dataset") from e
+
+    monkeypatch.setattr(lr, "LeRobotDataset", FullDisk)
+    monkeypatch.setenv("HF_DATASETS_CACHE", "/somewhere/cache")
+    with pytest.raises(W.DatasetError) as err:
+        W.load_episodes(dataset_root, "mimicam/test")
+    msg = str(err.value)
+    assert str(dataset_root) in msg and "No space left on device" in msg and "/somewhere/cache" in msg
+
+
 def test_viewpoint_tuples_follow_the_thesis(dataset_root):
     eps = W.load_episodes(dataset_root, "mimicam/test", splits=["train"])[:1]
     data = W.ViewpointData(eps, k=5, min_window=20, flip=False)
