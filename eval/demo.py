@@ -269,10 +269,46 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
             extras.append((name, _train_step(main[key], root, data_of(recipe), repo_id,
                                              size + list(d.train[recipe]) + cap + hyd(name), None,
                                              style_ckpt=style_dir if recipe == "motion" else None)))
+    real = real_clips(d)
+    if real is not None:
+        # the demo's style extractor on real clips with human labels (task=real, issue 16): built like a
+        # user's folder, side by side with the trainings
+        source, labels = real
+        built_real = data / "built_real"
+        extras.insert(0, ("build_real", [_bin("mimicam-build"), "dataset=build_folder", f"source={source}",
+                                         f"build_root={built_real}", f"workers={1 if jobs > 1 else int(cfg.size.workers)}"]
+                          + seed + hyd("build_real")))
+        eval_over += [f"labels={labels}", f"tasks.real.root={built_real / 'lerobot'}", "tasks.real.repo_id=mimicam/real"]
+    else:
+        print("[demo] no real clips (demo.real.source): report.md has no real-clip section", file=sys.stderr)
     steps += extras
     report_dir = run_dir / "report"
     steps.append(("eval", [_bin("mimicam-eval")] + eval_over + [f"hydra.run.dir={report_dir}"]))
     return steps
+
+
+#: real clips beside the clone that `demo.real.source: auto` evaluates when they are there
+SHARED_REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
+LABELS_NAME = "styles.csv"
+
+
+def real_clips(d: DictConfig) -> tuple[Path, Path] | None:
+    """The folder of real clips the demo names with its style extractor and its labels csv, or None.
+    `auto`: ../shared/data/real beside the clone when it holds a styles.csv; a folder named outright must
+    hold its clips and labels (else DemoError)."""
+    r = d.get("real") or {}
+    source = r.get("source")
+    if source is None:
+        return None
+    auto = str(source) == "auto"
+    folder = SHARED_REAL.resolve() if auto else Path(str(source)).expanduser().resolve()
+    labels = Path(str(r.get("labels"))).expanduser().resolve() if r.get("labels") else folder / LABELS_NAME
+    if not folder.is_dir() or not labels.is_file():
+        if auto:
+            return None
+        raise DemoError(f"demo.real.source={source}: " + (f"no folder {folder}" if not folder.is_dir()
+                        else f"no labels csv {labels} (demo.real.labels, `clip,style` per clip)"))
+    return folder, labels
 
 
 def _get(d: Any, *path: str) -> Any:
@@ -310,7 +346,7 @@ def headline(report_dir: Path, sfm_root: Path | None = None,
         out["sfm_label_error (median ω rad/s, direction °)"] = {
             s: [round(v.get("omega_err", float("nan")), 4), round(v.get("dir_err_deg", float("nan")), 2)]
             for s, v in (acc.get("styles") or {}).items()}
-    for task in ("style", "motion", "heldout", "viewpoint", "planner", "flight"):
+    for task in ("style", "motion", "heldout", "viewpoint", "planner", "flight", "real"):
         if (report_dir / task / "error.json").exists():
             out[task] = json.loads((report_dir / task / "error.json").read_text())
     m = _load(report_dir / "style" / "metrics.json")
@@ -341,6 +377,26 @@ def headline(report_dir: Path, sfm_root: Path | None = None,
             out["subject motions of the flight scenes"] = (
                 f"{sm['bvh_scenes']} of {n} demo and flight scenes from the BVH files {', '.join(sm['bvh_files'])}, "
                 f"{sm['procedural_scenes']} procedural" if sm["bvh_files"] else f"procedural only ({n} scenes): no BVH files")
+    m = _load(report_dir / "real" / "metrics.json")
+    if m:
+        out["real clips (style extractor against human labels)"] = real_headline(m)
+    return out
+
+
+def real_headline(m: dict[str, Any]) -> dict[str, str]:
+    """task=real's counts in words: right calls beside the constant guess, and what the builder kept."""
+    single, guess = m.get("single") or {}, m.get("constant_guess") or {}
+    other, mixed, build = m.get("other") or {}, m.get("mixed") or {}, m.get("build") or {}
+    out = {"single-style clips named right": f"{single.get('n_correct', 0)} of {single.get('n', 0)} "
+                                             f"({single.get('n_uncertain', 0)} uncertain)",
+           "best constant guess": f"{guess.get('style')}: {guess.get('n_correct', 0)} of {single.get('n', 0)}"}
+    if other.get("n"):
+        out["clips of no style called other or uncertain"] = f"{other.get('n_right', 0)} of {other['n']}"
+    if mixed.get("n"):
+        out["mixed clips with every style found"] = f"{mixed.get('n_found_all', 0)} of {mixed['n']}"
+    if build:
+        out["clips built"] = (f"{build.get('n_built')} of {build.get('n_clips')} ({build.get('n_rejected')} rejected, "
+                              f"{build.get('n_errors')} errors)")
     return out
 
 
@@ -351,7 +407,7 @@ def _load(path: Path) -> dict[str, Any] | None:
 #: argument keys whose value is what a step writes (a later step naming a path under it depends on it)
 OUTPUT_KEYS = ("ckpt_dir", "out_dir", "build_root", "tasks.rollouts.out_root")
 #: steps that may run side by side (one thread each); every other step runs alone
-PARALLEL_PREFIXES = ("train_", "export_", "rollouts")
+PARALLEL_PREFIXES = ("train_", "export_", "rollouts", "build_real")
 
 
 def _paths(argv: list[str], outputs: bool) -> list[tuple[str, ...]]:

@@ -63,6 +63,13 @@ demo:
     per_style: 4
     rounds: 2
     horizon: 0
+  # real clips named by the demo's style extractor (task=real, issue 16; report.md's real section and the
+  # headline): a folder as `mimicam-build dataset=build_folder source=` reads it, with `labels` (null:
+  # <source>/styles.csv, `clip,style` per clip). auto: ../shared/data/real beside the clone when it is there;
+  # null: off. The build runs side by side with the trainings (~4 min of one core for 9 clips of 10 s)
+  real:
+    source: auto
+    labels: null
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]

@@ -168,3 +168,57 @@ def test_the_headline_names_where_the_subject_motions_came_from(tmp_path):
         "bvh_files": ["w.bvh", "h.bvh"], "bvh_fraction": 0.4, "bvh_scenes": 21, "procedural_scenes": 35}}}))
     assert headline(tmp_path / "report")["subject motions of the flight scenes"] == (
         "21 of 56 demo and flight scenes from the BVH files w.bvh, h.bvh, 35 procedural")
+
+
+def test_real_clips_are_built_beside_the_trainings_and_named_in_the_evaluation(tmp_path):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "styles.csv").write_text("clip,style\na,follow\n")
+    steps = _steps(tmp_path, [f"demo.real.source={clips}"])
+    names = [n for n, _ in steps]
+    argv = dict(steps)
+    assert "dataset=build_folder" in argv["build_real"] and f"source={clips}" in argv["build_real"]
+    assert "build_root=data/demo/built_real" in argv["build_real"] and "workers=1" in argv["build_real"]
+    # side by side with the trainings: in their block, after the DAgger chain's first step
+    assert names.index("rollouts_0") < names.index("build_real") < names.index("eval")
+    assert all(n.startswith(("train_", "export_", "rollouts", "build_real")) for n in
+               names[names.index("rollouts_0"):names.index("eval")])
+    assert f"labels={clips / 'styles.csv'}" in argv["eval"]
+    assert "tasks.real.root=data/demo/built_real/lerobot" in argv["eval"]
+    assert "tasks.real.repo_id=mimicam/real" in argv["eval"]
+    assert "build_real" in step_dependencies(steps)["eval"]
+    labels = tmp_path / "mine.csv"
+    labels.write_text("clip,style\n")
+    argv = dict(_steps(tmp_path, [f"demo.real.source={clips}", f"demo.real.labels={labels}"]))
+    assert f"labels={labels}" in argv["eval"]
+
+
+def test_no_real_clips_no_step_and_a_named_folder_must_hold_them(tmp_path, monkeypatch):
+    import mimicam.eval.demo as demo
+
+    steps = _steps(tmp_path, ["demo.real.source=null"])
+    assert "build_real" not in dict(steps)
+    assert not any(a.startswith(("labels=", "tasks.real.")) for a in dict(steps)["eval"])
+    monkeypatch.setattr(demo, "SHARED_REAL", tmp_path / "absent")  # auto, and no clips beside the clone
+    assert "build_real" not in dict(_steps(tmp_path, []))
+    with pytest.raises(DemoError, match="no folder"):
+        _steps(tmp_path, [f"demo.real.source={tmp_path / 'nope'}"])
+    (tmp_path / "clips").mkdir()
+    with pytest.raises(DemoError, match="styles.csv"):
+        _steps(tmp_path, [f"demo.real.source={tmp_path / 'clips'}"])
+
+
+def test_the_headline_counts_the_real_clips_beside_the_constant_guess(tmp_path):
+    import json
+
+    from mimicam.eval.demo import headline
+    (tmp_path / "real").mkdir()
+    (tmp_path / "real" / "metrics.json").write_text(json.dumps({
+        "single": {"n": 7, "n_correct": 6, "n_uncertain": 1},
+        "constant_guess": {"style": "follow", "n_correct": 5},
+        "other": {"n": 1, "n_right": 0}, "mixed": {"n": 1, "n_found_all": 1},
+        "build": {"n_clips": 10, "n_built": 9, "n_rejected": 1, "n_errors": 0}}))
+    assert headline(tmp_path)["real clips (style extractor against human labels)"] == {
+        "single-style clips named right": "6 of 7 (1 uncertain)", "best constant guess": "follow: 5 of 7",
+        "clips of no style called other or uncertain": "0 of 1", "mixed clips with every style found": "1 of 1",
+        "clips built": "9 of 10 (1 rejected, 0 errors)"}
