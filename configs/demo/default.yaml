@@ -70,6 +70,9 @@ demo:
   real:
     source: auto
     labels: null
+    # the builder's SfM at a smaller image size, on one core beside the trainings: task=real reads no camera
+    # labels (at 1024 px on both cores the 9 dev clips' build took 251 s, and the demo 18.2 min)
+    camera: {max_image_size: 640}
   eval_overrides:           # of the evaluation, and so of the runs it needs (torch_threads: of those trainings too)
     - tasks.heldout.styles=[orbiting,follow]
     - tasks.planner.mn=[[3,3],[5,5]]

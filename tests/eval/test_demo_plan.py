@@ -179,6 +179,8 @@ def test_real_clips_are_built_beside_the_trainings_and_named_in_the_evaluation(t
     argv = dict(steps)
     assert "dataset=build_folder" in argv["build_real"] and f"source={clips}" in argv["build_real"]
     assert "build_root=data/demo/built_real" in argv["build_real"] and "workers=1" in argv["build_real"]
+    assert "dataset.stages.camera.num_threads=1" in argv["build_real"]  # one core beside the trainings
+    assert "dataset.stages.camera.max_image_size=640" in argv["build_real"]
     # side by side with the trainings: in their block, after the DAgger chain's first step
     assert names.index("rollouts_0") < names.index("build_real") < names.index("eval")
     assert all(n.startswith(("train_", "export_", "rollouts", "build_real")) for n in
