@@ -392,6 +392,10 @@ def real_headline(m: dict[str, Any]) -> dict[str, str]:
     out = {"single-style clips named right": f"{single.get('n_correct', 0)} of {single.get('n', 0)} "
                                              f"({single.get('n_uncertain', 0)} uncertain)",
            "best constant guess": f"{guess.get('style')}: {guess.get('n_correct', 0)} of {single.get('n', 0)}"}
+    if m.get("against_guess"):
+        from mimicam.eval.real import against_guess_text
+
+        out["accuracy, extractor - constant guess"] = against_guess_text(m["against_guess"])
     if other.get("n"):
         out["clips of no style called other or uncertain"] = f"{other.get('n_right', 0)} of {other['n']}"
     if mixed.get("n"):

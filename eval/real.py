@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from mimicam.datasets.geometry import OTHER, STYLE_CLASSES, STYLE_NAMES
+from mimicam.eval.metrics import bootstrap_compare
 
 UNCERTAIN = "uncertain"
 ROWS = list(STYLE_NAMES) + [OTHER]            # confusion rows: the human label
@@ -203,6 +204,10 @@ def score(per_clip: Sequence[dict[str, Any]], labels: dict[str, dict[str, Any]])
                    "n_correct_confident": int(sum(c["correct"] for c in confident))},
         "constant_guess": {"style": guess, "n_correct": counts[guess] if guess else 0,
                            "accuracy": counts[guess] / len(single) if single else None},
+        # paired over the single-style clips: is the extractor's accuracy beyond the guess's, or noise?
+        "against_guess": bootstrap_compare([float(c["correct"]) for c in single],
+                                           [float(c["label"] == guess) for c in single],
+                                           [c["clip"] for c in single]) if single else None,
         "label_counts": dict(counts),
         "confusion": {"rows": ROWS, "columns": COLUMNS,
                       "counts": confusion([(c["label"], c["call"]) for c in single + other])},
@@ -258,6 +263,12 @@ def _fmt(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
 
+def against_guess_text(c: dict[str, Any]) -> str:
+    """The paired comparison with the constant guess in words (95 % bootstrap over the clips)."""
+    return (f"{c['diff']:+.3f} [{c['ci'][0]:+.3f}, {c['ci'][1]:+.3f}] (95 % bootstrap over the {c['n_clips']} "
+            f"single-style clips), {c['verdict']}")
+
+
 def summary_text(r: dict[str, Any]) -> str:
     """The printed summary: the confusion matrix and the accuracies."""
     s, g, cm = r["single"], r["constant_guess"], r["confusion"]
@@ -272,6 +283,8 @@ def summary_text(r: dict[str, Any]) -> str:
                  f"({s['n_correct']}/{s['n']}); over the {s['n_confident']} confident ones: "
                  f"{_fmt(s['accuracy_confident'])}; best constant guess {g['style']!r}: {_fmt(g['accuracy'])} "
                  f"({g['n_correct']}/{s['n']})")
+    if r.get("against_guess"):
+        lines.append(f"extractor - constant guess: {against_guess_text(r['against_guess'])}")
     if r["other"]["n"]:
         o = r["other"]
         lines.append(f"other clips called uncertain or other (right): {o['n_right']}/{o['n']} "

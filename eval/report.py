@@ -485,6 +485,8 @@ def section_flight(r: dict[str, Any], run_dir: Path) -> str:
 
 def section_real(r: dict[str, Any], run_dir: Path) -> str:
     """Real clips named by the extractor trained on rendered clips (eval/real.py, issue #16)."""
+    from mimicam.eval.real import against_guess_text
+
     f = lambda x: "n/a" if x is None else f"{x:.3f}"
     s, g, cm = r["single"], r["constant_guess"], r["confusion"]
     out = ["## Real clips: styles named by the extractor trained on rendered clips",
@@ -496,6 +498,8 @@ def section_real(r: dict[str, Any], run_dir: Path) -> str:
                    [f"extractor, confident clips only ({s['n_confident']}, {s['n_uncertain']} uncertain)",
                     f(s["accuracy_confident"]), f"{s['n_correct_confident']} / {s['n_confident']}"],
                    [f"best constant guess ({g['style']})", f(g["accuracy"]), f"{g['n_correct']} / {s['n']}"]]),
+           *([f"Extractor − constant guess, accuracy: {against_guess_text(r['against_guess'])}."]
+             if r.get("against_guess") else []),
            "Confusion (counts; rows = human label, columns = the extractor's call):\n\n"
            + _table(["human \\ call"] + cm["columns"], [[row] + c for row, c in zip(cm["rows"], cm["counts"])])]
     if r["other"]["n"]:

@@ -217,10 +217,13 @@ def test_the_headline_counts_the_real_clips_beside_the_constant_guess(tmp_path):
     (tmp_path / "real").mkdir()
     (tmp_path / "real" / "metrics.json").write_text(json.dumps({
         "single": {"n": 7, "n_correct": 6, "n_uncertain": 1},
+        "against_guess": {"diff": 1 / 7, "ci": [-0.143, 0.429], "n_clips": 7, "verdict": "not separable"},
         "constant_guess": {"style": "follow", "n_correct": 5},
         "other": {"n": 1, "n_right": 0}, "mixed": {"n": 1, "n_found_all": 1},
         "build": {"n_clips": 10, "n_built": 9, "n_rejected": 1, "n_errors": 0}}))
     assert headline(tmp_path)["real clips (style extractor against human labels)"] == {
         "single-style clips named right": "6 of 7 (1 uncertain)", "best constant guess": "follow: 5 of 7",
+        "accuracy, extractor - constant guess":
+            "+0.143 [-0.143, +0.429] (95 % bootstrap over the 7 single-style clips), not separable",
         "clips of no style called other or uncertain": "0 of 1", "mixed clips with every style found": "1 of 1",
         "clips built": "9 of 10 (1 rejected, 0 errors)"}

@@ -133,6 +133,9 @@ def test_confusion_and_accuracies_from_the_per_clip_predictions(result):
         assert s["accuracy_confident"] is None
     # the labels of the single-style clips: follow x4 (a, b, e, short), fly-by, orbiting -> 4 / 6
     assert r["constant_guess"] == {"style": "follow", "n_correct": 4, "accuracy": pytest.approx(4 / 6)}
+    c = r["against_guess"]  # paired over the same single-style clips
+    assert c["paired"] and c["n_clips"] == len(single) and c["diff"] == pytest.approx(right / len(single) - 4 / 6)
+    assert c["ci"][0] <= c["diff"] <= c["ci"][1]
     other = next(x for x in rows if x["clip"] == "uav_other")
     assert r["other"]["n"] == 1 and r["other"]["n_uncertain"] == int(other["call"] == "uncertain")
 
@@ -228,3 +231,22 @@ def test_no_extractor_lists_the_command_that_trains_one(setup, tmp_path):
         _eval(setup, tmp_path, f"ckpt={tmp_path / 'empty'}")
     cmd = next(line for line in str(e.value).splitlines() if line.startswith("mimicam-train"))
     assert "model=style_fg_bg_att" in shlex.split(cmd) and f"dataset.root={setup['real']}" not in cmd
+
+
+def test_the_extractor_against_the_constant_guess_has_an_interval_and_a_verdict():
+    """Known answers: 6 of 6 right where the guess gets 2 is beyond noise; one clip of difference is not."""
+    from mimicam.eval.real import score
+
+    def labels_of(styles):
+        return {f"c{i}": {"label": st, "styles": [st], "kind": "single", "line": i + 2} for i, st in enumerate(styles)}
+
+    styles = ["follow", "follow", "fly-by", "orbiting", "super-dolly", "fly-through"]
+    right = [{"clip": f"c{i}", "call": st, "top": st, "confidence": 0.9} for i, st in enumerate(styles)]
+    c = score(right, labels_of(styles))["against_guess"]
+    assert c["diff"] == pytest.approx(1 - 2 / 6) and c["verdict"] == "higher"
+    styles = ["follow"] * 5 + ["fly-by"]
+    calls = [{"clip": f"c{i}", "call": "follow", "top": "follow", "confidence": 0.9} for i in range(5)]
+    calls.append({"clip": "c5", "call": "follow", "top": "follow", "confidence": 0.9})
+    calls[0] = {"clip": "c0", "call": "fly-by", "top": "fly-by", "confidence": 0.9}
+    c = score(calls, labels_of(styles))["against_guess"]
+    assert c["diff"] == pytest.approx(-1 / 6) and c["verdict"] == "not separable"
