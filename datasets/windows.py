@@ -77,9 +77,13 @@ def _read_extra(root: Path) -> dict[int, dict[str, Any]]:
 def _root_cause(e: BaseException) -> str:
     """The innermost error of a chain (`datasets` wraps e.g. a full disk in DatasetGenerationError), with
     where `datasets` writes its cache, since that is where such a load fails."""
-    inner = e
-    while inner.__cause__ is not None or (inner.__context__ is not None and not inner.__suppress_context__):
-        inner = inner.__cause__ or inner.__context__
+    inner, seen = e, {id(e)}
+    while True:
+        nxt = inner.__cause__ or (None if inner.__suppress_context__ else inner.__context__)
+        if nxt is None or id(nxt) in seen:
+            break
+        inner = nxt
+        seen.add(id(inner))
     msg = f"{type(inner).__name__}: {inner}"
     if inner is not e:
         msg = f"{type(e).__name__} ({msg})"

@@ -277,7 +277,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         built_real = data / "built_real"
         extras.insert(0, ("build_real", [_bin("mimicam-build"), "dataset=build_folder", f"source={source}",
                                          f"build_root={built_real}", f"workers={1 if jobs > 1 else int(cfg.size.workers)}"]
-                          + [f"dataset.stages.camera.{k}={v}" for k, v in d.real.camera.items()]
+                          + [f"dataset.stages.camera.{k}={v}" for k, v in (d.real.get("camera") or {}).items()]
                           + (["dataset.stages.camera.num_threads=1"] if jobs > 1 else [])
                           + seed + hyd("build_real")))
         eval_over += [f"labels={labels}", f"tasks.real.root={built_real / 'lerobot'}", "tasks.real.repo_id=mimicam/real"]

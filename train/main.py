@@ -15,13 +15,13 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
 def _main(cfg: DictConfig) -> None:
+    from hydra.errors import InstantiationException
+
     from mimicam.core.checkpoint import CheckpointError
     from mimicam.datasets.windows import DatasetError
     from mimicam.train.loop import TrainError, train
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    from hydra.errors import InstantiationException
-
     expected = (TrainError, DatasetError, CheckpointError)
     try:
         summary = train(cfg, run_dir)
