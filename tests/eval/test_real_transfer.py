@@ -39,7 +39,8 @@ def _rendered(tmp: Path, name: str, n: int, seed: int, *extra: str, test: bool =
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 16 not met (README, session 42): the `other` clip is called follow at 1.00. "
+@pytest.mark.xfail(reason="issue 16 not met (README, sessions 42-43): the `other` clip is called follow at 1.00. "
+                          "This test's run in session 43: 7 of 7, bike1 both styles, rendered 0.991 (29.9 min). "
                           "Seeds 0-4 trained by the same commands outside this test: 7 / 6 / 7 / 7 / 7 of 7, bike1 "
                           "both in all, rendered 0.991 / 0.955 / 0.964 / 0.964 / 0.964", raises=AssertionError,
                    strict=True)
