@@ -42,3 +42,16 @@ def test_a_command_that_succeeds_returns_normally():
     seen = []
     run_command(lambda: seen.append(1))
     assert seen == [1]
+
+
+def test_every_console_script_goes_through_run_command():
+    import importlib
+    import inspect
+    import tomllib
+    from pathlib import Path
+
+    scripts = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert "run_command(" in inspect.getsource(getattr(importlib.import_module(module), func)), name
