@@ -26,9 +26,10 @@ def run_command(main: Callable[[], None]) -> None:
     except SystemExit as e:
         if e.code in (None, 0):
             raise
-        if not isinstance(e.code, int):
-            print(e.code, file=sys.stderr)
-        _leave(e.code if isinstance(e.code, int) else 1)
+        if isinstance(e.code, int):
+            _leave(e.code)
+        print(e.code, file=sys.stderr)  # sys.exit("message"): Python would print it and exit 1
+        _leave(1)
     except KeyboardInterrupt:
         _leave(130)
     except BaseException:

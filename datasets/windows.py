@@ -88,7 +88,9 @@ def _root_cause(e: BaseException) -> str:
     if inner is not e:
         msg = f"{type(e).__name__} ({msg})"
     if isinstance(inner, OSError):
-        cache = os.environ.get("HF_DATASETS_CACHE") or str(Path.home() / ".cache" / "huggingface" / "datasets")
+        from datasets import config  # HuggingFace's: where it put the cache (HF_HOME included) at import
+
+        cache = os.environ.get("HF_DATASETS_CACHE") or str(config.HF_DATASETS_CACHE)
         msg += f"; the datasets cache is {cache} (HF_DATASETS_CACHE): check its free space"
     return msg
 
