@@ -55,7 +55,12 @@ onboard:               # the learned policy's camera-motion estimation (export/r
                        # 600b346 demo's 28 scenes, proposed lost - demo's own 0.10 -> 0.03, style 0.50 -> 0.55 (n.s.)
   size_target: predicted # the on-screen size each step aims at: the predictor's (the thesis) or the demo's at the
                        # same progress (demo: size feedback, as gimbal_target=demo is for the position). README
-                       # (session 34): 0.48 -> 0.46 over 3 seeds, not separable (fly-bys up, super-dollies down)
+                       # (session 34): 0.48 -> 0.46 over 3 seeds, not separable (fly-bys up, super-dollies down);
+                       # ratio: the measured size times the demo's own change over the step (session 44: DAgger
+                       # 0.59 -> 0.48, proposed 0.36 -> 0.34, neither separable; path error of proposed lower)
+  segment_start: predicted # the motion each demo segment starts from: the policy's own, or the demo's there (demo:
+                       # its (ω, direction) as a_t and a_t-1). README (session 44): DAgger 0.59 -> 0.43, proposed
+                       # 0.36 -> 0.23, neither separable; the predictor turns back to its own within a step
   motion_feedback: predicted  # a_t given to the predictor: its own last (ω, direction) with the measured size;
                        # flown = the motion the drone flew (thesis), which feeds the gimbal's yaw corrections
                        # back as if they were the style's (README: lost vs demo 0.10 -> -0.03, beyond noise)

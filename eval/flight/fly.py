@@ -79,6 +79,23 @@ def demo_snippets(fg: np.ndarray, bg: np.ndarray, length: int = SNIPPET_LENGTH, 
             cut_snippets(bg, length, stride).astype(np.float32))
 
 
+#: decisions of the demo's box height averaged (centred, in log) before its step-to-step change is read:
+#: one pixel of box noise on a 50 px subject is a 2 % step
+SIZE_SMOOTH = 5
+
+
+def smoothed_size(h: np.ndarray, n: int = SIZE_SMOOTH) -> np.ndarray:
+    """The demo's box heights (D,) smoothed: a centred mean of log h over n decisions, over the frames
+    that see the subject (not finite or <= 0: left out; 0 where no frame in reach has one)."""
+    h = np.asarray(h, float)
+    ok = np.isfinite(h) & (h > 0)
+    lg = np.where(ok, np.log(np.where(ok, h, 1.0)), 0.0)
+    k = np.ones(n)
+    num = np.convolve(lg, k, mode="same")
+    den = np.convolve(ok.astype(float), k, mode="same")
+    return np.where(den > 0, np.exp(num / np.maximum(den, 1e-9)), 0.0)
+
+
 class LearnedPolicy:
     """OneShotPolicy with the demo's style feature; for mixed demos the feature of the demo segment
     at the same relative progress (segments from `segments` = [(start, end)] in demo sampled frames).
@@ -96,11 +113,14 @@ class LearnedPolicy:
         self.features = [policy.set_demo(*demo_snippets(fg[a:b], bg[a:b])) for a, b in self.segments]
         self._current = -1
         self.status = {"segments": len(self.segments)}
+        self._size = smoothed_size(fg[:, 3])
 
     def set_progress(self, u: float) -> None:
         D = len(self.fg)
         i = min(int(u * D), D - 1)
-        self.policy.set_framing(self.fg[i, :4])
+        # the demo's (smoothed) size change over the next decision, for size_target="ratio"
+        h = self._size[i]
+        self.policy.set_framing(self.fg[i, :4], self.fg[i, 3] * self._size[min(i + 1, D - 1)] / h if h > 0 else None)
         if self.motion is not None:
             self.policy.set_demo_motion(self.motion[min(i, len(self.motion) - 1)])
         k = next((j for j, (a, b) in enumerate(self.segments) if a <= i < b), len(self.segments) - 1)
@@ -109,6 +129,8 @@ class LearnedPolicy:
 
             self.policy.style = torch.as_tensor(self.features[k], dtype=torch.float32)[None]
             self._current = k
+            if self.motion is not None:
+                self.policy.begin_segment(self.motion[min(i, len(self.motion) - 1)])
 
     def step(self, obs: Observation, extras: dict | None = None) -> Command:
         return self.policy.step(obs)

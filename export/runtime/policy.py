@@ -115,8 +115,16 @@ MOTION_FEEDBACK = ("flown", "predicted")
 
 #: the on-screen size s the step's camera-motion estimation aims at: the predictor's ("predicted", the
 #: thesis) or the demo's at the same progress ("demo", `set_framing`'s box height; 0 where the demo does
-#: not see its subject, so the drone coasts): size feedback, as gimbal_target="demo" is for the position
-SIZE_TARGETS = ("predicted", "demo")
+#: not see its subject, so the drone coasts): size feedback, as gimbal_target="demo" is for the position;
+#: "ratio": the measured size times the demo's own size change over the step (`set_framing`'s `next_h`),
+#: the demo's relative approach or retreat whatever the two scenes' distances (README session 44)
+SIZE_TARGETS = ("predicted", "demo", "ratio")
+
+#: the motion a segment of the demo starts from (`begin_segment`, at each of the demo's segments, the first
+#: included): the policy's own ("predicted": the predictor carries on from where the last step left it) or
+#: the demo's at that progress ("demo": its (ω, direction) become the current and previous motion, so a
+#: mixed demo's next style starts moving as the demo's camera does there; issue 17, README session 44)
+SEGMENT_STARTS = ("predicted", "demo")
 
 #: where the PD gimbal keeps the subject: where the previous step's predicted orientation was to put it
 #: ("predicted", the thesis' loop: it corrects only the chain's errors) or where the demo has it at the
@@ -133,7 +141,7 @@ class OneShotPolicy:
                  num_threads: int | None = None, framing_weight: float = 0.0, coast: bool = False,
                  motion_feedback: str = "flown", radial_gain: float = 0.0,
                  speed_weight: float = 0.0, gimbal_target: str = "predicted",
-                 size_target: str = "predicted"):
+                 size_target: str = "predicted", segment_start: str = "predicted"):
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))
         if style_extractor is not None:  # None: a subclass supplies predict_motion (eval's expert-labels)
@@ -163,7 +171,11 @@ class OneShotPolicy:
         if size_target not in SIZE_TARGETS:
             raise ValueError(f"OneShotPolicy: size_target must be one of {SIZE_TARGETS}, got {size_target!r}")
         self.size_target = size_target
+        if segment_start not in SEGMENT_STARTS:
+            raise ValueError(f"OneShotPolicy: segment_start must be one of {SEGMENT_STARTS}, got {segment_start!r}")
+        self.segment_start = segment_start
         self.framing_size = 0.0  # the demo's box height / H now (set_framing; 0: not on screen)
+        self.framing_ratio: float | None = None  # the demo's box height at the next decision / now (set_framing)
         self.framing_uv: np.ndarray | None = None  # (2,) px: where the demo has the subject now (set_framing)
         self.demo_motion: np.ndarray | None = None  # (7,) the demo's motion at the current progress (set_demo_motion)
         # a predictor exported with forward(..., motion_prev, demo_motion) takes the demo's motion
@@ -188,13 +200,16 @@ class OneShotPolicy:
             self.style = self.extractor.style_feature(fg, bg, mask)  # (1, 160)
         return self.style[0].numpy().copy()
 
-    def set_framing(self, box_xywh_norm: np.ndarray | None) -> None:
+    def set_framing(self, box_xywh_norm: np.ndarray | None, next_h: float | None = None) -> None:
         """The demo's subject box (cx/W, cy/H, w/W, h/H) at the current progress (None or off-screen: none);
-        the gimbal's target when gimbal_target="demo"."""
+        the gimbal's target when gimbal_target="demo". `next_h`: the demo's box height / H at the next
+        decision (size_target="ratio": the size change the step aims at; None or not finite: none)."""
         b = None if box_xywh_norm is None else np.asarray(box_xywh_norm, float)
         ok = b is not None and np.all(np.isfinite(b)) and 0.0 < b[0] < 1.0 and 0.0 < b[1] < 1.0 and b[3] > 0
         self.framing_uv = np.array([b[0] * self.image_size[0], b[1] * self.image_size[1]]) if ok else None
         self.framing_size = float(b[3]) if ok else 0.0
+        ratio = None if not ok or next_h is None else float(next_h) / self.framing_size
+        self.framing_ratio = ratio if ratio is not None and np.isfinite(ratio) and ratio > 0 else None
 
     def set_demo_motion(self, motion: np.ndarray | None, direction_valid: bool = True) -> None:
         """The demo's camera motion (7,) at the current progress (its `action.camera_motion` label; None or
@@ -208,6 +223,18 @@ class OneShotPolicy:
         if not direction_valid or not np.all(np.isfinite(m[3:6])):
             m[3:6] = np.nan
         self.demo_motion = m
+
+    def begin_segment(self, motion: np.ndarray | None) -> None:
+        """A new segment of the demo starts (its style feature is set): with segment_start="demo" the
+        demo's motion (7,) there becomes the current and previous motion (ω and direction; the size is
+        measured each step). Nothing with "predicted", or for a motion that is not finite."""
+        if self.segment_start != "demo" or motion is None:
+            return
+        m = np.asarray(motion, float)
+        if m.shape != (7,) or not np.all(np.isfinite(m)):
+            return
+        self.last_motion = m.copy()
+        self._motion_in = m.copy()
 
     # -- every step ----------------------------------------------------------------------------
     def predict_motion(self, fg_window: np.ndarray, bg_window: np.ndarray, motion: np.ndarray,
@@ -276,7 +303,7 @@ class OneShotPolicy:
             yaw_err = float(PDGimbal.angle_error(current, demo_uv, self.K)[0])
             omega = omega + R.T @ np.array([0.0, 0.0, self.gimbal.kp * yaw_err])
             folded = True
-        size = self.framing_size if self.size_target == "demo" else float(motion[6])
+        size = self._target_size(obs, motion)
         wp = next_waypoint(p, R, omega, motion[3:6], size, subject_next, self.K,
                            self.image_size[1], self.dt, self.subject_height, self.planner.v_max,
                            screen_now=current, framing_weight=self.framing_weight, radial_gain=self.radial_gain,
@@ -307,6 +334,16 @@ class OneShotPolicy:
         timings = {"subject": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "gimbal": 1e3 * (t3 - t2),
                    "planning": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}
         return Command(traj, wp, gimbal, motion, subject_next, status, timings)
+
+    def _target_size(self, obs: Observation, motion: np.ndarray) -> float:
+        """The size the step aims at (`size_target`); "ratio" without a measured box or a demo ratio: the
+        predictor's."""
+        if self.size_target == "demo":
+            return self.framing_size
+        if self.size_target == "ratio" and self.framing_ratio is not None and obs.bbox_xywh is not None \
+                and np.all(np.isfinite(obs.bbox_xywh)) and obs.bbox_xywh[3] > 0:
+            return float(obs.bbox_xywh[3]) / self.image_size[1] * self.framing_ratio
+        return float(motion[6])
 
     def plan_segment(self, pose: np.ndarray, v0: np.ndarray, wp: Waypoint, subject: np.ndarray,
                      yaw_correction: float = 0.0) -> Trajectory:

@@ -17,7 +17,7 @@ from mimicam.core.run_log import RunLogger
 from mimicam.datasets.geometry import STYLE_NAMES, intrinsics
 from mimicam.eval.flight import models as M
 from mimicam.eval.flight.baselines import BestViewBaseline, FollowBaseline, best_view_direction
-from mimicam.eval.flight.fly import ALL_POLICIES, LearnedPolicy, fly
+from mimicam.eval.flight.fly import ALL_POLICIES, LearnedPolicy, fly, smoothed_size
 from mimicam.eval.flight.scene import SYNTHETIC_CONFIG, make_scene, scene_spec
 from mimicam.eval.flight.score import open_loop_errors, path_metrics, score, screen_errors
 from mimicam.eval.flight.sim import DroneLimits, FlightError, FlightRecord, SimDrone
@@ -493,3 +493,16 @@ def test_policies_fly_the_last_checkpoint_of_a_motion_run_not_its_best_validated
     assert got["proposed"] == ("style_extractor.pt", "motion_proposed.pt")
     assert seen == [("step_000020", "last"), ("motion", "last")]
     assert M.export_if_needed(str(motion), tmp_path, "m", which="best") == "m.pt" and seen[-1] == ("motion", "best")
+
+
+def test_smoothed_size_known_answers():
+    """A geometric growth keeps its ratio inside the window; frames without a box are left out, and a
+    stretch with none in reach is 0."""
+    h = 0.2 * 1.05 ** np.arange(12)
+    out = smoothed_size(h)
+    np.testing.assert_allclose(out[3:-3] / h[3:-3], 1.0, rtol=1e-9)
+    np.testing.assert_allclose(out[4:-3] / out[3:-4], 1.05, rtol=1e-9)
+    gaps = np.array([0.2, np.nan, 0.2, 0.0, 0.2, np.nan, np.nan, np.nan, np.nan, np.nan])
+    out = smoothed_size(gaps)
+    np.testing.assert_allclose(out[:6], 0.2, rtol=1e-9)
+    np.testing.assert_array_equal(out[-3:], 0.0)

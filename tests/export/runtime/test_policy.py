@@ -341,5 +341,64 @@ def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatc
     pol.step(obs)
     want = {"predicted": [s_pred, s_pred], "demo": [0.3, 0.0]}[target]
     np.testing.assert_allclose(seen, want, rtol=1e-5)
+
+
+def test_size_target_ratio_applies_the_demos_size_change_to_the_measured_size(tmp_path, monkeypatch):
+    """ratio: the measured box height times the demo's change over the step (set_framing's next_h);
+    without a demo ratio (off-screen demo, no next_h) the predictor's s."""
+    s_pred = screen_height(6.0, K[1, 1], H)
+    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, s_pred])
+    subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
+    rng = np.random.default_rng(0)
+    seen = []
+    import mimicam.export.runtime.policy as P
+
+    real = P.next_waypoint
+    monkeypatch.setattr(P, "next_waypoint", lambda *a, **k: seen.append(a[4]) or real(*a, **k))
+    pol = OneShotPolicy(ex, mp, K, (W, H), size_target="ratio")
+    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    obs = _observe(p, look_at(p, subject), subject, rng)
+    measured = obs.bbox_xywh[3] / H
+    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]), next_h=0.22)  # the demo approaches: +10 %
+    pol.step(obs)
+    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]))  # no next size
+    pol.step(obs)
+    pol.set_framing(np.array([1.2, 0.5, 0.05, 0.2]), next_h=0.22)  # off screen in the demo
+    pol.step(obs)
+    np.testing.assert_allclose(seen, [measured * 1.1, s_pred, s_pred], rtol=1e-5)
     with pytest.raises(ValueError, match="size_target"):
         OneShotPolicy(ex, mp, K, (W, H), size_target="both")
+
+
+@pytest.mark.parametrize("start", ["predicted", "demo"])
+def test_segment_start_seeds_the_motion_history_with_the_demos(tmp_path, start):
+    """demo: after begin_segment the predictor is given the demo's (ω, direction) there as a_t and
+    a_{t-1} (the size measured); predicted: begin_segment changes nothing. A motion that is not finite
+    is ignored either way."""
+    out = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.3])
+    ex, mp = _export(tmp_path, out.tolist())
+    pol = OneShotPolicy(ex, mp, K, (W, H), dt=0.25, motion_feedback="predicted", segment_start=start)
+    rng = np.random.default_rng(0)
+    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    seen = []
+    real = pol.predict_motion
+    pol.predict_motion = lambda fg, bg, m, m_prev=None: seen.append((np.array(m), np.array(m_prev))) \
+        or real(fg, bg, m, m_prev)
+    subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
+    flown = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1])
+    demo = np.array([0.0, 0.5, 0.0, 1.0, 0.0, 0.0, 0.25])  # an orbit's turn and sideways step
+    obs = _observe(p, look_at(p, subject), subject, rng)
+    obs.motion = flown
+    pol.step(obs)
+    pol.begin_segment(np.full(7, np.nan))
+    pol.begin_segment(demo)
+    pol.step(obs)
+    a_t, a_prev = seen[1]
+    if start == "demo":
+        np.testing.assert_allclose(a_t, np.r_[demo[:6], flown[6]], atol=1e-6)
+        np.testing.assert_allclose(a_prev, demo, atol=1e-6)
+    else:
+        np.testing.assert_allclose(a_t, np.r_[out[:6], flown[6]], atol=1e-6)
+        np.testing.assert_allclose(a_prev, flown, atol=1e-6)
+    with pytest.raises(ValueError, match="segment_start"):
+        OneShotPolicy(ex, mp, K, (W, H), segment_start="both")
