@@ -85,6 +85,13 @@ def _compose(config_name: str, overrides: list[str]) -> DictConfig:
         return compose(config_name=config_name, overrides=overrides)
 
 
+def merge_overrides(base: list[str], extra: list[str]) -> list[str]:
+    """`base` Hydra overrides with those of `extra` appended, a base entry dropped where extra sets the same
+    key (a key given twice is a composition error)."""
+    keys = {o.split("=", 1)[0].lstrip("+~") for o in extra}
+    return [o for o in base if o.split("=", 1)[0].lstrip("+~") not in keys] + list(extra)
+
+
 def _train_step(spec, ckpts: Path, lerobot: Path, repo_id: str, extra: list[str], threads: int | None,
                 style_ckpt: Path | None = None) -> list[str]:
     """`mimicam-train` of one RunSpec into `<ckpts>/<spec.ckpt_dir>`; resumes (a no-op when finished)
@@ -249,7 +256,8 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
                           + hyd(f"rollouts{tag}")))
             root = ckpts if last else data / f"dagger_round_{r}"  # a round's run outside the flight's root
             name = "train_motion_dagger" if last else f"train_motion_dagger_{r}"
-            steps.append((name, _train_step(dagger, root, lerobot, repo_id, size + list(d.train.motion)
+            train = merge_overrides(list(d.train.motion), list(d.dagger.get("train") or []))
+            steps.append((name, _train_step(dagger, root, lerobot, repo_id, size + train
                                             + [f"recipe.data.extra_roots=[{','.join(roots)}]"] + hyd(name),
                                             None, style_ckpt=style_dir)))
             flown_by = root / dagger.ckpt_dir

@@ -63,6 +63,10 @@ demo:
     per_style: 4
     rounds: 2
     horizon: 0
+    # overrides of demo.train.motion for the DAgger trainings: 60 epochs instead of 20 (README session 44: over 3
+    # training seeds on the 28 flight demos path error 0.302 -> 0.282 and lost - demo's own 0.070 -> 0.032, both
+    # lower beyond the interval; style success 0.48 -> 0.50, not separable)
+    train: [train.epochs=60]
   # real clips named by the demo's style extractor (task=real, issue 16; report.md's real section and the
   # headline): a folder as `mimicam-build dataset=build_folder source=` reads it, with `labels` (null:
   # <source>/styles.csv, `clip,style` per clip). auto: ../shared/data/real beside the clone when it is there;

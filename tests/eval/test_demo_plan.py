@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from mimicam.eval.demo import CONFIG_DIR, DemoError, plan, run_steps, step_dependencies
+from mimicam.eval.demo import CONFIG_DIR, DemoError, merge_overrides, plan, run_steps, step_dependencies
 
 
 def _steps(tmp_path, overrides):
@@ -53,6 +53,23 @@ def test_dagger_rounds_fly_the_previous_rounds_predictor_and_aggregate(tmp_path)
     assert "recipe.data.style_ckpt=checkpoints/demo/style/fg_bg_att/seed_0" in argv["train_motion_dagger_0"]
     deps = step_dependencies(steps)
     assert "train_motion_dagger_0" in deps["rollouts_1"] and "rollouts_0" in deps["train_motion_dagger"]
+
+def test_dagger_trainings_take_their_own_overrides_over_the_motion_runs(tmp_path):
+    """demo.dagger.train replaces the keys it sets in demo.train.motion (60 epochs, not 20) for the DAgger
+    trainings only; each key is given once."""
+    argv = dict(_steps(tmp_path, []))
+    for name in ("train_motion_dagger_0", "train_motion_dagger"):
+        assert [a for a in argv[name] if a.startswith("train.epochs=")] == ["train.epochs=60"]
+    assert [a for a in argv["train_motion"] if a.startswith("train.epochs=")] == ["train.epochs=20"]
+    argv = dict(_steps(tmp_path, ["demo.dagger.train=[]"]))
+    assert [a for a in argv["train_motion_dagger"] if a.startswith("train.epochs=")] == ["train.epochs=20"]
+
+
+def test_merge_overrides_known_answers():
+    assert merge_overrides(["train.epochs=20", "a=1"], ["train.epochs=60"]) == ["a=1", "train.epochs=60"]
+    assert merge_overrides(["+b=1", "a=1"], ["b=2"]) == ["a=1", "b=2"]
+    assert merge_overrides(["a=1"], []) == ["a=1"]
+
 
 def test_dagger_rounds_by_default_and_none_when_off(tmp_path):
     names = [n for n, _ in _steps(tmp_path, [])]
