@@ -77,13 +77,18 @@ def main() -> None:
         models[args.policy] = (str(args.export / "style_extractor.pt"), str(args.export / f"motion_{args.policy}.pt"))
     expert = fly(scene, None, stride, perception, keep_frames=False, features=False) \
         if args.policy == "expert-labels" else None
-    pol = make_policy(args.policy, scene, demo_rec, models, stride / fps, segs, OmegaConf.to_container(cfg.follow),
-                      OmegaConf.to_container(cfg.best_view),
-                      onboard, expert)
-    asked: list[np.ndarray] = []
+    pol = make_policy(args.policy, scene, demo_rec, models, stride / fps, segs,
+                      OmegaConf.to_container(cfg.follow), OmegaConf.to_container(cfg.best_view), onboard, expert)
+    asked: list[np.ndarray] = []  # the motion each decision asked for
     if pol is not None:
         step = pol.step
-        pol.step = lambda obs, extras=None: (lambda c: asked.append(np.asarray(c.motion, float)) or c)(step(obs, extras))
+
+        def recorded(obs, extras=None):
+            cmd = step(obs, extras)
+            asked.append(np.asarray(cmd.motion, float))
+            return cmd
+
+        pol.step = recorded
     rec = fly(scene, pol, stride, perception, keep_frames=False)
 
     ref = subject_ref(scene.motion)
@@ -95,7 +100,8 @@ def main() -> None:
     if demo_motion is None:
         demo_motion = getattr(pol, "labels", None)
     print(f"segments: demo {demo_scene.expert.segments}, flight {scene.expert.segments}")
-    print("frame  azimuth°  dist m  speed  away m/s  subject m/s | a_t given (ω; direction; s) | asked s | demo (ω; direction)")
+    print("frame  azimuth°  dist m  speed  away m/s  subject m/s | a_t given (ω; direction; s) | asked s | "
+          "demo (ω; direction; expert-labels: the labels flown)")
     for j, k in enumerate(rec.sampled):
         u = rel[k, :2] / max(float(np.linalg.norm(rel[k, :2])), 1e-9)
         given = rec.motion_in[j] if j < len(rec.motion_in) else np.full(7, np.nan)

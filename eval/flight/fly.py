@@ -119,8 +119,8 @@ class LearnedPolicy:
         D = len(self.fg)
         i = min(int(u * D), D - 1)
         # the demo's (smoothed) size change over the next decision, for size_target="ratio"
-        h = self._size[i]
-        self.policy.set_framing(self.fg[i, :4], self.fg[i, 3] * self._size[min(i + 1, D - 1)] / h if h > 0 else None)
+        now, nxt = self._size[i], self._size[min(i + 1, D - 1)]
+        self.policy.set_framing(self.fg[i, :4], nxt / now if now > 0 and nxt > 0 else None)
         if self.motion is not None:
             self.policy.set_demo_motion(self.motion[min(i, len(self.motion) - 1)])
         k = next((j for j, (a, b) in enumerate(self.segments) if a <= i < b), len(self.segments) - 1)

@@ -116,7 +116,7 @@ MOTION_FEEDBACK = ("flown", "predicted")
 #: the on-screen size s the step's camera-motion estimation aims at: the predictor's ("predicted", the
 #: thesis) or the demo's at the same progress ("demo", `set_framing`'s box height; 0 where the demo does
 #: not see its subject, so the drone coasts): size feedback, as gimbal_target="demo" is for the position;
-#: "ratio": the measured size times the demo's own size change over the step (`set_framing`'s `next_h`),
+#: "ratio": the measured size times the demo's own size change over the step (`set_framing`'s `size_ratio`),
 #: the demo's relative approach or retreat whatever the two scenes' distances (README session 44)
 SIZE_TARGETS = ("predicted", "demo", "ratio")
 
@@ -175,7 +175,7 @@ class OneShotPolicy:
             raise ValueError(f"OneShotPolicy: segment_start must be one of {SEGMENT_STARTS}, got {segment_start!r}")
         self.segment_start = segment_start
         self.framing_size = 0.0  # the demo's box height / H now (set_framing; 0: not on screen)
-        self.framing_ratio: float | None = None  # the demo's box height at the next decision / now (set_framing)
+        self.framing_ratio: float | None = None  # the demo's size change over the next decision (set_framing)
         self.framing_uv: np.ndarray | None = None  # (2,) px: where the demo has the subject now (set_framing)
         self.demo_motion: np.ndarray | None = None  # (7,) the demo's motion at the current progress (set_demo_motion)
         # a predictor exported with forward(..., motion_prev, demo_motion) takes the demo's motion
@@ -200,15 +200,16 @@ class OneShotPolicy:
             self.style = self.extractor.style_feature(fg, bg, mask)  # (1, 160)
         return self.style[0].numpy().copy()
 
-    def set_framing(self, box_xywh_norm: np.ndarray | None, next_h: float | None = None) -> None:
+    def set_framing(self, box_xywh_norm: np.ndarray | None, size_ratio: float | None = None) -> None:
         """The demo's subject box (cx/W, cy/H, w/W, h/H) at the current progress (None or off-screen: none);
-        the gimbal's target when gimbal_target="demo". `next_h`: the demo's box height / H at the next
-        decision (size_target="ratio": the size change the step aims at; None or not finite: none)."""
+        the gimbal's target when gimbal_target="demo". `size_ratio`: the demo's box height at the next
+        decision over its height now (size_target="ratio": the size change the step aims at; None, not
+        finite or not positive: none)."""
         b = None if box_xywh_norm is None else np.asarray(box_xywh_norm, float)
         ok = b is not None and np.all(np.isfinite(b)) and 0.0 < b[0] < 1.0 and 0.0 < b[1] < 1.0 and b[3] > 0
         self.framing_uv = np.array([b[0] * self.image_size[0], b[1] * self.image_size[1]]) if ok else None
         self.framing_size = float(b[3]) if ok else 0.0
-        ratio = None if not ok or next_h is None else float(next_h) / self.framing_size
+        ratio = None if not ok or size_ratio is None else float(size_ratio)
         self.framing_ratio = ratio if ratio is not None and np.isfinite(ratio) and ratio > 0 else None
 
     def set_demo_motion(self, motion: np.ndarray | None, direction_valid: bool = True) -> None:

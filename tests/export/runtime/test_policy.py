@@ -344,8 +344,8 @@ def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatc
 
 
 def test_size_target_ratio_applies_the_demos_size_change_to_the_measured_size(tmp_path, monkeypatch):
-    """ratio: the measured box height times the demo's change over the step (set_framing's next_h);
-    without a demo ratio (off-screen demo, no next_h) the predictor's s."""
+    """ratio: the measured box height times the demo's change over the step (set_framing's size_ratio);
+    without a demo ratio (off-screen demo, none given) the predictor's s."""
     s_pred = screen_height(6.0, K[1, 1], H)
     ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, s_pred])
     subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
@@ -359,11 +359,11 @@ def test_size_target_ratio_applies_the_demos_size_change_to_the_measured_size(tm
     pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
     obs = _observe(p, look_at(p, subject), subject, rng)
     measured = obs.bbox_xywh[3] / H
-    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]), next_h=0.22)  # the demo approaches: +10 %
+    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]), size_ratio=1.1)  # the demo approaches: +10 %
     pol.step(obs)
-    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]))  # no next size
+    pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]))  # no size change given
     pol.step(obs)
-    pol.set_framing(np.array([1.2, 0.5, 0.05, 0.2]), next_h=0.22)  # off screen in the demo
+    pol.set_framing(np.array([1.2, 0.5, 0.05, 0.2]), size_ratio=1.1)  # off screen in the demo
     pol.step(obs)
     np.testing.assert_allclose(seen, [measured * 1.1, s_pred, s_pred], rtol=1e-5)
     with pytest.raises(ValueError, match="size_target"):
