@@ -18,7 +18,9 @@ horizon: 0             # 0: the scripted camera's own next motion at that time, 
                        # path in N decisions (8 = 2 s; one round did not help; see rollouts.py)
 labels: scripted       # scripted: the scripted camera's path (horizon); teacher: the style re-planned from each flown
                        # state (eval/flight/teacher.py: what the style's camera does from where the drone is)
-policy: proposed
+policy: proposed       # the policy that flies: proposed or duan (a learned one), or expert-labels (the chain on the
+                       # scripted labels, no model: DAgger's first, beta = 1 round). README (session 44): a round of
+                       # these before the two learned rounds, 60 epochs: 0.39 / 0.38 against 0.48 / 0.54 (seeds 0 / 1)
 style_ckpt: ${oc.select:style_ckpt,null}
 motion_ckpt: ${oc.select:motion_ckpt,null}
 seconds: ${oc.select:tasks.flight.seconds,${size.flight_seconds}}

@@ -52,6 +52,10 @@ from mimicam.eval.flight.sim import FlightError, FlightRecord
 from mimicam.eval.flight.teacher import orbit_rate, segment_style, teacher_labels
 from mimicam.models.style_extractor import SNIPPET_LENGTH
 
+#: what flies the rollouts: a learned policy, or the onboard chain on the scripted camera's own labels
+#: (`expert-labels`: the states the chain itself reaches, labelled as they are flown; DAgger's β = 1 round)
+ROLLOUT_POLICIES = ("proposed", "duan", "expert-labels")
+
 #: what labels a visited state: the scripted camera's path (`horizon`) or the style re-planned from it
 LABELS = ("scripted", "teacher")
 
@@ -125,7 +129,8 @@ def rollout_episode(scene, demo_scene, models: dict, policy: str, stride: int, p
     dt = stride / scene.fps
     demo_rec = fly(demo_scene, None, stride, perception, keep_frames=False)
     expert_rec = fly(scene, None, stride, perception, keep_frames=False, features=False)  # labels only
-    pol = make_policy(policy, scene, demo_rec, models, dt, demo_segments_gt(demo_scene, stride), {}, {}, onboard)
+    pol = make_policy(policy, scene, demo_rec, models, dt, demo_segments_gt(demo_scene, stride), {}, {}, onboard,
+                      expert_rec)
     rec = fly(scene, pol, stride, perception, keep_frames=False)
     arrays = relabel(rec, expert_rec, stride, scene.fps, scene.size[1], 0 if labels == "teacher" else horizon)
     if labels == "teacher":
@@ -253,11 +258,14 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
     stride = decision_stride(fps, dataset_fps)
     if labels not in LABELS:
         raise FlightError(f"rollouts: labels must be one of {LABELS}, got {labels!r}")
-    if policy not in ("proposed", "duan"):
-        raise FlightError(f"rollouts fly a learned policy (proposed or duan), not {policy!r}")
-    models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,
-                            motion_ckpt if policy == "duan" else None, ckpt_root=ckpt_root,
-                            export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
+    if policy not in ROLLOUT_POLICIES:
+        raise FlightError(f"rollouts fly one of {', '.join(ROLLOUT_POLICIES)}, not {policy!r}")
+    if policy == "expert-labels":  # the chain on the scripted labels: no model
+        models = {policy: ("none", "none")}
+    else:
+        models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,
+                                motion_ckpt if policy == "duan" else None, ckpt_root=ckpt_root,
+                                export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
     if not isinstance(models.get(policy), tuple):
         raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
     ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(scene),

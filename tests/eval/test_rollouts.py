@@ -148,8 +148,19 @@ def test_rollouts_task_writes_episodes_the_motion_stage_reads(flight_models, tmp
 
 
 def test_rollouts_refuse_a_model_free_policy(tmp_path):
-    with pytest.raises(FlightError, match="learned policy"):
+    with pytest.raises(FlightError, match="rollouts fly one of"):
         rollouts_run(run_dir=tmp_path, policy="follow", progress=False)
+
+
+def test_expert_label_rollouts_need_no_model_and_stay_near_the_scripted_camera(tmp_path):
+    """policy=expert-labels: the chain on the scripted labels (DAgger's β = 1 round), labelled like any rollout."""
+    out = rollouts_run(run_dir=tmp_path, styles=["follow"], per_style=1, horizon=0, policy="expert-labels",
+                       seconds=3.0, width=160, height=120, progress=False, scene=PROCEDURAL)
+    assert out["episodes"] == 1 and out["policy"] == "expert-labels"
+    assert out["mean_offset_m"] < 1.0, out["mean_offset_m"]
+    (e,) = rollouts([out["root"]])
+    assert e.single_style == 2 and np.isfinite(e.data[EXPERT_KEY]).all()
+    assert e.data["frame_valid"][:-1].all() and not e.data["frame_valid"][-1]  # horizon 0: no label after the end
 
 
 def test_a_mixed_rollout_splits_into_single_style_episodes_with_unlabelled_history():
