@@ -24,7 +24,7 @@ from omegaconf import OmegaConf
 
 from mimicam.datasets.synthetic.styles import subject_ref
 from mimicam.eval.flight.fly import decision_stride, fly, make_policy
-from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
+from mimicam.eval.flight.scene import demo_and_flight, demo_segments_gt, scene_spec
 from mimicam.eval.flight.score import imitation, judged_segments
 from mimicam.eval.flight.task import segment_demo
 
@@ -58,12 +58,9 @@ def main() -> None:
     perception = OmegaConf.to_container(cfg.perception)
     styles, (W, H), fps = args.styles.split("+"), args.size, 12.0
     stride = decision_stride(fps, 4.0)
-    secs = args.seconds if len(styles) == 1 else max(args.seconds, float(cfg.mixed_seconds))
-    spec = scene_spec({})
-    base = args.seed * 1000 + 2 * args.demo
-    demo_scene = make_scene(styles, base, secs, W, H, fps, name="demo", spec=spec)
-    scene = make_scene(styles, base + 1, secs, W, H, fps, avoid_motion=demo_scene.motion.kind.split("/")[0],
-                       speed_max=cfg.subject_speed_max, name="flight", spec=spec)
+    # the flight task's scenes of that demo (eval/flight/task.py `_fly_demo`)
+    demo_scene, scene = demo_and_flight(styles, args.seed * 1000 + 2 * args.demo, args.seconds, float(cfg.mixed_seconds),
+                                        W, H, fps, scene_spec({}), cfg.subject_speed_max, "flight", "demo")
     demo_rec = fly(demo_scene, None, stride, perception, keep_frames=False)
     segs = demo_segments_gt(demo_scene, stride)
     if len(styles) > 1 and args.segments == "found":

@@ -47,7 +47,7 @@ from mimicam.datasets.write import write_episodes_extra
 from mimicam.eval.flight.fly import decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
-from mimicam.eval.flight.scene import demo_segments_gt, make_scene, scene_spec
+from mimicam.eval.flight.scene import demo_and_flight, demo_segments_gt, scene_spec
 from mimicam.eval.flight.sim import FlightError, FlightRecord
 from mimicam.eval.flight.teacher import orbit_rate, segment_style, teacher_labels
 from mimicam.models.style_extractor import SNIPPET_LENGTH
@@ -180,13 +180,11 @@ def _rollout_job(job: tuple[int, tuple[str, ...], int], ctx: dict[str, Any]):
     n, styles, i = job
     base = ctx["seed"] * 1000 + SEED_OFFSET + 2 * n
     name = "+".join(styles)
-    secs = ctx["seconds"] if len(styles) == 1 else max(ctx["seconds"], ctx["mixed_seconds"])
-    args = (secs, ctx["width"], ctx["height"], ctx["fps"])
     clip_id = f"rollout_{name}_{ctx['seed']}_{i}"
     try:
-        demo_scene = make_scene(list(styles), base, *args, name=f"rollout demo {name} {i}", spec=ctx["spec"])
-        scene = make_scene(list(styles), base + 1, *args, spec=ctx["spec"], name=f"rollout {name} {i}",
-                           avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=1.4)
+        demo_scene, scene = demo_and_flight(styles, base, ctx["seconds"], ctx["mixed_seconds"], ctx["width"],
+                                            ctx["height"], ctx["fps"], ctx["spec"], 1.4, f"rollout {name} {i}",
+                                            f"rollout demo {name} {i}")
     except FlightError as e:  # a scene the scripted camera cannot fly: reported and skipped
         return [], clip_id, {"skipped": str(e)}
     data, summ = rollout_episode(scene, demo_scene, ctx["models"], ctx["policy"], ctx["stride"], ctx["perception"],
@@ -260,14 +258,13 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         raise FlightError(f"rollouts: labels must be one of {LABELS}, got {labels!r}")
     if policy not in ROLLOUT_POLICIES:
         raise FlightError(f"rollouts fly one of {', '.join(ROLLOUT_POLICIES)}, not {policy!r}")
-    if policy == "expert-labels":  # the chain on the scripted labels: no model
-        models = {policy: ("none", "none")}
-    else:
+    models: dict[str, Any] = {}  # expert-labels: the chain on the scripted labels, no model
+    if policy != "expert-labels":
         models = resolve_models(style_ckpt, motion_ckpt if policy == "proposed" else None,
                                 motion_ckpt if policy == "duan" else None, ckpt_root=ckpt_root,
                                 export_dir=out_dir / "export", dataset=dataset, policies=(policy,))
-    if not isinstance(models.get(policy), tuple):
-        raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
+        if not isinstance(models.get(policy), tuple):
+            raise FlightError(f"no {policy} policy to roll out: {models.get(policy)}")
     ctx = {"seed": seed, "seconds": seconds, "width": width, "height": height, "fps": fps, "spec": scene_spec(scene),
            "models": models, "policy": policy, "stride": stride, "perception": perception, "onboard": onboard,
            "horizon": horizon, "labels": labels, "raw_dir": str(out_dir / "raw"), "mixed_seconds": mixed_seconds}
@@ -286,7 +283,7 @@ def run(*, run_dir: str | Path, log=None, dataset: dict | None = None, size=None
         raise FlightError(f"no rollout could be flown: {skipped}")
     root = Path(out_root) if out_root else out_dir / "lerobot"
     write_rollouts(root, episodes, int(round(dataset_fps)), repo_id)
-    out = {"root": str(root), "episodes": len(episodes), "flights": len(jobs), "policy": policy, "models": list(models[policy]),
+    out = {"root": str(root), "episodes": len(episodes), "flights": len(jobs), "policy": policy, "models": list(models.get(policy, ())),
            "decisions": int(sum(s["decisions"] for s in summaries.values())),
            "mean_offset_m": float(np.mean([s["mean_offset_m"] for s in summaries.values()])),
            "clips": summaries, "skipped": skipped}

@@ -123,6 +123,19 @@ def make_scene(styles: Sequence[str], seed: int, seconds: float, width: int, hei
                  float(fps), traj, spec)
 
 
+def demo_and_flight(styles: Sequence[str], seed: int, seconds: float, mixed_seconds: float, width: int, height: int,
+                    fps: float, spec: SceneSpec | None = None, speed_max: float | None = None, name: str = "",
+                    demo_name: str = "") -> tuple[Scene, Scene]:
+    """A demo's scene (seed `seed`) and the new scene it is imitated in (`seed` + 1), whose subject moves
+    otherwise than the demo's (`make_scene` avoid_motion) at most `speed_max`; a mixed demo lasts at least
+    `mixed_seconds` (two styles need >= 2 s each). The flight task's and the rollouts' pairs."""
+    secs = seconds if len(styles) == 1 else max(seconds, mixed_seconds)
+    demo = make_scene(list(styles), seed, secs, width, height, fps, name=demo_name, spec=spec)
+    scene = make_scene(list(styles), seed + 1, secs, width, height, fps, avoid_motion=demo.motion.kind.split("/")[0],
+                       speed_max=speed_max, name=name, spec=spec)
+    return demo, scene
+
+
 def _bvh_subject(brng: np.random.Generator, motions: dict, avoid_motion: str | None, times: np.ndarray,
                  height: float, speed_max: float | None) -> SubjectMotion | None:
     """With probability `bvh_fraction` (as the synthetic dataset's clips), one of `motions["bvh_files"]`

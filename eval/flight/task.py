@@ -37,7 +37,7 @@ from mimicam.datasets.synthetic.styles import subject_ref
 from mimicam.eval.flight.fly import ALL_POLICIES, CHAIN, LEARNED, decision_stride, fly, make_policy
 from mimicam.eval.flight.models import resolve_models
 from mimicam.eval.flight.parallel import map_jobs
-from mimicam.eval.flight.scene import aligned_demo_path, demo_segments_gt, make_scene, scene_spec
+from mimicam.eval.flight.scene import aligned_demo_path, demo_and_flight, demo_segments_gt, scene_spec
 from mimicam.eval.flight.score import (
     compare_policies,
     imitation,
@@ -194,12 +194,8 @@ def _fly_demo(job: tuple[int, list[str], int], ctx: dict[str, Any]):
     out_dir = Path(ctx["out_dir"])
     base = "+".join(demo_styles)
     name = base if rep == 0 else f"{base} #{rep}"
-    secs = ctx["seconds"] if len(demo_styles) == 1 else max(ctx["seconds"], ctx["mixed_seconds"])
-    demo_scene = make_scene(demo_styles, seed * 1000 + 2 * i, secs, width, height, fps, name=f"demo {name}",
-                            spec=spec)
-    scene = make_scene(demo_styles, seed * 1000 + 2 * i + 1, secs, width, height, fps,
-                       avoid_motion=demo_scene.motion.kind.split("/")[0], speed_max=ctx["subject_speed_max"], name=name,
-                       spec=spec)
+    demo_scene, scene = demo_and_flight(demo_styles, seed * 1000 + 2 * i, ctx["seconds"], ctx["mixed_seconds"], width,
+                                        height, fps, spec, ctx["subject_speed_max"], name, f"demo {name}")
     demo_rec = fly(demo_scene, None, stride, perception, keep_frames=video and rep == 0)
     segs, seg_source = demo_segments_gt(demo_scene, stride), "single style"
     if len(demo_styles) > 1:

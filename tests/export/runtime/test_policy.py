@@ -319,10 +319,9 @@ def test_demo_motion_reaches_a_predictor_that_takes_it(tmp_path):
             np.testing.assert_allclose(out, [0, 0, 0, 0, 0, 1, 0.2], atol=1e-6)
 
 
-@pytest.mark.parametrize("target", ["predicted", "demo"])
-def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatch):
-    """predicted: the network's s; demo: the demo's box height now (0 where it is off screen: the drone
-    coasts). Checked on the size the step's camera-motion estimation is given."""
+def _size_policy(tmp_path, monkeypatch, target):
+    """(policy with size_target=target, an observation, the sizes its steps hand next_waypoint, the s its
+    stand-in predictor outputs, the exported extractor and predictor)."""
     s_pred = screen_height(6.0, K[1, 1], H)
     ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, s_pred])
     subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
@@ -334,8 +333,15 @@ def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatc
     monkeypatch.setattr(P, "next_waypoint", lambda *a, **k: seen.append(a[4]) or real(*a, **k))
     pol = OneShotPolicy(ex, mp, K, (W, H), size_target=target)
     pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
+    return pol, _observe(p, look_at(p, subject), subject, rng), seen, s_pred, ex, mp
+
+
+@pytest.mark.parametrize("target", ["predicted", "demo"])
+def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatch):
+    """predicted: the network's s; demo: the demo's box height now (0 where it is off screen: the drone
+    coasts). Checked on the size the step's camera-motion estimation is given."""
+    pol, obs, seen, s_pred, ex, mp = _size_policy(tmp_path, monkeypatch, target)
     pol.set_framing(np.array([0.5, 0.5, 0.05, 0.3]))
-    obs = _observe(p, look_at(p, subject), subject, rng)
     pol.step(obs)
     pol.set_framing(np.array([1.2, 0.5, 0.05, 0.3]))  # off screen in the demo
     pol.step(obs)
@@ -346,18 +352,7 @@ def test_size_target_sets_the_size_the_step_aims_at(tmp_path, target, monkeypatc
 def test_size_target_ratio_applies_the_demos_size_change_to_the_measured_size(tmp_path, monkeypatch):
     """ratio: the measured box height times the demo's change over the step (set_framing's size_ratio);
     without a demo ratio (off-screen demo, none given) the predictor's s."""
-    s_pred = screen_height(6.0, K[1, 1], H)
-    ex, mp = _export(tmp_path, [0, 0, 0, 0, 0, 1, s_pred])
-    subject, p = np.array([8.0, 0.0, 0.9]), np.array([0.0, 0.0, 1.5])
-    rng = np.random.default_rng(0)
-    seen = []
-    import mimicam.export.runtime.policy as P
-
-    real = P.next_waypoint
-    monkeypatch.setattr(P, "next_waypoint", lambda *a, **k: seen.append(a[4]) or real(*a, **k))
-    pol = OneShotPolicy(ex, mp, K, (W, H), size_target="ratio")
-    pol.set_demo(rng.normal(size=(6, 8, 6)), rng.normal(size=(6, 8, 128)))
-    obs = _observe(p, look_at(p, subject), subject, rng)
+    pol, obs, seen, s_pred, ex, mp = _size_policy(tmp_path, monkeypatch, "ratio")
     measured = obs.bbox_xywh[3] / H
     pol.set_framing(np.array([0.5, 0.5, 0.05, 0.2]), size_ratio=1.1)  # the demo approaches: +10 %
     pol.step(obs)
