@@ -172,11 +172,13 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     if d.get("style_dataset"):
         synth_style, built_style = data / "synthetic_style", data / "built_style"
         style_lerobot = built_style / "lerobot"
+        # its own number of clips (demo.style_clips; null: size.n_clips)
+        style_size = size if d.get("style_clips") is None else no_n + [f"size.n_clips={int(d.style_clips)}"]
         steps += [
-            ("synth_style", [_bin("mimicam-synth"), f"dataset={d.style_dataset}", f"out_dir={synth_style}"] + fps + size
-             + seed + hyd("synth_style")),
+            ("synth_style", [_bin("mimicam-synth"), f"dataset={d.style_dataset}", f"out_dir={synth_style}"] + fps
+             + style_size + seed + hyd("synth_style")),
             ("build_style", [_bin("mimicam-build"), f"paths.synthetic={synth_style}", f"build_root={built_style}", pose]
-             + list(d.build_overrides) + size + seed + hyd("build_style")),
+             + list(d.build_overrides) + style_size + seed + hyd("build_style")),
         ]
     data_of = lambda recipe: style_lerobot if recipe == "style" else lerobot  # noqa: E731
     if d.sfm_check.clips:

@@ -9,7 +9,11 @@ defaults:
   - _self_
 size:
   eval_seeds: 3
+  n_clips: 200              # the default world's training clips (~145 after the build's splits): the camera-motion
+                            # predictor's 7-dim error on 110 unseen clips fell from -27 % (32 clips) to -44 % of constant
+                            # motion's, scale -5 %, lower (README session 45)
 demo:
+  style_clips: 50           # the style world stays the default demo's (more of it: worse on the default world, session 38)
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
   clip_curve: [12, 25]      # the learning curve against training clips (the default's training split holds ~30)

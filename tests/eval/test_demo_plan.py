@@ -65,6 +65,17 @@ def test_dagger_trainings_take_their_own_overrides_over_the_motion_runs(tmp_path
     assert [a for a in argv["train_motion_dagger"] if a.startswith("train.epochs=")] == ["train.epochs=20"]
 
 
+def test_the_style_world_renders_its_own_number_of_clips(tmp_path):
+    """demo.style_clips: the style world's synth and build take that many clips, the default world's size.n_clips;
+    null (the default): both size.n_clips."""
+    n = lambda argv: [a for a in argv if a.startswith("size.n_clips=")]  # noqa: E731
+    argv = dict(_steps(tmp_path, ["size.n_clips=200", "demo.style_clips=50"]))
+    assert n(argv["synth"]) == n(argv["build"]) == ["size.n_clips=200"]
+    assert n(argv["synth_style"]) == n(argv["build_style"]) == ["size.n_clips=50"]
+    argv = dict(_steps(tmp_path, ["size.n_clips=30"]))
+    assert n(argv["synth_style"]) == n(argv["synth"]) == ["size.n_clips=30"]
+
+
 def test_merge_overrides_known_answers():
     assert merge_overrides(["train.epochs=20", "a=1"], ["train.epochs=60"]) == ["a=1", "train.epochs=60"]
     assert merge_overrides(["+b=1", "a=1"], ["b=2"]) == ["a=1", "b=2"]
