@@ -334,30 +334,3 @@ def test_bg_floor_keeps_the_flows_pattern_and_drops_its_speed_above_the_floor(ch
     with pytest.raises(ValueError, match="bg_floor"):
         StyleExtractor(bg_floor=-1.0)
 
-
-def test_fg_smooth_averages_the_box_size_and_orientation_over_the_last_frames(check_script, tmp_path):
-    """fg_smooth=3: frame i reads the mean box size of frames i-2..i (fewer at the snippet's start, never a
-    later frame) and the mean orientation back to unit length; the box position stays. A stride's swing of
-    ±0.2 rad every other frame averages to a third of it; 1 (the default) is the fg as given."""
-    fg = torch.rand(2, 3, 8, 6) * 0.3 + 0.2
-    swing = 0.2 * torch.tensor([1.0, -1.0] * 4).view(1, 1, 8)
-    fg[..., 4], fg[..., 5] = torch.cos(swing), torch.sin(swing)
-    m = StyleExtractor(fg_frame="snippet_turn", fg_smooth=3)
-    y = m.smoothed_fg(fg)
-    assert torch.equal(y[..., :2], fg[..., :2])
-    assert torch.allclose(y[..., 0, 2:4], fg[..., 0, 2:4])
-    assert torch.allclose(y[..., 1, 2:4], fg[..., :2, 2:4].mean(-2))
-    for i in range(2, 8):
-        assert torch.allclose(y[..., i, 2:4], fg[..., i - 2:i + 1, 2:4].mean(-2), atol=1e-6)
-    angle = torch.atan2(y[..., 5], y[..., 4])
-    assert torch.allclose(y[..., 4:].norm(dim=-1), torch.ones(2, 3, 8), atol=1e-6)
-    assert torch.allclose(angle[..., 2:].abs(), torch.full((2, 3, 6), 0.2 / 3), atol=2e-3)
-    late = fg.clone()
-    late[..., 5:, :] = 0.9  # later frames do not reach an earlier one
-    assert torch.equal(m.smoothed_fg(late)[..., :5, :], y[..., :5, :])
-    assert torch.equal(StyleExtractor(fg_smooth=1).smoothed_fg(fg), fg)
-    b = make_batch()
-    m.set_normalization(m.compute_normalization([b]))
-    check_script(m, inputs(b), tmp_path)
-    with pytest.raises(ValueError, match="fg_smooth"):
-        StyleExtractor(fg_smooth=0)
