@@ -1,6 +1,6 @@
 # @package _global_
-# Issue 15's evaluation at a size that decides, for about an hour on 2 CPU cores: the default demo's training
-# clips and budgets (configs/demo/default.yaml), every evaluated run over 3 seeds, a held-out evaluation set
+# Issue 15's evaluation at a size that decides, for about an hour on 2 CPU cores: the default demo's budgets
+# (configs/demo/default.yaml) on 200 clips of the default world, every evaluated run over 3 seeds, a held-out evaluation set
 # rendered apart (125 clips of another seed: >= 100 single-style, >= 20 mixed; every test task reads all of
 # them) and issue 17's 40 flight demos (4 per style, 5 mixed combinations x 4) with the expert-labels yardstick.
 # demo=thesis sizes the training data like the thesis instead (hours on a CPU).
