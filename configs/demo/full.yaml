@@ -16,7 +16,8 @@ demo:
   style_clips: 50           # the style world stays the default demo's (more of it: worse on the default world, session 38)
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
-  clip_curve: [12, 25]      # the learning curve against training clips (the default's training split holds ~30)
+  clip_curve: [12, 25]      # the learning curve against training clips (the style world's training split holds ~35,
+                            # the default world's ~145)
   eval_set:                 # null in the default demo: its own test split
     n_clips: 125
     seed_offset: 100        # rendered with seed + this: no clip of it is a training clip's draw
