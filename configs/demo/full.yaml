@@ -9,15 +9,17 @@ defaults:
   - _self_
 size:
   eval_seeds: 3
-  n_clips: 200              # the default world's training clips (~145 after the build's splits): the camera-motion
+  n_clips: 200              # the default world's training clips (112 after the build's splits): the camera-motion
                             # predictor's 7-dim error on 110 unseen clips fell from -27 % (32 clips) to -44 % of constant
                             # motion's, scale -5 %, lower (README session 45)
 demo:
   style_clips: 50           # the style world stays the default demo's (more of it: worse on the default world, session 38)
+  viewpoint_steps: 1200      # every viewpoint run, professional and random (414 is 0.6 of an epoch of the 112 clips'
+                            # tuples): screen error -18 % -> -27 % of keep-the-shot's (README session 46)
   data_dir: data/demo_full
   ckpt_dir: checkpoints/demo_full
-  clip_curve: [12, 25]      # the learning curve against training clips (the style world's training split holds ~35,
-                            # the default world's ~145)
+  clip_curve: [12, 25]      # the learning curve against training clips (the style world's training split holds 32,
+                            # the default world's 112)
   eval_set:                 # null in the default demo: its own test split
     n_clips: 125
     seed_offset: 100        # rendered with seed + this: no clip of it is a training clip's draw
