@@ -17,6 +17,13 @@ demo:
   viewpoint_steps: 1200      # every viewpoint run, professional and random (414 is 0.6 of an epoch of the 112 clips'
                             # tuples): screen error -18 % -> -27 % of keep-the-shot's (README session 46)
   data_dir: data/demo_full
+  # every style run (ablations, seeds, held-out styles, curves) also trains on the default world's training clips
+  # (the style world's 32 + 112), at 20 epochs: FG+BG+Att seed 0 on the 100 held-out clips 0.81 -> 0.95
+  # (+0.14 [+0.07, +0.21]; 30 epochs: the same calls), real dev clips 5 -> 7 of 7 (README session 46)
+  train:
+    style: [train.epochs=20, "recipe.data.extra_roots=[${demo.data_dir}/built/lerobot]"]
+  train_extra:
+    style: ${demo.train.style}
   ckpt_dir: checkpoints/demo_full
   clip_curve: [12, 25]      # the learning curve against training clips (the style world's training split holds 32,
                             # the default world's 112)
