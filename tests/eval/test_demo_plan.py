@@ -76,6 +76,26 @@ def test_the_style_world_renders_its_own_number_of_clips(tmp_path):
     assert n(argv["synth_style"]) == n(argv["synth"]) == ["size.n_clips=30"]
 
 
+
+def test_full_demo_style_runs_train_on_both_worlds_at_one_budget(tmp_path):
+    """demo=full: every style run (main, ablations, held-out styles, curves) reads the default world's build as an
+    extra root at the same epochs, so it waits for that build; the other recipes do not get the extra root, and the
+    default demo's style runs have none."""
+    steps = _steps(tmp_path, ["demo=full"])
+    argv, deps = dict(steps), step_dependencies(steps)
+    style = [n for n in argv if n.startswith(("train_style", "train_curve_style"))
+             or n.startswith("train_heldout") and "_style_" in n]
+    assert "train_style" in style and "train_style_fg_only_seed_2" in style and "train_curve_style_n12" in style
+    assert any(n.startswith("train_heldout") for n in style)
+    for n in style:
+        assert "recipe.data.extra_roots=[data/demo_full/built/lerobot]" in argv[n], n
+        assert [a for a in argv[n] if a.startswith("train.epochs=")] == ["train.epochs=20"], n
+        assert {"build", "build_style"} <= deps[n], n
+    assert not any(a.startswith("recipe.data.extra_roots=") for a in argv["train_viewpoint"] + argv["train_motion"])
+    default = dict(_steps(tmp_path, []))
+    assert not any(a.startswith("recipe.data.extra_roots=") for a in default["train_style"])
+
+
 def test_merge_overrides_known_answers():
     assert merge_overrides(["train.epochs=20", "a=1"], ["train.epochs=60"]) == ["a=1", "train.epochs=60"]
     assert merge_overrides(["+b=1", "a=1"], ["b=2"]) == ["a=1", "b=2"]
