@@ -333,4 +333,3 @@ def test_bg_floor_keeps_the_flows_pattern_and_drops_its_speed_above_the_floor(ch
     check_script(m, inputs(b), tmp_path)
     with pytest.raises(ValueError, match="bg_floor"):
         StyleExtractor(bg_floor=-1.0)
-
