@@ -181,6 +181,9 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
              + list(d.build_overrides) + style_size + seed + hyd("build_style")),
         ]
     data_of = lambda recipe: style_lerobot if recipe == "style" else lerobot  # noqa: E731
+    # demo.style_with_default_world: every style run also trains on the default world's clips (an extra root)
+    both = [f"recipe.data.extra_roots=[{lerobot}]"] if d.get("style_with_default_world") and style_lerobot != lerobot else []
+    extra_of = lambda recipe: both if recipe == "style" else []  # noqa: E731
     if d.sfm_check.clips:
         # Structure from motion on clips of every style: the label-accuracy report (SfM vs GT labels)
         sfm_size = [f"size.n_clips={int(d.sfm_check.clips)}", f"size.clip_seconds={float(d.sfm_check.seconds)}"]
@@ -218,7 +221,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
     # the pipeline's models (sizes of demo.train), then every other run the evaluation needs (demo.train_extra)
     for name, spec in main.items():
         steps.append((name, _train_step(spec, ckpts, data_of(spec.recipe), repo_id,
-                                        size + list(d.train[spec.recipe]) + hyd(name), None)))
+                                        size + list(d.train[spec.recipe]) + extra_of(spec.recipe) + hyd(name), None)))
     taken = {spec.ckpt_dir for spec in main.values()}
     threads = ecfg.get("torch_threads")
     extras = []  # after the DAgger chain in plan order: side by side, the chain's steps start first
@@ -227,7 +230,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
             continue
         name = "train_" + spec.ckpt_dir.replace("/", "_")
         extra = list(d.train_extra.get(spec.recipe) or [])
-        extras.append((name, _train_step(spec, ckpts, data_of(spec.recipe), repo_id, size + extra + hyd(name), threads)))
+        extras.append((name, _train_step(spec, ckpts, data_of(spec.recipe), repo_id, size + extra + extra_of(spec.recipe) + hyd(name), threads)))
     jobs = demo_jobs(d)
     for name in ("style", "motion", "motion_duan", "viewpoint", "planner"):
         steps.append((f"export_{name}", [_bin("mimicam-export"), f"ckpt={ckpts / main['train_' + name].ckpt_dir}"]
@@ -277,7 +280,7 @@ def plan(cfg: DictConfig, run_dir: Path) -> list[tuple[str, list[str]]]:
         for recipe, key in (("style", "train_style"), ("motion", "train_motion")):
             name = f"train_curve_{recipe}_n{n}"
             extras.append((name, _train_step(main[key], root, data_of(recipe), repo_id,
-                                             size + list(d.train[recipe]) + cap + hyd(name), None,
+                                             size + list(d.train[recipe]) + extra_of(recipe) + cap + hyd(name), None,
                                              style_ckpt=style_dir if recipe == "motion" else None)))
     real = real_clips(d)
     if real is not None:

@@ -24,6 +24,7 @@ demo:
   # (README: trained on synthetic_real too, the flight's path error rose beyond its interval)
   style_dataset: synthetic_real
   style_clips: null         # clips of that world (null: size.n_clips)
+  style_with_default_world: false  # every style run also trains on the default world's training clips
   random_clips: 12
   # Training labels from GT poses keeps the demo short; the SfM path runs on `sfm_check` clips (one
   # per style) and its label-accuracy report lands in <data_dir>/built_sfm/label_accuracy.md.

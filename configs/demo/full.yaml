@@ -20,8 +20,9 @@ demo:
   # every style run (ablations, seeds, held-out styles, curves) also trains on the default world's training clips
   # (the style world's 32 + 112), at 20 epochs: FG+BG+Att seed 0 on the 100 held-out clips 0.81 -> 0.95
   # (+0.14 [+0.07, +0.21]; 30 epochs: the same calls), real dev clips 5 -> 7 of 7 (README session 46)
+  style_with_default_world: true
   train:
-    style: [train.epochs=20, "recipe.data.extra_roots=[${demo.data_dir}/built/lerobot]"]
+    style: [train.epochs=20]
   train_extra:
     style: ${demo.train.style}
   ckpt_dir: checkpoints/demo_full
